@@ -1,0 +1,94 @@
+"""Safe parsing of law expressions.
+
+``sympy.parse_expr`` evaluates its input with Python's ``eval``; we first check the
+string's syntax tree against a whitelist (arithmetic, comparisons, tuples, calls of
+whitelisted functions by bare name), so nothing but an expression can run.
+"""
+
+from __future__ import annotations
+
+import ast
+import keyword
+import re
+
+import sympy as sp
+from sympy.parsing.sympy_parser import (convert_xor, implicit_multiplication,
+                                        parse_expr, standard_transformations)
+
+from .errors import ParseError
+
+__all__ = ["ALLOWED_FUNCTIONS", "parse_law_expression", "X"]
+
+#: The extension variable of every law.
+X = sp.Symbol("x", real=True)
+
+#: Names a law string may call or mention besides its variable and parameters.
+ALLOWED_FUNCTIONS: dict[str, object] = {
+    name: getattr(sp, name) for name in (
+        "exp", "log", "sqrt", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh",
+        "sin", "cos", "tan", "atan", "Abs", "sign", "Piecewise", "Heaviside",
+        "Min", "Max", "Rational", "LambertW")
+}
+_CONSTANTS = {"pi": sp.pi, "E": sp.E, "oo": sp.oo}
+
+_ALLOWED_NODES = (
+    ast.Expression, ast.BinOp, ast.UnaryOp, ast.Constant, ast.Name, ast.Load,
+    ast.Call, ast.Tuple, ast.Compare, ast.BoolOp,
+    ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd, ast.BitXor,
+    ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.And, ast.Or, ast.BitAnd, ast.BitOr,
+)
+_PARAM = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def _check_tree(text: str) -> set[str]:
+    """Return the free names of ``text`` after checking its syntax tree is harmless."""
+    try:
+        tree = ast.parse(text.replace("^", "**"), mode="eval")
+    except SyntaxError as exc:
+        raise ParseError(f"malformed expression {text!r}: {exc.msg} at column {exc.offset}") from None
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if not isinstance(node, _ALLOWED_NODES):
+            raise ParseError(
+                f"expression {text!r} uses {type(node).__name__}, which a law may not "
+                "contain (only arithmetic, comparisons and whitelisted functions)")
+        if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
+            raise ParseError(f"expression {text!r} contains the literal {node.value!r}; only numbers are allowed")
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name) or node.func.id not in ALLOWED_FUNCTIONS:
+                called = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
+                raise ParseError(
+                    f"expression {text!r} calls {called!r}, which is not an allowed function; "
+                    f"allowed: {', '.join(sorted(ALLOWED_FUNCTIONS))}")
+            if node.keywords:
+                raise ParseError(f"expression {text!r}: keyword arguments are not allowed")
+        if isinstance(node, ast.Name):
+            if node.id.startswith("_") or keyword.iskeyword(node.id) or not _PARAM.match(node.id):
+                raise ParseError(f"expression {text!r} names {node.id!r}, which is not a valid parameter name")
+            names.add(node.id)
+    return names
+
+
+def parse_law_expression(text: str) -> sp.Expr:
+    """Parse ``text`` (a formula in ``x`` and parameters) into a sympy expression.
+
+    Unknown names become real symbols (the law's parameters); ``^`` means power.
+    Raises :class:`ParseError` on anything that is not a plain formula.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ParseError("a law expression must be a non-empty string")
+    names = _check_tree(text)
+    local = {n: sp.Symbol(n, real=True) for n in names
+             if n not in ALLOWED_FUNCTIONS and n not in _CONSTANTS}
+    local["x"] = X
+    glob = {"__builtins__": {}, **ALLOWED_FUNCTIONS, **_CONSTANTS,
+            "Integer": sp.Integer, "Float": sp.Float, "Symbol": sp.Symbol}
+    try:
+        expr = parse_expr(text, local_dict=local, global_dict=glob,
+                          transformations=standard_transformations + (convert_xor,),
+                          evaluate=True)
+    except Exception as exc:  # sympy raises many types for malformed input
+        raise ParseError(f"could not parse {text!r}: {exc}") from None
+    if not isinstance(expr, sp.Expr):
+        raise ParseError(f"{text!r} is not an expression (got {type(expr).__name__})")
+    return expr
