@@ -1,0 +1,150 @@
+"""Exact F_eff: mpmath at any precision, the reference every other method is judged by.
+
+Each map of the NSIM chain (SI Eq. 16) is evaluated by bracketed root finding at a
+working precision raised until the cancellation k_lin - k0 (which loses about
+log10(k0 / (k_lin - k0)) digits in the weak regime) is paid for, so the requested
+number of significant digits is actually delivered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import mpmath
+import sympy as sp
+
+from .errors import ConvergenceError, DomainError, NotInvertibleError
+from .laws import Law, X, as_law
+
+__all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "invert_increasing"]
+
+_GUARD = 12  # guard digits beyond the requested precision
+
+
+@dataclass(frozen=True)
+class ExactPoint:
+    """One point of the NSIM chain sigma -> gamma -> k_lin -> x_eff -> F_eff (mpmath values)."""
+
+    sigma: mpmath.mpf
+    gamma: mpmath.mpf      # prestrain, f^-1(sigma)
+    k_lin: mpmath.mpf      # f'(gamma)
+    x_eff: mpmath.mpf      # (f~')^-1(k_lin)
+    feff: mpmath.mpf       # f~(x_eff)
+    digits: int            # significant digits requested
+    working_dps: int       # decimal precision actually used
+
+    @property
+    def ratio(self) -> mpmath.mpf:
+        """F_eff / sigma: 1/a in the paper's Eq. 1 (constant where NSIM is exact)."""
+        return self.feff / self.sigma
+
+
+def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -> mpmath.mpf:
+    """Solve g(x) = target for x in [lo, hi) where g is increasing and g(lo) <= target.
+
+    ``hi`` may be ``mpmath.inf``. The bracket is grown geometrically (towards a finite
+    ``hi`` by halving the distance) until g exceeds the target, then refined by Newton
+    steps on ``dg`` safeguarded by bisection, to the current mpmath precision.
+    """
+    a = mpmath.mpf(lo)
+    if mpmath.isinf(hi):
+        b = mpmath.mpf(1) if a < 1 else 2 * a
+        grow = lambda b: 2 * b  # noqa: E731
+    else:
+        b = (a + hi) / 2
+        grow = lambda b: (b + hi) / 2  # noqa: E731
+    for _ in range(4 * mpmath.mp.prec):
+        if g(b) >= target:
+            break
+        a, b = b, grow(b)
+    else:
+        raise DomainError(f"{what}: the target {mpmath.nstr(target, 8)} is beyond the range of the map")
+    eps = mpmath.mpf(2) ** (-mpmath.mp.prec + 4)
+    x = b
+    for _ in range(20 * mpmath.mp.prec):
+        r = g(x) - target
+        if r == 0:
+            return x
+        if r > 0:
+            b = x
+        else:
+            a = x
+        if b - a <= eps * abs(b):
+            return (a + b) / 2
+        slope = dg(x)
+        if slope > 0 and abs(r / slope) <= eps * abs(x):
+            return x  # the Newton correction is below the working precision
+        step = x - r / slope if slope > 0 else None
+        # Newton inside the bracket, bisection when it would leave it or stalls
+        x = step if step is not None and a < step < b and abs(step - x) < (b - a) / 2 else (a + b) / 2
+    raise ConvergenceError(f"{what}: no convergence in {20 * mpmath.mp.prec} steps "
+                           f"(bracket [{mpmath.nstr(a, 12)}, {mpmath.nstr(b, 12)}])")
+
+
+def _check_invertible(law: Law) -> None:
+    if not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0:
+        raise NotInvertibleError(
+            f"the odd part of f(x) = {law.f} is linear (f~(x) = {sp.simplify(law.odd)}): k_nl is constant, "
+            "so a probe force cannot reproduce any stiffening and F_eff does not exist")
+
+
+def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
+    """F_eff(sigma) and the intermediate maps to ``digits`` significant digits.
+
+    Raises
+    ------
+    DomainError
+        sigma < 0, sigma at or beyond sup f, or k_lin < k0 (a compression-softened
+        point where NSIM has no answer), or k_lin beyond the range of k_nl.
+    NotInvertibleError
+        The odd part of f is linear.
+    """
+    law = as_law(law)
+    if digits < 1:
+        raise ValueError(f"digits must be a positive integer, got {digits}")
+    _check_invertible(law)
+    dps = digits + _GUARD
+    for _ in range(4):
+        with mpmath.workdps(dps):
+            point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
+            k0 = mpmath.mpmathify(law._k0)
+            gap = abs(point.k_lin - k0)
+            lost = 0 if gap == 0 or point.sigma == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
+        if lost <= dps - digits - _GUARD // 2:
+            return point
+        dps = digits + _GUARD + lost
+    return point
+
+
+def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
+    if not mpmath.isfinite(sigma) or sigma < 0:
+        raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: NSIM infers tensile stress, sigma must be >= 0")
+    zero = mpmath.mpf(0)
+    k0 = mpmath.mpmathify(law._k0)
+    if sigma == 0:
+        return ExactPoint(sigma, zero, k0, zero, zero, digits, dps)
+    lo, hi = law.domain
+    smax = law.sigma_max
+    if math.isfinite(smax) and sigma >= smax:
+        raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)} is beyond the largest tension of {law.name} "
+                          f"(sup f = {smax:g})")
+    mp = law.mp
+    gamma = invert_increasing(mp.f, mp.df, sigma, 0, mpmath.inf if math.isinf(hi) else mpmath.mpf(hi),
+                              what=f"f^-1({mpmath.nstr(sigma, 8)})")
+    k_lin = mp.df(gamma)
+    if k_lin < k0:
+        raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: k_lin = {mpmath.nstr(k_lin, 8)} < k0 = "
+                          f"{mpmath.nstr(k0, 8)} (the spring softens under this stress), so no probe "
+                          "force gives the same stiffness and NSIM has no answer")
+    m = min(-lo, hi)
+    x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, 0, mpmath.inf if math.isinf(m) else mpmath.mpf(m),
+                              what=f"(f~')^-1({mpmath.nstr(k_lin, 8)})")
+    return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps)
+
+
+def feff_exact_many(law: Law | str, sigmas: Iterable, digits: int = 50) -> list[ExactPoint]:
+    """:func:`feff_exact` over an iterable of stresses (the law is prepared once)."""
+    law = as_law(law)
+    return [feff_exact(law, s, digits) for s in sigmas]
