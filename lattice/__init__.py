@@ -1,0 +1,40 @@
+"""3D networks of nonlinear springs (SI §2-3 of the NSIM paper) and a Newton-Krylov minimiser.
+
+Build a network (:func:`fcc_sphere`, :func:`fcc_box`), its energy (:class:`SpringEnergy`
+with any :class:`nsim_theory.Law`), a boundary (:func:`fixed_shell`, :func:`contracted_ball`,
+:func:`deform_box`), minimise (:func:`minimize`, :func:`continuation`), then probe
+(:func:`linear_stiffness`, :func:`force_displacement_curve`) and measure stress
+(:func:`local_stress`, :func:`macroscopic_stress`). :mod:`lattice.scenes` runs the paper's
+experiments end to end.
+"""
+
+from .boundaries import (Boundary, affine, axis_frame, contracted_ball, deform_box, fixed_shell,
+                         one_pinned_node, pinned_ball, prestrain_111, radial_guess)
+from .energy import Evaluation, HessianPattern, SpringEnergy
+from .geometry import (DIRECTIONS, VOLUME_PER_NODE, GeometryError, Network, PruneReport, fcc_box,
+                       fcc_sphere, prune, straight_runs)
+from .probes import (FiniteProbe, ForceDisplacementCurve, LinearStiffness, directions_to_center,
+                     finite_displacement_stiffness, force_displacement_curve, linear_stiffness)
+from .solver import (STATUS_MESSAGES, ContinuationResult, IterationInfo, MinimizeResult, continuation,
+                     minimize)
+from .stress import (boundary_stress, fcc_affine_stress, fcc_elastic_constants, local_stress,
+                     macroscopic_stress, project, project_strain)
+
+__all__ = [
+    # geometry
+    "Network", "PruneReport", "GeometryError", "fcc_sphere", "fcc_box", "prune", "straight_runs",
+    "DIRECTIONS", "VOLUME_PER_NODE",
+    # energy
+    "SpringEnergy", "Evaluation", "HessianPattern",
+    # boundaries
+    "Boundary", "affine", "axis_frame", "prestrain_111", "fixed_shell", "pinned_ball", "contracted_ball",
+    "radial_guess", "deform_box", "one_pinned_node",
+    # solver
+    "minimize", "continuation", "MinimizeResult", "ContinuationResult", "IterationInfo", "STATUS_MESSAGES",
+    # probes
+    "linear_stiffness", "finite_displacement_stiffness", "force_displacement_curve", "LinearStiffness",
+    "FiniteProbe", "ForceDisplacementCurve", "directions_to_center",
+    # stress
+    "local_stress", "macroscopic_stress", "boundary_stress", "project", "project_strain",
+    "fcc_affine_stress", "fcc_elastic_constants",
+]

@@ -1,0 +1,481 @@
+"""Newton-Krylov energy minimisation of spring networks, with load continuation.
+
+Strategy (each part answers a failure seen in prototypes):
+
+* Far from the solution the Newton matrix is the *PSD Hessian* (compressed springs'
+  negative transverse stiffness dropped): always a descent direction.
+* Once the residual is small (``switch_rtol``) or PSD steps converge only linearly, the
+  *true Hessian* is used, giving quadratic convergence after buckling; CG stops on
+  negative curvature, and a step that is no descent direction falls back to the PSD matrix.
+* The line search tests the energy (Armijo) while its decrease is resolvable in float64,
+  and the gradient norm below that, where energy differences are rounding noise.
+* Linear solves: CG preconditioned by a smoothed-aggregation AMG hierarchy of the PSD
+  Hessian, reused across Newton steps until CG slows down; inexact Newton forcing terms
+  (Eisenstat-Walker) so early steps are cheap.
+* :func:`continuation` moves the boundary in load steps, with a secant predictor and
+  step halving on failure; intermediate steps are solved loosely, the last one tightly.
+
+Non-convergence is returned as ``success=False`` with a status and message, never raised.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from nsim_theory.errors import DomainError
+
+from .energy import Evaluation, SpringEnergy
+from .linalg import AMGPreconditioner, pcg
+
+__all__ = ["MinimizeResult", "IterationInfo", "ContinuationResult", "minimize", "continuation",
+           "STATUS_MESSAGES"]
+
+#: status code -> message, in the manner of scipy.optimize
+STATUS_MESSAGES = {
+    0: "converged: largest free-node force below tolerance",
+    1: "maximum number of Newton iterations reached",
+    2: "line search found no acceptable step",
+    3: "stalled: the residual stopped decreasing (float64 noise floor?)",
+    4: "the initial configuration is outside the spring law's domain (or overflows)",
+    5: "load continuation failed: step size fell below its minimum",
+}
+
+
+@dataclass(frozen=True)
+class IterationInfo:
+    """What a progress callback sees after each Newton iteration."""
+
+    iteration: int
+    energy: float
+    max_residual: float
+    tolerance: float
+    step: float
+    hessian: str            # "psd" or "true"
+    cg_iterations: int
+    elapsed_s: float
+
+
+@dataclass(frozen=True, repr=False)
+class MinimizeResult:
+    """Outcome of :func:`minimize` (fields in the manner of ``scipy.optimize.OptimizeResult``)."""
+
+    message: str
+    success: bool
+    status: int
+    positions: np.ndarray
+    energy: float
+    max_residual: float             # largest force norm on a free node
+    max_bond_force: float           # largest |tension|
+    tolerance: float                # the residual the run had to reach
+    iterations: int
+    cg_iterations: int
+    amg_setups: int
+    true_hessian_steps: int
+    psd_hessian_steps: int
+    wall_s: float
+    timings: dict = field(default_factory=dict)
+    residual_history: tuple = ()
+
+    @property
+    def relative_residual(self) -> float:
+        return self.max_residual / self.max_bond_force if self.max_bond_force > 0 else self.max_residual
+
+    def summary(self) -> dict:
+        """Plain numbers for logs and JSON (no arrays)."""
+        return {"success": self.success, "status": self.status, "message": self.message,
+                "energy": self.energy, "max_residual": self.max_residual,
+                "max_bond_force": self.max_bond_force, "relative_residual": self.relative_residual,
+                "tolerance": self.tolerance, "iterations": self.iterations,
+                "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
+                "true_hessian_steps": self.true_hessian_steps,
+                "psd_hessian_steps": self.psd_hessian_steps, "wall_s": self.wall_s,
+                "timings": dict(self.timings)}
+
+    def __repr__(self) -> str:
+        return (f"MinimizeResult(message={self.message!r}, success={self.success}, status={self.status}, "
+                f"max_residual={self.max_residual:.3e}, max_bond_force={self.max_bond_force:.3e}, "
+                f"iterations={self.iterations}, wall_s={self.wall_s:.2f})")
+
+
+def _row_norm_max(g: np.ndarray) -> float:
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", g, g)))) if g.size else 0.0
+
+
+def _check_inputs(energy: SpringEnergy, x0: np.ndarray, fixed, external) -> tuple[np.ndarray, np.ndarray]:
+    n = energy.n_nodes
+    x = np.array(x0, dtype=float, copy=True)
+    if x.shape != (n, 3):
+        raise DomainError(f"positions must have shape ({n}, 3), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise DomainError("positions contain NaN or inf")
+    fixed = np.zeros(n, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+    if fixed.shape != (n,):
+        raise DomainError(f"fixed must be a boolean mask of length {n}, got shape {fixed.shape}")
+    if fixed.all():
+        raise DomainError("every node is fixed: nothing to minimise")
+    if external is not None:
+        external = np.asarray(external, dtype=float)
+        if external.shape != (n, 3) or not np.all(np.isfinite(external)):
+            raise DomainError(f"external forces must be a finite ({n}, 3) array")
+    return x, fixed
+
+
+class _LineSearchFailed(Exception):
+    pass
+
+
+def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = None, *,
+             external: np.ndarray | None = None, rtol: float = 1e-8, atol: float = 1e-12,
+             max_iter: int = 100, hessian: str = "auto", switch_rtol: float = 1e-3,
+             max_step: float = 1.0, cg_maxiter: int = 400,
+             callback: Callable[[IterationInfo], None] | None = None,
+             preconditioner: AMGPreconditioner | None = None,
+             rigid_modes: bool = False, max_extrapolation: float = 8.0) -> MinimizeResult:
+    """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
+
+    Parameters
+    ----------
+    energy
+        The network energy.
+    x0
+        ``(N, 3)`` initial positions; rows of fixed nodes are their prescribed positions.
+    fixed
+        Boolean mask of nodes held in place (a periodic network may fix one node to remove
+        its translations; fixing none leaves the Hessian singular).
+    external
+        Optional ``(N, 3)`` external forces (the energy gains ``-external . x``).
+    rtol, atol
+        Converged when the largest force norm on a free node is at most
+        ``max(rtol * max_bond_force, atol)``.
+    hessian
+        ``"auto"`` (PSD far from the solution, true near it), ``"psd"`` or ``"true"``.
+    switch_rtol
+        Relative residual below which ``"auto"`` uses the true Hessian.
+    max_step
+        Largest node displacement of one Newton step (the step is scaled down to it).
+    callback
+        Called with an :class:`IterationInfo` after each iteration; never printed here.
+    preconditioner
+        An AMG hierarchy to start from (it is rebuilt when CG slows down).
+    max_extrapolation
+        Longest multiple of an accepted full Newton step tried while the energy falls.
+    rigid_modes
+        Give AMG the six rigid-body modes as near-null space (default: the three
+        translations pyamg takes for 3x3 blocks; cheaper setup, similar CG counts).
+    """
+    if hessian not in ("auto", "psd", "true"):
+        raise DomainError(f"hessian must be 'auto', 'psd' or 'true', got {hessian!r}")
+    if not (rtol >= 0 and atol >= 0 and rtol + atol > 0):
+        raise DomainError(f"rtol and atol must be >= 0 and not both 0, got {rtol}, {atol}")
+    x, fixed = _check_inputs(energy, x0, fixed, external)
+    free = ~fixed
+    t_start = time.perf_counter()
+    tm = {"evaluate": 0.0, "hessian": 0.0, "amg_setup": 0.0, "cg": 0.0}
+
+    def evaluate(y: np.ndarray) -> Evaluation:
+        t0 = time.perf_counter()
+        ev = energy.evaluate(y, external)
+        tm["evaluate"] += time.perf_counter() - t0
+        return ev
+
+    ev = evaluate(x)
+    history: list[float] = []
+    counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0}
+
+    def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
+        g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)
+        res = _row_norm_max(g) if np.isfinite(ev.energy) else np.inf
+        fmax = ev.max_bond_force if np.isfinite(ev.energy) else np.nan
+        msg = STATUS_MESSAGES[status] + (f" ({extra})" if extra else "")
+        x.flags.writeable = False
+        return MinimizeResult(
+            message=msg, success=status == 0, status=status, positions=x, energy=ev.energy,
+            max_residual=res, max_bond_force=fmax, tolerance=max(rtol * fmax, atol) if np.isfinite(fmax) else np.nan,
+            iterations=it, cg_iterations=counters["cg"], amg_setups=counters["amg"],
+            true_hessian_steps=counters["true"], psd_hessian_steps=counters["psd"],
+            wall_s=time.perf_counter() - t_start, timings={k: round(v, 4) for k, v in tm.items()},
+            residual_history=tuple(history))
+
+    if not np.isfinite(ev.energy):
+        return finish(4, 0)
+
+    pattern = energy.pattern(free)
+    points = energy.network.positions[free]
+    prec = preconditioner if (preconditioner is not None and preconditioner.shape[0] == 3 * pattern.n_free) else None
+    rebuild = prec is None
+    cg_after_setup: int | None = None
+    gnorm_prev = None
+    eta_prev = 0.5
+    slow = 0
+    best_res = np.inf
+    no_progress = 0
+    use_true_forced_off = 0
+
+    for it in range(max_iter + 1):
+        g = ev.gradient[free]
+        res = _row_norm_max(g)
+        fmax = ev.max_bond_force
+        tol = max(rtol * fmax, atol)
+        history.append(res)
+        if res <= tol:
+            return finish(0, it)
+        if it == max_iter:
+            return finish(1, it, f"residual {res:.3e} > tolerance {tol:.3e}")
+        if res < 0.999 * best_res:
+            best_res, no_progress = res, 0
+        else:
+            no_progress += 1
+            if no_progress >= 8:
+                return finish(3, it, f"residual {res:.3e} > tolerance {tol:.3e}")
+
+        gflat = g.ravel()
+        gnorm = float(np.sqrt(np.multiply(gflat, gflat).sum()))
+        # --- which Hessian
+        near = res <= switch_rtol * max(fmax, atol)
+        want_true = hessian == "true" or (hessian == "auto" and (near or slow >= 2))
+        if use_true_forced_off > 0 and hessian == "auto":
+            want_true = False
+            use_true_forced_off -= 1
+        t0 = time.perf_counter()
+        h_psd = None
+        if not want_true or rebuild:
+            h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
+        h = pattern.fill(energy.bond_blocks(x, psd=False)) if want_true else h_psd
+        tm["hessian"] += time.perf_counter() - t0
+        if rebuild:
+            t0 = time.perf_counter()
+            prec = AMGPreconditioner(h_psd, points if rigid_modes else None)
+            tm["amg_setup"] += time.perf_counter() - t0
+            counters["amg"] += 1
+            rebuild = False
+            cg_after_setup = None
+        # --- forcing term (Eisenstat-Walker, choice 2), not below what the tolerance needs
+        if gnorm_prev is None:
+            eta = 0.1
+        else:
+            eta = 0.9 * (gnorm / gnorm_prev) ** 2
+            if 0.9 * eta_prev ** 2 > 0.1:
+                eta = max(eta, 0.9 * eta_prev ** 2)
+        eta = float(np.clip(eta, 1e-10, 0.1))
+        eta = max(eta, min(0.1, 0.1 * tol / max(res, 1e-300)))
+        t0 = time.perf_counter()
+        p, info = pcg(h, -gflat, prec.apply, rtol=eta, maxiter=cg_maxiter)
+        kind = "true" if want_true else "psd"
+        descent = _dot_flat(p, gflat)
+        if want_true and (info.status == "negative_curvature" and info.iterations == 0 or descent >= 0):
+            if h_psd is None:
+                t1 = time.perf_counter()
+                h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
+                tm["hessian"] += time.perf_counter() - t1
+            p, info2 = pcg(h_psd, -gflat, prec.apply, rtol=eta, maxiter=cg_maxiter)
+            info = type(info)(info2.status, info.iterations + info2.iterations, info2.relative_residual)
+            kind = "psd"
+            descent = _dot_flat(p, gflat)
+            use_true_forced_off = 2
+        tm["cg"] += time.perf_counter() - t0
+        counters["cg"] += info.iterations
+        counters[kind] += 1
+        if cg_after_setup is None:
+            cg_after_setup = max(info.iterations, 1)
+        elif info.status == "maxiter" or info.iterations > max(30, 3 * cg_after_setup):
+            rebuild = True
+        if descent >= 0 or not np.all(np.isfinite(p)):
+            p = -gflat / max(np.sqrt(np.max(np.abs(ev.gradient))), 1.0)   # steepest descent, safe
+            descent = _dot_flat(p, gflat)
+        step = p.reshape(-1, 3)
+        longest = _row_norm_max(step)
+        if longest > max_step:
+            step = step * (max_step / longest)
+            descent *= max_step / longest
+        try:
+            room = max_step / max(_row_norm_max(step), 1e-300)
+            alpha, ev_new, x_new = _line_search(evaluate, x, free, step, ev, descent, gnorm,
+                                                max_alpha=min(max_extrapolation, room))
+        except _LineSearchFailed as exc:
+            if kind == "true" and hessian == "auto":
+                use_true_forced_off = 3
+                continue
+            return finish(2, it, str(exc))
+        ratio = res and _row_norm_max(ev_new.gradient[free]) / res
+        slow = slow + 1 if (kind == "psd" and ratio > 0.5) else 0
+        x, ev = x_new, ev_new
+        gnorm_prev, eta_prev = gnorm, eta
+        if callback is not None:
+            callback(IterationInfo(it + 1, ev.energy, _row_norm_max(ev.gradient[free]), tol, alpha, kind,
+                                   info.iterations, time.perf_counter() - t_start))
+    return finish(1, max_iter)
+
+
+def _dot_flat(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.multiply(a, b).sum())
+
+
+def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
+    """After a full step was accepted, try longer ones while the energy keeps falling.
+
+    Exponential springs relaxing from an overstretched state make Newton creep (each
+    step shortens a spring by about 1/mu); doubling the step along the same direction
+    costs one energy evaluation and often saves a Newton iteration.
+    """
+    best = (1.0, ev1, x1)
+    g1 = ev1.gradient[free].ravel()
+    if float(np.multiply(g1, step.ravel()).sum()) > 0.2 * descent:   # already near the 1D minimum
+        return best
+    alpha = 2.0
+    full = np.zeros_like(x)
+    while alpha <= max_alpha:
+        full[free] = alpha * step
+        xt = x + full
+        evt = evaluate(xt)
+        if not (np.isfinite(evt.energy) and evt.energy < best[1].energy):
+            break
+        best = (alpha, evt, xt)
+        alpha *= 2.0
+    return best
+
+
+def _line_search(evaluate, x, free, step, ev0: Evaluation, descent: float, gnorm0: float,
+                 max_alpha: float = 1.0):
+    """Backtracking on the energy where its change is resolvable, on |gradient| below that."""
+    noise = 64 * np.finfo(float).eps * max(ev0.energy_scale, abs(ev0.energy))
+    alpha = 1.0
+    full = np.zeros_like(x)
+    for _ in range(40):
+        full[free] = alpha * step
+        xt = x + full
+        evt = evaluate(xt)
+        if np.isfinite(evt.energy):
+            pred = alpha * descent
+            de = evt.energy - ev0.energy
+            gt = evt.gradient[free].ravel()
+            gn = float(np.sqrt(np.multiply(gt, gt).sum()))
+            if -pred > 1e3 * noise:
+                if de <= 1e-4 * pred:
+                    if alpha == 1.0 and max_alpha > 1.0:
+                        return _extrapolate(evaluate, x, free, step, ev0, descent, evt, xt, max_alpha)
+                    return alpha, evt, xt
+                # quadratic interpolation of phi(alpha), safeguarded
+                denom = 2.0 * (de - pred)
+                new = -descent * alpha * alpha / denom if denom > 0 else 0.5 * alpha
+                alpha = float(np.clip(new, 0.1 * alpha, 0.5 * alpha))
+            else:
+                if de <= 2 * noise and gn <= (1 - 1e-4 * alpha) * gnorm0:
+                    return alpha, evt, xt
+                alpha *= 0.5
+        else:
+            alpha *= 0.25
+        if alpha < 1e-12:
+            break
+    raise _LineSearchFailed("no step along the Newton direction lowers the energy or the gradient")
+
+
+# ----------------------------------------------------------------------------- continuation
+@dataclass(frozen=True, repr=False)
+class ContinuationResult:
+    """Outcome of :func:`continuation`: the final minimisation and the load path taken."""
+
+    message: str
+    success: bool
+    status: int
+    result: MinimizeResult          # the last (full-load) minimisation, or the last attempted
+    loads: tuple                    # loads at which a minimisation converged, in order
+    step_iterations: tuple          # Newton iterations of each converged step
+    failed_loads: tuple             # loads whose attempt failed (then the step was halved)
+    wall_s: float
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.result.positions
+
+    @property
+    def iterations(self) -> int:
+        return int(sum(self.step_iterations)) + (0 if self.success else self.result.iterations)
+
+    def summary(self) -> dict:
+        out = self.result.summary()
+        out.update({"success": self.success, "status": self.status, "message": self.message,
+                    "iterations": self.iterations, "wall_s": self.wall_s,
+                    "load_steps": len(self.loads), "loads": list(self.loads),
+                    "failed_loads": list(self.failed_loads)})
+        return out
+
+    def __repr__(self) -> str:
+        return (f"ContinuationResult(message={self.message!r}, success={self.success}, "
+                f"status={self.status}, load_steps={len(self.loads)}, iterations={self.iterations}, "
+                f"max_residual={self.result.max_residual:.3e}, wall_s={self.wall_s:.2f})")
+
+
+def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fixed: np.ndarray, *,
+                 steps: int = 1, rtol: float = 1e-8, atol: float = 1e-12, path_rtol: float = 1e-5,
+                 max_iter_step: int = 40, min_step: float = 1e-3, grow: float = 1.5,
+                 external: Callable[[float], np.ndarray] | None = None,
+                 callback: Callable[[float, MinimizeResult], None] | None = None,
+                 **minimize_options) -> ContinuationResult:
+    """Reach load 1 from load 0 in steps, minimising at each.
+
+    Parameters
+    ----------
+    target
+        ``target(s)`` gives ``(N, 3)`` positions at load ``s`` in [0, 1]: its fixed rows are
+        prescribed; its free rows are the initial guess of the first step (and the shape of
+        the predictor until two steps have converged, a secant after that).
+    fixed
+        Boolean mask of prescribed nodes.
+    steps
+        Initial number of equal load steps; a failed step is halved, an easy one grown.
+    path_rtol
+        Tolerance of the intermediate steps (the last step uses ``rtol``).
+    external
+        Optional ``external(s)`` forces at load ``s`` (for force-controlled paths).
+    callback
+        ``callback(s, result)`` after each converged step.
+    """
+    if steps < 1:
+        raise DomainError(f"steps must be >= 1, got {steps}")
+    t0 = time.perf_counter()
+    fixed = np.asarray(fixed, dtype=bool)
+    free = ~fixed
+    s_done = 0.0
+    x_done = np.array(target(0.0), dtype=float)
+    x_prev, s_prev = None, None
+    ds = 1.0 / steps
+    loads, iters, failed = [], [], []
+    last = None
+    prec = None
+    while s_done < 1.0:
+        s_new = min(1.0, s_done + ds)
+        if 1.0 - s_new < 0.25 * ds:
+            s_new = 1.0
+        guess = np.array(target(s_new), dtype=float)
+        if x_prev is not None:
+            w = (s_new - s_done) / (s_done - s_prev)
+            guess[free] = x_done[free] + w * (x_done[free] - x_prev[free])
+        elif s_done > 0.0:
+            guess[free] = x_done[free] + (guess[free] - np.asarray(target(s_done))[free])
+        final = s_new >= 1.0
+        res = minimize(energy, guess, fixed, external=None if external is None else external(s_new),
+                       rtol=rtol if final else path_rtol, atol=atol, max_iter=max_iter_step,
+                       preconditioner=prec, **minimize_options)
+        last = res
+        if res.success:
+            x_prev, s_prev = x_done, s_done
+            x_done, s_done = np.array(res.positions), s_new
+            loads.append(s_new)
+            iters.append(res.iterations)
+            if callback is not None:
+                callback(s_new, res)
+            if res.iterations <= 8:
+                ds *= grow
+        else:
+            failed.append(s_new)
+            ds = 0.5 * (s_new - s_done)
+            if ds < min_step:
+                return ContinuationResult(
+                    STATUS_MESSAGES[5] + f" at load {s_new:.4g}: {res.message}", False, 5, res,
+                    tuple(loads), tuple(iters), tuple(failed), time.perf_counter() - t0)
+    return ContinuationResult(last.message, last.success, last.status, last, tuple(loads), tuple(iters),
+                              tuple(failed), time.perf_counter() - t0)
