@@ -1,0 +1,183 @@
+"""Bulk rheology K(σ) and the force-to-stress factor a of Eq. 1 (SI §1.3, Supp. Fig. 5).
+
+The micro curve k_nl(F) is shifted vertically so its linear regime meets the macro
+K(σ) (factor K0/k0), then horizontally by σ = a F so the nonlinear regimes meet in
+log-log. Here both shifts are done at equal stiffening ratio R = K/K0 = k_nl/k0:
+for each R in the range where both curves follow one shared power law,
+a(R) = σ(R) / F(R); a is their geometric mean and its uncertainty combines their
+scatter (the curves are not exactly parallel) with the error of the vertical shift.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import make_smoothing_spline
+
+from ..errors import DataError
+from ._reference import ReferenceCurve, isotonic_increasing
+
+__all__ = ["MacroCurve", "macro_modulus", "Calibration", "calibrate"]
+
+
+@dataclass(frozen=True)
+class MacroCurve:
+    """Differential modulus K = dσ/dγ of a bulk strain ramp, from a log-log smoothing spline."""
+
+    success: bool
+    status: str
+    message: str
+    strain: np.ndarray = field(repr=False)
+    stress_Pa: np.ndarray = field(repr=False)   # smoothed by the spline
+    K_Pa: np.ndarray = field(repr=False)          # at each data point (spline)
+    K0_Pa: float = math.nan
+    K0_err_Pa: float = math.nan
+    n_linear: int = 0
+
+    def stiffening(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stress_Pa, K/K0) with K/K0 made non-decreasing, for inversion."""
+        return self.stress_Pa, np.exp(isotonic_increasing(np.log(self.K_Pa / self.K0_Pa)))
+
+
+def macro_modulus(strain: np.ndarray, stress_Pa: np.ndarray, *, linear_tol: float = 0.1,
+                  file: str | None = None) -> MacroCurve:
+    """K(σ) from a strain ramp. Rows with strain = 0 are dropped; others need stress > 0.
+
+    The linear regime is the run of smallest strains where the spline's K stays
+    within ``linear_tol`` of its first value; K0 is the mean of σ/γ there.
+    """
+    g = np.asarray(strain, dtype=float)
+    s = np.asarray(stress_Pa, dtype=float)
+    keep = g > 0
+    rows = np.flatnonzero(keep) + 1
+    g, s = g[keep], s[keep]
+    if g.size < 8:
+        raise DataError(f"{g.size} rows with strain > 0; a strain ramp needs at least 8",
+                        file=file, column="strain")
+    if np.any(np.diff(g) <= 0):
+        j = int(np.argmax(np.diff(g) <= 0)) + 1
+        raise DataError("strain must increase strictly; sort the file", file=file, column="strain",
+                        row=int(rows[j]))
+    if np.any(s <= 0):
+        j = int(np.argmax(s <= 0))
+        raise DataError(f"stress {s[j]:g} Pa at strain {g[j]:g} must be > 0 (a tensile ramp)",
+                        file=file, column="stress_Pa", row=int(rows[j]))
+    u, y = np.log(g), np.log(s)
+    spl = make_smoothing_spline(u, y)
+    slope = spl.derivative()(u)
+    s_fit = np.exp(spl(u))
+    K = s_fit / g * slope
+    if np.any(K <= 0):
+        j = int(np.argmax(K <= 0))
+        raise DataError(f"the stress decreases near strain {g[j]:g}: K = dσ/dγ <= 0, so K(σ) cannot "
+                        "be inverted", file=file, column="stress_Pa", row=int(rows[j]))
+    lin = np.abs(K / K[0] - 1) <= linear_tol
+    n_lin = int(np.argmin(lin)) if not lin.all() else lin.size
+    n_lin = max(n_lin, 3)
+    ratio = s[:n_lin] / g[:n_lin]
+    K0 = float(np.mean(ratio))
+    K0_err = float(np.std(ratio, ddof=1) / math.sqrt(n_lin))
+    return MacroCurve(True, "ok", f"{g.size} points; linear regime: first {n_lin} points, "
+                      f"K0 = {K0:.4g} ± {K0_err:.2g} Pa", g, s_fit, K, K0, K0_err, n_lin)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The factor a (σ = a F_eff, Pa per pN) and how it was found."""
+
+    success: bool
+    status: str
+    message: str
+    a_Pa_per_pN: float = math.nan
+    a_err_Pa_per_pN: float = math.nan     # one standard deviation
+    ln_a_err: float = math.nan
+    vertical_shift_per_um: float = math.nan   # K0 / k0, (Pa) / (pN/um)
+    stiffening_range: tuple[float, float] = (math.nan, math.nan)
+    stress_range_Pa: tuple[float, float] = (math.nan, math.nan)
+    force_range_pN: tuple[float, float] = (math.nan, math.nan)
+    exponent_macro: float = math.nan      # mean d ln K / d ln σ over the range
+    exponent_micro: float = math.nan      # mean d ln k_nl / d ln F over the range
+    n_points: int = 0
+    ratio_grid: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    a_of_ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    in_range: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False)
+
+    @classmethod
+    def given(cls, a_Pa_per_pN: float, a_err_Pa_per_pN: float = 0.0, source: str = "given") -> "Calibration":
+        """A factor known from elsewhere (e.g. the paper's ~2 Pa/pN for collagen)."""
+        if not (math.isfinite(a_Pa_per_pN) and a_Pa_per_pN > 0 and a_err_Pa_per_pN >= 0):
+            raise DataError(f"a must be > 0 with a non-negative error, got {a_Pa_per_pN} ± {a_err_Pa_per_pN}",
+                            column="a_Pa_per_pN")
+        return cls(True, "given", f"a = {a_Pa_per_pN:g} Pa/pN ({source})", a_Pa_per_pN, a_err_Pa_per_pN,
+                   a_err_Pa_per_pN / a_Pa_per_pN)
+
+
+def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float = 1.5,
+              min_exponent: float = 0.2, slope_tol: float = 0.2, min_points: int = 5,
+              grid_points: int = 80) -> Calibration:
+    """Find a by aligning micro k_nl(F) and macro K(σ) (SI §1.3).
+
+    The shared power-law range is the longest run of stiffening ratios
+    R >= ``min_ratio`` where both local exponents exceed ``min_exponent`` and differ by
+    at most ``slope_tol`` (relative). Non-convergence (no such range) is data:
+    ``success=False`` with the reason.
+    """
+    k0 = reference.k0_pN_per_um
+    kref = reference.k_nl_pN_per_um
+    r_micro = kref / k0
+    sig, r_macro = macro.stiffening()
+    top = min(float(r_micro[-1]), float(r_macro[-1]))
+    shift = macro.K0_Pa / k0
+    base = dict(vertical_shift_per_um=shift)
+    if not top > min_ratio * 1.2:
+        return Calibration(False, "no_overlap", f"the curves stiffen to R = {r_micro[-1]:.3g} (micro) and "
+                           f"{r_macro[-1]:.3g} (macro); a common nonlinear range needs R > {min_ratio * 1.2:.3g}",
+                           **base)
+    R = np.geomspace(min_ratio, top, grid_points)
+    ramp = np.linspace(0, 1e-9, r_macro.size)
+    lnsig = np.interp(np.log(R), np.log(r_macro) + ramp, np.log(sig))
+    Fm = reference.force_pN
+    rampm = np.linspace(0, 1e-9, r_micro.size)
+    F = np.interp(R, r_micro + rampm, Fm)
+    if np.any(F <= 0):
+        return Calibration(False, "no_overlap", "the micro curve has no force above zero in the range", **base)
+    lnF = np.log(F)
+    lnR = np.log(R)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_macro = 1.0 / np.gradient(lnsig, lnR)
+        s_micro = 1.0 / np.gradient(lnF, lnR)
+    good = ((s_macro > min_exponent) & (s_micro > min_exponent)
+            & (np.abs(s_macro - s_micro) <= slope_tol * np.maximum(s_macro, s_micro)))
+    # longest contiguous run of good points
+    best, start = (0, 0), None
+    for i, g in enumerate(np.append(good, False)):
+        if g and start is None:
+            start = i
+        elif not g and start is not None:
+            if i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    a_R = np.exp(lnsig - lnF)
+    sel = np.zeros(R.size, dtype=bool)
+    sel[best[0]:best[1]] = True
+    extra = dict(ratio_grid=R, a_of_ratio=a_R, in_range=sel, **base)
+    if sel.sum() < min_points:
+        return Calibration(False, "no_shared_power_law",
+                           f"only {int(sel.sum())} stiffening ratios where both curves share a power law "
+                           f"(need {min_points}); loosen slope_tol or extend the data", **extra)
+    la = np.log(a_R[sel])
+    ln_a = float(la.mean())
+    s_bar = float(np.mean(0.5 * (s_macro[sel] + s_micro[sel])))
+    d_shift = math.hypot(macro.K0_err_Pa / macro.K0_Pa, reference.k0_err_pN_per_um / k0)
+    d_ref = float(np.mean(reference.log_sem_at(F[sel]))) / s_bar
+    ln_err = math.sqrt(float(np.var(la, ddof=1)) + (d_shift / s_bar) ** 2 + d_ref ** 2)
+    a = math.exp(ln_a)
+    i0, i1 = best[0], best[1] - 1
+    return Calibration(True, "ok", f"a = {a:.4g} Pa/pN (±{100 * ln_err:.1f} %) over R = {R[i0]:.3g}..{R[i1]:.3g}",
+                       a, a * ln_err, ln_err, stiffening_range=(float(R[i0]), float(R[i1])),
+                       stress_range_Pa=(float(math.exp(lnsig[i0])), float(math.exp(lnsig[i1]))),
+                       force_range_pN=(float(F[i0]), float(F[i1])),
+                       exponent_macro=float(np.mean(s_macro[sel])), exponent_micro=float(np.mean(s_micro[sel])),
+                       n_points=int(sel.sum()), **extra)

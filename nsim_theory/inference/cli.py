@@ -1,0 +1,223 @@
+"""``nsim infer``: the face of the inference pipeline (files, figures, JSON)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError, NsimError
+from ._calibration import Calibration
+from ._example import table1_example
+from ._io import atomic_directory, atomic_write_text, json_text, write_csv
+from ._pipeline import PipelineResult, read_locations, read_macro, read_traces, run_pipeline
+from ._synthetic import make_synthetic, power_law_field
+
+__all__ = ["register", "run_infer"]
+
+
+def register(subparsers) -> None:
+    """Add ``infer`` to the ``nsim`` command."""
+    p = subparsers.add_parser(
+        "infer", help="infer local stress from tweezer traces and bulk rheology (NSIM on data)",
+        description="NSIM on measured data. Either --traces/--locations with --macro (or --a), "
+                    "or --example table1, or --make-synthetic DIR to write a dataset with a known answer.")
+    p.add_argument("--traces", help="folder of <trace_id>.csv (time_s, voltage_V) or one CSV with trace_id")
+    p.add_argument("--locations", help="locations.csv (location_id, role, trace_id, r_um, ...)")
+    p.add_argument("--macro", help="bulk strain ramp CSV (strain, stress_Pa)")
+    p.add_argument("--a", type=float, help="known factor a in Pa/pN instead of calibrating with --macro")
+    p.add_argument("--a-err", type=float, default=0.0, help="1-sigma error of --a (Pa/pN)")
+    p.add_argument("--out", help="output folder (written atomically)")
+    p.add_argument("--example", choices=["table1"], help="run the paper's Supplementary Table 1")
+    p.add_argument("--make-synthetic", metavar="DIR", help="write a synthetic dataset with its truth")
+    p.add_argument("--law", default="exponential", help="law for --make-synthetic (catalog name)")
+    p.add_argument("--noise", type=float, default=0.002, help="QPD noise for --make-synthetic (fraction)")
+    p.add_argument("--stage-speed", type=float, help="default v_stage_um_per_s")
+    p.add_argument("--beta", type=float, help="default beta_um_per_V")
+    p.add_argument("--trap-stiffness", type=float, help="default k_trap_pN_per_um")
+    p.add_argument("--model", default="spline", choices=["spline", "odd", "quadratic", "polynomial"],
+                   help="trace model (quadratic = the paper's V = a t^2 + b t)")
+    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--n-boot", type=int, default=4000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(handler=run_infer)
+
+
+def run_infer(args: argparse.Namespace) -> int:
+    if args.example:
+        return _example(args)
+    if args.make_synthetic:
+        return _synthetic(args)
+    missing = [o for o, v in (("--traces", args.traces), ("--locations", args.locations),
+                              ("--out", args.out)) if not v]
+    if missing or (args.macro is None and args.a is None):
+        raise NsimError(f"nsim infer needs {', '.join(missing) or '--macro or --a'} "
+                        "(or --example table1, or --make-synthetic DIR)")
+    defaults = {k: v for k, v in (("v_stage_um_per_s", args.stage_speed), ("beta_um_per_V", args.beta),
+                                  ("k_trap_pN_per_um", args.trap_stiffness)) if v is not None}
+    locations = read_locations(args.locations, defaults=defaults)
+    ids = [t for t in dict.fromkeys(locations["trace_id"]) if t]
+    traces = read_traces(args.traces, ids)
+    macro = read_macro(args.macro) if args.macro else None
+    cal = Calibration.given(args.a, args.a_err, "--a") if args.a is not None else None
+    res = run_pipeline(locations, traces, macro, calibration=cal, confidence=args.confidence,
+                       n_boot=args.n_boot, seed=args.seed, trace_options={"model": args.model})
+    summary = _summary(res)
+    with atomic_directory(args.out) as tmp:
+        _write(res, tmp, summary)
+        if not args.no_figures:
+            _figures(res, tmp)
+    if args.json:
+        from ..cli import dump_json
+        dump_json(summary)
+    else:
+        print(res.message)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _summary(res: PipelineResult) -> dict:
+    c, d, m = res.calibration, res.decay, res.master
+    return {
+        "message": res.message, "success": res.success,
+        "traces": {s: sum(r.status == s for r in res.traces.values())
+                   for s in sorted({r.status for r in res.traces.values()})},
+        "reference": {"n_curves": len(res.reference.trace_ids), "k0_pN_per_um": res.reference.k0_pN_per_um,
+                      "k0_err_pN_per_um": res.reference.k0_err_pN_per_um,
+                      "force_max_pN": res.reference.force_max_pN},
+        "calibration": {"status": c.status, "a_Pa_per_pN": c.a_Pa_per_pN, "a_err_Pa_per_pN": c.a_err_Pa_per_pN,
+                        "stiffening_range": list(c.stiffening_range), "stress_range_Pa": list(c.stress_range_Pa),
+                        "force_range_pN": list(c.force_range_pN), "exponent_macro": c.exponent_macro,
+                        "exponent_micro": c.exponent_micro, "message": c.message},
+        "stress": {"n_locations": int(res.stress.r_um.size), "n_applies": int(res.stress.applies.sum()),
+                   "flags": {f: int(np.sum(res.stress.flag == f)) for f in sorted(set(res.stress.flag))},
+                   "confidence": res.stress.confidence},
+        "decay": {"success": d.success, "decay_exponent": d.decay_exponent, "ci": list(d.ci),
+                  "ci_t": list(d.ci_t), "consistent_with_r-2": d.success and d.consistent_with(2.0),
+                  "consistent_with_r-3": d.success and d.consistent_with(3.0), "message": d.message},
+        "master_curve": {"success": m.success, "collapse_rms_log": m.collapse_rms_log,
+                         "baseline_rms_log": m.baseline_collapse_rms_log, "message": m.message},
+    }
+
+
+def _write(res: PipelineResult, out: Path, summary: dict) -> None:
+    tr = list(res.traces.values())
+    write_csv(out / "traces.csv", {
+        "trace_id": [t.trace_id for t in tr], "status": [t.status for t in tr],
+        "message": [t.message.replace(",", ";") for t in tr], "n_points": [t.n_points for t in tr],
+        "n_nan": [t.n_nan for t in tr], "model": [t.model for t in tr], "degree": [t.degree for t in tr],
+        "r2": [t.r2 for t in tr], "residual_rms_V": [t.residual_rms_V for t in tr],
+        "k_lin_pN_per_um": [t.k_lin_pN_per_um for t in tr],
+        "k_lin_err_pN_per_um": [t.k_lin_err_pN_per_um for t in tr],
+        "k_lin_window_s": [t.k_lin_window_s for t in tr], "force_max_pN": [t.force_max_pN for t in tr]})
+    ok = [t for t in tr if t.success]
+    write_csv(out / "curves.csv", {
+        "trace_id": [t.trace_id for t in ok for _ in t.time_s],
+        "time_s": np.concatenate([t.time_s for t in ok]) if ok else [],
+        "displacement_um": np.concatenate([t.displacement_um for t in ok]) if ok else [],
+        "force_pN": np.concatenate([t.force_pN for t in ok]) if ok else [],
+        "k_nl_pN_per_um": np.concatenate([t.k_nl_pN_per_um for t in ok]) if ok else []})
+    ref = res.reference
+    write_csv(out / "reference.csv", {"force_pN": ref.force_pN, "k_nl_pN_per_um": ref.k_nl_pN_per_um,
+                                      "log_spread": ref.log_spread, "log_sem": ref.log_sem,
+                                      "n_curves": ref.n_curves})
+    if res.macro is not None:
+        write_csv(out / "macro.csv", {"strain": res.macro.strain, "stress_Pa": res.macro.stress_Pa,
+                                      "K_Pa": res.macro.K_Pa})
+    write_csv(out / "stress.csv", res.stress.columns())
+    atomic_write_text(out / "summary.json", json_text(summary))
+
+
+def _figures(res: PipelineResult, out: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = res.stress
+    ok = s.applies
+    fig, ax = plt.subplots(figsize=(4.5, 3.5))
+    if ok.any():
+        ax.errorbar(s.r_um[ok], s.stress_Pa[ok], yerr=[s.stress_Pa[ok] - s.stress_low_Pa[ok],
+                    s.stress_high_Pa[ok] - s.stress_Pa[ok]], fmt="o", label="NSIM")
+        if res.decay.success:
+            rr = np.geomspace(s.r_um[ok].min(), s.r_um[ok].max(), 50)
+            ax.plot(rr, res.decay.prefactor * rr ** -res.decay.decay_exponent, "-",
+                    label=f"r^-{res.decay.decay_exponent:.2f}")
+            ax.plot(rr, s.stress_Pa[ok].max() * (rr / rr[0]) ** -2.0, "k--", lw=0.8, label="slope -2")
+    ax.set(xscale="log", yscale="log", xlabel="r (µm)", ylabel="σ (Pa)", title="Fig. 4b: stress vs distance")
+    ax.legend(fontsize=7)
+    fig.tight_layout(); fig.savefig(out / "fig4b_stress_vs_r.png", dpi=120); plt.close(fig)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(8, 3.5))
+    ref = res.reference
+    a1.plot(ref.force_pN[1:], ref.k_nl_pN_per_um[1:], "k-", lw=2, label="remote reference")
+    a2.plot(ref.force_pN[1:], ref.k_nl_pN_per_um[1:], "k-", lw=2, label="remote reference")
+    for i, lid in enumerate(s.location_id):
+        if not ok[i]:
+            continue
+        j = list(res.locations["location_id"]).index(lid)
+        tr = res.traces.get(str(res.locations["trace_id"][j]))
+        if tr is None or not tr.success:
+            continue
+        a1.plot(tr.force_pN[1:], tr.k_nl_pN_per_um[1:], lw=0.8)
+        a2.plot(tr.force_pN[1:] + s.F_eff_pN[i], tr.k_nl_pN_per_um[1:], lw=0.8)
+    a1.set(xscale="log", yscale="log", xlabel="F (pN)", ylabel="k_nl (pN/µm)", title="Fig. 4c")
+    a2.set(xscale="log", yscale="log", xlabel="F + F_eff (pN)", ylabel="k_nl (pN/µm)",
+           title=f"Fig. 4d: rms {res.master.collapse_rms_log:.3f}")
+    a1.legend(fontsize=7)
+    fig.tight_layout(); fig.savefig(out / "fig4cd_master_curve.png", dpi=120); plt.close(fig)
+    c = res.calibration
+    if c.ratio_grid.size:
+        fig, ax = plt.subplots(figsize=(4.5, 3.5))
+        ax.plot(c.ratio_grid, c.a_of_ratio, "-", color="0.6", label="a(R)")
+        ax.plot(c.ratio_grid[c.in_range], c.a_of_ratio[c.in_range], "o", ms=3, label="shared power law")
+        ax.axhline(c.a_Pa_per_pN, color="k", lw=0.8)
+        ax.set(xscale="log", xlabel="stiffening ratio R = K/K0 = k_nl/k0", ylabel="a = σ/F (Pa/pN)",
+               title="calibration (SI §1.3)")
+        ax.legend(fontsize=7)
+        fig.tight_layout(); fig.savefig(out / "calibration.png", dpi=120); plt.close(fig)
+
+
+def _example(args: argparse.Namespace) -> int:
+    gels = table1_example(n_boot=args.n_boot, confidence=args.confidence, seed=args.seed)
+    summary = {"example": "table1", "source": "Han et al., Supplementary Table 1 and SI §1.3",
+               "model": "sigma = a F_eff ~ r^-p, least squares in log-log; ci: bootstrap over rows; "
+                        "ci_t: OLS t-interval", "gels": [g.summary() for g in gels]}
+    if args.out:
+        with atomic_directory(args.out) as tmp:
+            atomic_write_text(tmp / "table1_decay.json", json_text(summary))
+            write_csv(tmp / "table1_stress.csv", {
+                "gel": [g.name for g in gels for _ in g.r_um], "r_um": np.concatenate([g.r_um for g in gels]),
+                "F_eff_pN": np.concatenate([g.F_eff_pN for g in gels]),
+                "stress_Pa": np.concatenate([g.stress_Pa for g in gels])})
+    if args.json:
+        from ..cli import dump_json
+        dump_json(__import__("json").loads(json_text(summary)))
+        return 0
+    print(f"{'gel':10s} {'p':>6s}  {'bootstrap CI':>16s}  {'t-interval':>16s}  r^-2?  r^-3?")
+    for g in gels:
+        d = g.decay
+        print(f"{g.name:10s} {d.decay_exponent:6.2f}  [{d.ci[0]:5.2f}, {d.ci[1]:5.2f}]    "
+              f"[{d.ci_t[0]:5.2f}, {d.ci_t[1]:5.2f}]    {'yes' if d.consistent_with(2) else 'no ':5s}"
+              f"  {'yes' if d.consistent_with(3) else 'no'}")
+    return 0
+
+
+def _synthetic(args: argparse.Namespace) -> int:
+    r = np.geomspace(3.0, 30.0, 10)
+    sig = power_law_field(r, 100.0, 3.0, 2.0)
+    r = np.concatenate([r, [5.0, 12.0]])
+    sig = np.concatenate([sig, [0.0, 0.0]])          # two unstressed controls
+    data = make_synthetic(args.law, r, sig, noise=args.noise, rng=args.seed)
+    data.write(args.make_synthetic)
+    info = {"wrote": args.make_synthetic, "law": str(data.law), "a_exact_Pa_per_pN": data.a_exact_Pa_per_pN,
+            "a_asymptotic_Pa_per_pN": data.a_asymptotic_Pa_per_pN}
+    if args.json:
+        from ..cli import dump_json
+        dump_json(__import__("json").loads(json_text(info)))
+    else:
+        print(f"wrote a synthetic dataset ({data.law}) to {args.make_synthetic}")
+    return 0
