@@ -8,9 +8,10 @@ from .errors import (ConvergenceError, DataError, DomainError, LawError, NotInve
                      NotMonotonicError, NsimError, ParseError)
 from .laws import Law, X, as_law
 from .catalog import CATALOG
+from .feff import effective_force
 
 __all__ = [
-    "Law", "X", "as_law", "CATALOG",
+    "Law", "X", "as_law", "CATALOG", "effective_force",
     "NsimError", "LawError", "ParseError", "NotMonotonicError", "DomainError",
     "NotInvertibleError", "ConvergenceError", "DataError",
 ]

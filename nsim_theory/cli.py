@@ -67,3 +67,136 @@ def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
         except ValueError:
             raise NsimError(f"--param expects NAME=VALUE with a number, got {pair!r}") from None
     return out
+
+
+# ============================================================================ subcommands
+def _law_from_args(args: argparse.Namespace):
+    from .laws import Law
+    return Law(args.law, **parse_params(args.param))
+
+
+def _stress_strings(values: Sequence[str]) -> list[str]:
+    for v in values:
+        try:
+            float(v)
+        except ValueError:
+            raise NsimError(f"--sigma expects numbers, got {v!r}") from None
+    return list(values)
+
+
+def register_verify(sub) -> None:
+    p = sub.add_parser("verify", help="check every numbered equation and claim of SI §4 and Eq. 1",
+                       description="Derive each equation of SI §4 (Eqs. 3-38), its prose claims and "
+                                   "main-text Eq. 1, and test each against mpmath; print the verdicts.")
+    p.add_argument("--json", action="store_true", help="emit a JSON list of claim objects")
+    p.add_argument("--id", action="append", metavar="ID", help="check only this claim (repeatable)")
+    p.set_defaults(handler=_verify)
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from .claims import REGISTRY, verify
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        tqdm = None
+    ids = args.id or list(REGISTRY)
+    bar = tqdm(total=len(ids), desc="claims", unit="claim", file=sys.stderr,
+               disable=not sys.stderr.isatty()) if tqdm else None
+    try:
+        results = verify(ids, progress=(lambda v: bar.update(1)) if bar else None)
+    except KeyError as exc:
+        raise NsimError(str(exc.args[0])) from None
+    finally:
+        if bar:
+            bar.close()
+    if args.json:
+        dump_json([v.as_dict() for v in results])
+        return 0
+    width = max(len(v.id) for v in results)
+    print(f"{'claim':{width}}  {'verdict':9}  evidence")
+    for v in results:
+        print(f"{v.id:{width}}  {v.verdict:9}  {v.evidence}")
+        if v.correct_form:
+            print(f"{'':{width}}  {'':9}  correct form: {v.correct_form}")
+    counts = {k: sum(v.verdict == k for v in results) for k in ("holds", "corrected", "fails", "undecided")}
+    print("\n" + ", ".join(f"{n} {k}" for k, n in counts.items()) + f" ({len(results)} claims)")
+    return 0
+
+
+def register_feff(sub) -> None:
+    p = sub.add_parser("feff", help="evaluate F_eff(sigma) for a law",
+                       description="Evaluate the effective force F_eff(sigma) (SI Eq. 15) with k_lin and x_eff.")
+    p.add_argument("law", help="catalog name (exponential, wlc, ...) or an expression in x")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
+    p.add_argument("--sigma", nargs="+", required=True, metavar="S", help="stresses to evaluate")
+    p.add_argument("--digits", type=int, help="evaluate with mpmath to this many significant digits")
+    p.add_argument("--json", action="store_true", help="emit a JSON list of {sigma, feff, k_lin, x_eff}")
+    p.set_defaults(handler=_feff)
+
+
+def _feff(args: argparse.Namespace) -> int:
+    law = _law_from_args(args)
+    sigmas = _stress_strings(args.sigma)
+    if args.digits is not None:
+        import mpmath
+        from .exact import feff_exact
+        if args.digits < 1:
+            raise NsimError(f"--digits must be a positive integer, got {args.digits}")
+        rows = []
+        for s in sigmas:
+            p = feff_exact(law, s, args.digits)
+            with mpmath.workdps(args.digits):
+                rows.append({k: mpmath.nstr(getattr(p, k), args.digits, strip_zeros=False)
+                             for k in ("sigma", "feff", "k_lin", "x_eff")})
+    else:
+        import numpy as np
+        from .numeric import evaluate
+        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="raise")
+        rows = [{"sigma": float(res.sigma[i]), "feff": float(res.feff[i]), "k_lin": float(res.k_lin[i]),
+                 "x_eff": float(res.x_eff[i])} for i in range(len(sigmas))]
+    if args.json:
+        dump_json(rows)
+        return 0
+    print(f"# {law!r}")
+    print(f"{'sigma':>24} {'F_eff':>24} {'k_lin':>24} {'x_eff':>24}")
+    for r in rows:
+        print(" ".join(f"{r[k] if isinstance(r[k], str) else format(r[k], '.16g'):>24}"
+                       for k in ("sigma", "feff", "k_lin", "x_eff")))
+    return 0
+
+
+def register_series(sub) -> None:
+    p = sub.add_parser("series", help="weak-regime series of F_eff",
+                       description="Derive the weak-regime (Puiseux) series of F_eff(sigma) with exact coefficients.")
+    p.add_argument("law", help="catalog name, expression in x, or 'general' (SI Eq. 17 with symbols a2, a3, ...)")
+    p.add_argument("--order", required=True, help="highest power of sigma to keep, e.g. 5/2 or 2.5")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
+    p.add_argument("--json", action="store_true", help='emit [{"power": "1/2", "coefficient": "..."}, ...]')
+    p.set_defaults(handler=_series)
+
+
+def _series(args: argparse.Namespace) -> int:
+    import sympy as sp
+    from .symbolic import weak_series
+    try:
+        order = sp.Rational(args.order)
+    except (TypeError, ValueError, SyntaxError):
+        raise NsimError(f"--order expects a rational number such as 5/2, got {args.order!r}") from None
+    if order <= 0 or order > 12:
+        raise NsimError(f"--order must lie in (0, 12], got {args.order}")
+    if args.law == "general":
+        if args.param:
+            raise NsimError("the general law has symbolic coefficients; --param does not apply")
+        terms = weak_series(None, order)
+        label = "general law x + a2/2 x^2 + a3/3 x^3 + ... (a2, a3 > 0)"
+    else:
+        law = _law_from_args(args)
+        terms = weak_series(law, order)
+        label = repr(law)
+    if args.json:
+        dump_json([t.as_dict() for t in terms])
+        return 0
+    print(f"# F_eff(sigma) for the {label}, through sigma^{order}")
+    for t in terms:
+        print(f"  sigma^({t.power}) * {t.coefficient}")
+    return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable, Iterable
 
 import mpmath
@@ -83,11 +84,23 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
                            f"(bracket [{mpmath.nstr(a, 12)}, {mpmath.nstr(b, 12)}])")
 
 
+@lru_cache(maxsize=256)
 def _check_invertible(law: Law) -> None:
+    """Raise NotInvertibleError unless k_nl = f~' is strictly increasing on x > 0 (Eq. 9)."""
     if not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0:
         raise NotInvertibleError(
             f"the odd part of f(x) = {law.f} is linear (f~(x) = {sp.simplify(law.odd)}): k_nl is constant, "
             "so a probe force cannot reproduce any stiffening and F_eff does not exist")
+    top = law.odd_domain[1]
+    xs = [x for x in (10.0 ** (e / 40) for e in range(-240, 121)) if x < top]
+    if math.isfinite(top):
+        xs += [top * (1 - 10.0 ** -e) for e in range(1, 10)]
+    with mpmath.workdps(30):
+        for x in xs:
+            if law.mp.d2odd(mpmath.mpf(x)) < 0:
+                raise NotInvertibleError(
+                    f"k_nl = f~'(x) of {law.name} decreases at x = {x:.3g} (f~''(x) < 0), so a probe "
+                    "stiffness is reached at more than one displacement and (f~')^-1 is not unique")
 
 
 def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:

@@ -1,0 +1,70 @@
+import json
+import subprocess
+import sys
+
+import mpmath
+import pytest
+
+from nsim_theory.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_verify_json_lists_every_equation(capsys):
+    code, out, _ = run(capsys, "verify", "--json")
+    assert code == 0
+    rows = json.loads(out)
+    ids = {r["id"] for r in rows}
+    assert {f"si.eq{n}" for n in range(3, 39)} | {"main.eq1"} <= ids
+    for r in rows:
+        assert {"id", "statement", "verdict", "correct_form", "evidence"} <= set(r)
+
+
+def test_feff_digits_agrees_with_independent_root_finding(capsys):
+    code, out, _ = run(capsys, "feff", "exponential", "--param", "mu=50", "--sigma", "1e-6", "1", "1e4",
+                       "--digits", "30", "--json")
+    assert code == 0
+    rows = json.loads(out)
+    with mpmath.workdps(50):
+        for row in rows:
+            s = mpmath.mpf(row["sigma"])
+            g = mpmath.findroot(lambda g: mpmath.expm1(50 * g) - s, mpmath.log1p(s) / 50)
+            k = 50 * mpmath.exp(50 * g)
+            x = mpmath.findroot(lambda x: 50 * mpmath.cosh(50 * x) - k, mpmath.acosh(k / 50) / 50)
+            ref = mpmath.sinh(50 * x)
+            assert abs(mpmath.mpf(row["feff"]) - ref) / ref < mpmath.mpf("1e-25")
+            assert set(row) >= {"sigma", "feff", "k_lin", "x_eff"}
+
+
+def test_series_general_json(capsys):
+    code, out, _ = run(capsys, "series", "general", "--order", "3/2", "--json")
+    assert code == 0
+    assert json.loads(out)[0] == {"power": "1/2", "coefficient": "sqrt(a2)/sqrt(a3)"}
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["feff", "x + x**2", "--sigma", "1", "--digits", "20"], "linear"),
+    (["feff", "x - x**3", "--sigma", "1", "--digits", "20"], "not increasing"),
+    (["feff", "x + 1", "--sigma", "1", "--digits", "20"], r"f\(0\)"),
+    (["feff", "exponential", "--sigma", "-1", "--digits", "20"], ">= 0"),
+    (["feff", "x/(1 + x) + x**3", "--sigma", "1e9", "--digits", "20"], "domain|beyond"),
+    (["feff", "x +", "--sigma", "1", "--digits", "20"], "malformed"),
+    (["feff", "__import__('os').system('true')", "--sigma", "1", "--digits", "20"], "not an allowed"),
+    (["feff", "exponential", "--param", "mu", "--sigma", "1", "--digits", "5"], "NAME=VALUE"),
+    (["series", "exponential", "--order", "abc"], "rational"),
+    (["verify", "--id", "si.eq99"], "unknown claim"),
+])
+def test_bad_input_is_a_clear_error_and_exit_2(capsys, argv, match):
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert "error:" in err and __import__("re").search(match, err), err
+
+
+def test_installed_command_prints_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "nsim_theory", "feff", "x + x**2", "--sigma", "1",
+                           "--digits", "10"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "linear" in proc.stderr

@@ -1,0 +1,105 @@
+import math
+import pickle
+
+import mpmath
+import numpy as np
+import pytest
+import sympy as sp
+
+from nsim_theory import CATALOG, Law, X
+from nsim_theory.errors import LawError, NotMonotonicError, ParseError
+
+
+@pytest.mark.parametrize("name", sorted(CATALOG))
+def test_catalog_laws_build_and_agree_across_sides(name):
+    law = Law(name)
+    assert law.f.subs(X, 0) == 0 or law.branch(1).subs(X, 0) == 0
+    assert law.k0 > 0
+    lo, hi = law.odd_domain
+    xs = np.array([-0.3, -0.01, 0.02, 0.4]) * min(1.0, hi)
+    with mpmath.workdps(30):
+        for which in ("f", "df", "odd", "dodd", "energy"):
+            fast = getattr(law.np, which)(xs)
+            exact = [float(getattr(law.mp, which)(mpmath.mpf(float(x)))) for x in xs]
+            np.testing.assert_allclose(fast, exact, rtol=1e-12, atol=1e-300, err_msg=which)
+
+
+@pytest.mark.parametrize("name", sorted(CATALOG))
+def test_energy_derivative_is_f_and_odd_part_is_odd(name):
+    law = Law(name)
+    for side in (1, -1):
+        x0 = sp.Rational(side, 7)
+        assert abs(float(sp.N(sp.diff(law.energy, X).subs(X, x0) - law.f.subs(X, x0), 30))) < 1e-25
+        assert abs(float(sp.N(law.odd.subs(X, -x0) + law.odd.subs(X, x0), 30))) < 1e-25
+
+
+def test_parameters_are_exact_as_typed_and_required():
+    law = Law("exp(mu*x) - 1", mu=0.1)
+    assert law.f == sp.exp(X / 10) - 1
+    with pytest.raises(LawError, match="mu"):
+        Law("exp(mu*x) - 1")
+    with pytest.raises(LawError, match="nu"):
+        Law("exp(mu*x) - 1", mu=1, nu=2)
+
+
+def test_polynomial_catalog_takes_any_taylor_coefficients():
+    law = Law("polynomial", a2=2, a3=3, a7=0.5)
+    assert sp.expand(law.f - (X + X**2 + X**3 + X**7 / 14)) == 0
+
+
+@pytest.mark.parametrize("expr, error, match", [
+    ("x + 1", LawError, "f\\(0\\)"),
+    ("x**2 + x**3", LawError, "stiffness"),
+    ("-x", LawError, "stiffness"),
+    ("x - x**3", NotMonotonicError, "not increasing in tension"),
+    ("Piecewise((x + x**2, x >= 0), (2*x, True))", LawError, "jumps"),
+    ("x +", ParseError, "malformed"),
+    ("__import__('os').system('true')", ParseError, "not an allowed function"),
+    ("x.__class__", ParseError, "Attribute"),
+    ("(lambda: 0)()", ParseError, "not an allowed function"),
+    ("'x'", ParseError, "only numbers"),
+    ("", ParseError, "non-empty"),
+])
+def test_bad_laws_raise_typed_errors(expr, error, match):
+    with pytest.raises(error, match=match):
+        Law(expr)
+
+
+def test_injection_is_refused_not_run(tmp_path, monkeypatch):
+    marker = tmp_path / "ran"
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ParseError):
+        Law(f"__import__('pathlib').Path('{marker}').touch()")
+    assert not marker.exists()
+
+
+def test_compression_softening_is_recorded_not_refused():
+    law = Law("x + x**2")
+    assert not law.validation.stable
+    assert "compression" in law.validation.compression_note
+    assert Law("exponential").validation.stable
+
+
+def test_domain_must_contain_zero_and_is_checked():
+    with pytest.raises(LawError, match="domain"):
+        Law("x", domain=(0.1, 1))
+    # without its domain the worm-like chain is not finite at x = 1
+    with pytest.raises(LawError, match="domain"):
+        Law("1/(4*(1 - x)**2) - 1/4 + x")
+    wlc = Law("wlc")
+    assert wlc.domain == (-math.inf, 1.0) and wlc.odd_domain == (-1.0, 1.0)
+
+
+def test_piecewise_branches_and_sigma_max():
+    law = Law("powerlaw_buckling", n=3, fb=2)
+    assert law.branch(-1) == X / (1 - X / 2)
+    assert law.sigma_max == math.inf
+    assert Law("x/(1 + x)", domain=(-0.5, math.inf)).sigma_max == 1.0
+
+
+def test_laws_pickle_and_compare():
+    law = Law("exponential", mu=20)
+    again = pickle.loads(pickle.dumps(law))
+    assert again == law and hash(again) == hash(law)
+    assert law != Law("exponential", mu=21)
+    assert float(again.np.f(0.1)) == pytest.approx(math.expm1(2.0))

@@ -1,0 +1,119 @@
+import math
+import random
+
+import mpmath
+import pytest
+import sympy as sp
+
+from nsim_theory import Law
+from nsim_theory.errors import DomainError, NotInvertibleError
+from nsim_theory.exact import feff_exact
+from nsim_theory.symbolic import SIGMA, closed_form, strong_regime, weak_series
+
+A = {n: sp.Symbol(f"a{n}", real=True) for n in range(2, 12)}
+A[2], A[3] = sp.Symbol("a2", positive=True), sp.Symbol("a3", positive=True)
+
+
+@pytest.fixture(scope="module")
+def general_terms():
+    return weak_series(None, sp.Rational(5, 2))
+
+
+def _coefficient_sets(n=20, seed=20261213):
+    rng = random.Random(seed)
+    for _ in range(n):
+        yield {"a2": round(rng.uniform(0.2, 3), 3), "a3": round(rng.uniform(0.2, 3), 3),
+               "a4": round(rng.uniform(-2, 2), 3), "a5": round(rng.uniform(-2, 2), 3)}
+
+
+@pytest.mark.parametrize("coeffs", list(_coefficient_sets()), ids=lambda c: ",".join(f"{v}" for v in c.values()))
+def test_general_series_through_five_halves_matches_mpmath(general_terms, coeffs):
+    """Each coefficient c_j is recovered from 90-digit root finding as (F - partial sum)/sigma^j."""
+    law = Law("polynomial", **coeffs, domain=(-0.05, 0.05))
+    subs = {A[int(k[1:])]: sp.Rational(str(v)) for k, v in coeffs.items()}
+    subs.update({A[n]: 0 for n in range(6, 12)})
+    assert [t.power for t in general_terms] == [sp.Rational(1, 2), sp.Rational(3, 2), sp.Rational(5, 2)]
+    sigma = "1e-16"
+    with mpmath.workdps(100):
+        F = feff_exact(law, sigma, 90).feff
+        s = mpmath.mpf(sigma)
+        partial = mpmath.mpf(0)
+        for term in general_terms:
+            c = mpmath.mpf(str(sp.N(term.coefficient.subs(subs), 60)))
+            estimate = (F - partial) / mpmath.power(s, mpmath.mpf(term.power.p) / term.power.q)
+            # the next term is O(sigma^(1/2)) = 1e-8 relative to this one
+            assert abs(estimate - c) <= 1e-6 * max(1, abs(c)), (term, estimate, c)
+            partial += c * mpmath.power(s, mpmath.mpf(term.power.p) / term.power.q)
+
+
+def test_general_series_leading_term_is_not_the_printed_sqrt_sigma(general_terms):
+    assert sp.simplify(general_terms[0].coefficient - sp.sqrt(A[2] / A[3])) == 0
+
+
+@pytest.mark.parametrize("name, params", [("exponential", {"mu": 7}), ("wlc", {}),
+                                          ("powerlaw_buckling", {"n": 2.5, "fb": 2}), ("quintic", {})])
+def test_concrete_series_matches_mpmath(name, params):
+    law = Law(name, **params)
+    terms = weak_series(law, 2)
+    errors = []
+    with mpmath.workdps(60):
+        for sigma in ("1e-8", "1e-10"):
+            s = mpmath.mpf(sigma)
+            F = feff_exact(law, sigma, 50).feff
+            approx = sum(mpmath.mpf(str(sp.N(t.coefficient, 50))) * mpmath.power(s, mpmath.mpf(t.power.p) / t.power.q)
+                         for t in terms)
+            errors.append(abs(F - approx) / F)
+    # a series through sigma^2 leaves a relative error of order sigma^(3/2) or smaller
+    assert errors[0] < 1e-10
+    assert errors[1] < 1e-3 * errors[0]
+
+
+def test_leading_exponent_is_computed_not_assumed():
+    assert weak_series(Law("x + x**2/2 + x**5/5"), 1)[0].power == sp.Rational(1, 4)
+    assert weak_series(Law("cubic"), 3) == weak_series(Law("cubic"), 3)
+    terms = weak_series(Law("cubic"), 3)
+    assert [(t.power, t.coefficient) for t in terms] == [(1, 1)]  # odd law: F_eff = sigma exactly
+
+
+def test_series_errors():
+    with pytest.raises(NotInvertibleError):
+        weak_series(Law("x + x**2/2"), 2)
+    with pytest.raises(DomainError, match="softens"):
+        weak_series(Law("polynomial", a2=-1, a3=2), 2)
+
+
+def test_exponential_closed_form_is_sqrt_sigma_sigma_plus_2():
+    cf = closed_form(Law("exponential", mu=50))
+    assert sp.simplify(cf.feff - sp.sqrt(SIGMA * (SIGMA + 2))) == 0 or \
+        abs(sp.N((cf.feff - sp.sqrt(SIGMA * (SIGMA + 2))).subs(SIGMA, sp.Rational(7, 3)), 40)) < 1e-35
+    assert closed_form(Law("quintic")).feff is None
+
+
+@pytest.mark.parametrize("name, c, alpha, b", [
+    ("exponential", 0, 1, 1), ("wlc", 0, sp.Rational(2, 3), sp.Rational(1, 2) ** sp.Rational(1, 3)),
+    ("powerlaw_buckling", 0, sp.Rational(3, 2), sp.sqrt(2)), ("quintic", 1, sp.Rational(5, 4), 1),
+])
+def test_strong_regime_against_large_stress_numerics(name, c, alpha, b):
+    st = strong_regime(Law(name))
+    assert sp.simplify(st.c - c) == 0 and sp.simplify(st.alpha - alpha) == 0 and sp.simplify(st.b - b) == 0
+    ratio = feff_exact(Law(name), "1e10", 20).ratio
+    assert abs(float(ratio) - float(b)) < 1e-3
+
+
+def test_strong_regime_without_divergence_says_so():
+    st = strong_regime(Law("linear"))
+    assert not st.stiffness_diverges and st.alpha is sp.nan and st.notes
+
+
+def test_probe_softening_law_is_refused_by_both_paths():
+    law = Law("powerlaw_buckling", n=2.5, fb=0.5)  # compression softens faster than tension stiffens
+    with pytest.raises(NotInvertibleError, match="not unique"):
+        weak_series(law, 2)
+    with pytest.raises(NotInvertibleError, match="decreases"):
+        feff_exact(law, "0.1", 20)
+
+
+def test_kink_at_zero_gives_a_linear_weak_regime():
+    # f'' jumps at 0, so k_nl - k0 is linear in x and F_eff starts linearly in sigma
+    terms = weak_series(Law("powerlaw_buckling", n=2.5, fb=2), 2)
+    assert terms[0].power == 1
