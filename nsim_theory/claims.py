@@ -276,7 +276,7 @@ def _eq14() -> Outcome:
 
 
 def _closed_form_check(name: str) -> tuple[float, str]:
-    cf = symbolic.closed_form(_law(name))
+    cf = symbolic.closed_chain(_law(name))
     if cf.feff is None:
         return math.nan, cf.note
     fn = sp.lambdify(SIGMA, cf.feff, "mpmath")

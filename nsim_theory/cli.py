@@ -90,6 +90,7 @@ def register_verify(sub) -> None:
                                    "main-text Eq. 1, and test each against mpmath; print the verdicts.")
     p.add_argument("--json", action="store_true", help="emit a JSON list of claim objects")
     p.add_argument("--id", action="append", metavar="ID", help="check only this claim (repeatable)")
+    p.add_argument("--markdown", metavar="PATH", help="also write the derivation document (e.g. docs/claims.md)")
     p.set_defaults(handler=_verify)
 
 
@@ -109,6 +110,10 @@ def _verify(args: argparse.Namespace) -> int:
     finally:
         if bar:
             bar.close()
+    if args.markdown:
+        from .report import claims_markdown, write_atomic
+        command = "nsim verify --markdown " + args.markdown + "".join(f" --id {i}" for i in args.id or ())
+        write_atomic(args.markdown, claims_markdown(results, command))
     if args.json:
         dump_json([v.as_dict() for v in results])
         return 0
@@ -199,4 +204,23 @@ def _series(args: argparse.Namespace) -> int:
     print(f"# F_eff(sigma) for the {label}, through sigma^{order}")
     for t in terms:
         print(f"  sigma^({t.power}) * {t.coefficient}")
+    return 0
+
+
+def register_laws(sub) -> None:
+    p = sub.add_parser("laws", help="list the catalog of force-extension laws",
+                       description="List the catalog laws with their strong-regime constants c, q, alpha, b.")
+    p.add_argument("--json", action="store_true", help="emit a JSON list")
+    p.set_defaults(handler=_laws)
+
+
+def _laws(args: argparse.Namespace) -> int:
+    from .report import laws_table
+    rows = laws_table()
+    if args.json:
+        dump_json(rows)
+        return 0
+    print(f"{'name':18} {'alpha':>6} {'q':>4} {'b':>14}  f(x)")
+    for r in rows:
+        print(f"{r['name']:18} {r['alpha']:>6} {r['q']:>4} {r['b']:>14}  {r['f']}")
     return 0

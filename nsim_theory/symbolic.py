@@ -19,6 +19,7 @@ import threading
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import sympy as sp
 
@@ -27,7 +28,7 @@ from .laws import Law, X, as_law
 
 __all__ = [
     "SIGMA", "K", "general_law_expression", "taylor_coefficients", "weak_series",
-    "series_expression", "ClosedForm", "closed_form", "StrongRegime", "strong_regime",
+    "series_expression", "ClosedForm", "closed_form", "closed_chain", "StrongRegime", "strong_regime",
     "SeriesTerm",
 ]
 
@@ -101,9 +102,8 @@ def _revert(coeffs: list, n: int) -> list:
     return g
 
 
-@dataclass(frozen=True)
-class SeriesTerm:
-    """One term coefficient * sigma**power of the weak-regime series."""
+class SeriesTerm(NamedTuple):
+    """One term coefficient * sigma**power of the weak-regime series (unpacks as a pair)."""
 
     power: sp.Rational
     coefficient: sp.Expr
@@ -292,8 +292,13 @@ def _solve_for_x(expr: sp.Expr, target: sp.Expr) -> list[sp.Expr]:
     return [sp.simplify(sol / abs(scale)) for sol in sols]
 
 
-def closed_form(law: Law | str, *, seconds: float = 8.0) -> ClosedForm:
-    """Closed-form F_eff(sigma) where sympy can invert f and f~' (tension side).
+def closed_form(law: Law | str, *, seconds: float = 8.0) -> sp.Expr | None:
+    """Closed-form F_eff(sigma) in :data:`SIGMA`, or None where sympy finds none."""
+    return closed_chain(law, seconds=seconds).feff
+
+
+def closed_chain(law: Law | str, *, seconds: float = 8.0) -> ClosedForm:
+    """Closed forms of every map of the chain where sympy can invert f and f~' (tension side).
 
     Each inversion takes ``sympy.solve``'s candidates and keeps the one that is real,
     positive and solves the equation at two sample stresses (sympy #23752: the branch
@@ -354,6 +359,17 @@ class StrongRegime:
     notes: list[str] = field(default_factory=list)
 
 
+def _S_closed(value: sp.Expr, slope: sp.Expr) -> sp.Expr | None:
+    """value(slope^-1(k)) in closed form, on the branch that is real and positive at large k."""
+    for sol in _solve_for_x(slope, K):
+        if sol.has(sp.RootOf, sp.CRootOf):
+            continue
+        v = sp.N(sol.subs(K, 10**6), 30)
+        if v.is_real and v > 0:
+            return sp.simplify(value.subs(X, sol))
+    return None
+
+
 def strong_regime(law: Law | str, *, seconds: float = 10.0) -> StrongRegime:
     """c, q, alpha, b (and S, S~ in closed form where possible) for ``law``."""
     return _strong_cached(as_law(law), seconds)
@@ -382,12 +398,13 @@ def _strong_cached(law: Law, seconds: float) -> StrongRegime:
     S = S_odd = None
     try:
         with _time_limit(min(2.0, seconds / 2)):
-            sols = [s for s in _solve_for_x(dfp, K) if not s.has(sp.RootOf)]
-            for sol in sols:  # the branch that grows with k
-                val = sp.N(sol.subs(K, 10**6 * law.k0))
-                if val.is_real and val > 0:
-                    S = sp.simplify(fp.subs(X, sol))
-                    break
+            S = _S_closed(fp, dfp)
     except (TimeoutError, NotImplementedError):
         notes.append("S(k) has no closed form within the time limit")
+    try:
+        with _time_limit(min(2.0, seconds / 2)):
+            odd = (fp - fm.subs(X, -X)) / 2
+            S_odd = _S_closed(odd, sp.diff(odd, X))
+    except (TimeoutError, NotImplementedError):
+        notes.append("S~(k) has no closed form within the time limit")
     return StrongRegime(x_inf, bool(diverges), c, q, alpha, b, S, S_odd, notes)

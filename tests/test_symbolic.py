@@ -83,10 +83,11 @@ def test_series_errors():
 
 
 def test_exponential_closed_form_is_sqrt_sigma_sigma_plus_2():
-    cf = closed_form(Law("exponential", mu=50))
-    assert sp.simplify(cf.feff - sp.sqrt(SIGMA * (SIGMA + 2))) == 0 or \
-        abs(sp.N((cf.feff - sp.sqrt(SIGMA * (SIGMA + 2))).subs(SIGMA, sp.Rational(7, 3)), 40)) < 1e-35
-    assert closed_form(Law("quintic")).feff is None
+    feff = closed_form(Law("exponential", mu=50))
+    for s in (sp.Rational(1, 1000), sp.Rational(7, 3), sp.Integer(10**6)):
+        exact = sp.sqrt(s * (s + 2))
+        assert abs(sp.N((feff.subs(SIGMA, s) - exact) / exact, 40)) < 1e-35
+    assert closed_form(Law("quintic")) is None
 
 
 @pytest.mark.parametrize("name, c, alpha, b", [
@@ -117,3 +118,16 @@ def test_kink_at_zero_gives_a_linear_weak_regime():
     # f'' jumps at 0, so k_nl - k0 is linear in x and F_eff starts linearly in sigma
     terms = weak_series(Law("powerlaw_buckling", n=2.5, fb=2), 2)
     assert terms[0].power == 1
+
+
+def test_closed_form_S_and_S_odd_match_root_finding():
+    from nsim_theory.claims import _S
+    from nsim_theory.symbolic import K
+    law = Law("exponential", mu=50)
+    st = strong_regime(law)
+    with mpmath.workdps(30):
+        for k in ("60", "1e4", "1e9"):
+            kk = mpmath.mpf(k)
+            for expr, odd in ((st.S, False), (st.S_odd, True)):
+                closed = mpmath.mpf(str(sp.N(expr.subs(K, sp.Float(k, 40)), 35)))
+                assert abs(closed - _S(law, kk, odd=odd)[0]) <= 1e-20 * abs(closed)
