@@ -224,3 +224,23 @@ def _laws(args: argparse.Namespace) -> int:
     for r in rows:
         print(f"{r['name']:18} {r['alpha']:>6} {r['q']:>4} {r['b']:>14}  {r['f']}")
     return 0
+
+
+def register_report(sub) -> None:
+    p = sub.add_parser("report", help="regenerate the derivation documents in docs/",
+                       description="Write docs/claims.md (the verdicts) and docs/feff_ratio.png "
+                                   "(F_eff/sigma of the catalog laws with both asymptotes).")
+    p.add_argument("--out", default="docs", help="output folder (default: docs)")
+    p.set_defaults(handler=_report)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .claims import verify
+    from .report import claims_markdown, ratio_curves, ratio_figure, write_atomic
+    out = Path(args.out)
+    md = write_atomic(out / "claims.md", claims_markdown(verify(), f"nsim report --out {args.out}"))
+    png = ratio_figure(out / "feff_ratio.png", ratio_curves())
+    print(f"wrote {md} and {png}")
+    return 0

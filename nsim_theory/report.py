@@ -81,3 +81,52 @@ def claims_markdown(verdicts: Iterable[Verdict], command: str) -> str:
     for row in laws_table():
         lines.append(f"| {row['name']} | `{row['f']}` | {row['c']} | {row['q']} | {row['alpha']} | {row['b']} |")
     return "\n".join(lines) + "\n"
+
+
+def ratio_curves(names: Iterable[str] | None = None, sigmas=None, digits: int = 20) -> dict[str, dict]:
+    """F_eff/sigma over sigma (mpmath) with its two asymptotes, for plotting.
+
+    Returns, per law: ``sigma``, ``ratio`` (floats), ``weak`` (the series' leading term
+    divided by sigma) and ``b`` (the strong-regime limit).
+    """
+    import numpy as np
+
+    from .exact import feff_exact
+    from .symbolic import strong_regime, weak_series
+    names = [n for n in CATALOG if n not in ("linear", "cubic")] if names is None else list(names)
+    sigmas = np.logspace(-8, 8, 49) if sigmas is None else np.asarray(sigmas, dtype=float)
+    out = {}
+    for name in names:
+        law = Law(name)
+        lead = weak_series(law, sp.Rational(1, 2))[0]
+        ratio = [float(feff_exact(law, float(s), digits).ratio) for s in sigmas]
+        out[name] = {"sigma": sigmas, "ratio": np.array(ratio),
+                     "weak": float(lead.coefficient) * sigmas ** (float(lead.power) - 1),
+                     "b": float(strong_regime(law).b), "label": f"{name}: {law.f}"}
+    return out
+
+
+def ratio_figure(path: str | os.PathLike, curves: dict[str, dict]) -> Path:
+    """Plot F_eff/sigma against sigma (log-log) with the weak and strong asymptotes."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for name, c in curves.items():
+        line, = ax.loglog(c["sigma"], c["ratio"], lw=2, label=name)
+        ax.loglog(c["sigma"], c["weak"], ls=":", color=line.get_color(), lw=1)
+        ax.axhline(c["b"], ls="--", color=line.get_color(), lw=1)
+    ax.set_xlabel(r"stress $\sigma$ (units of the spring force scale)")
+    ax.set_ylabel(r"$F_\mathrm{eff}/\sigma$  (NSIM needs a constant: $1/a$)")
+    ax.set_ylim(0.3, 3e4)
+    ax.set_title("1D two-spring model: dotted = weak series, dashed = $b = q^{1-\\alpha}$")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -68,3 +68,12 @@ def test_installed_command_prints_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "nsim_theory", "feff", "x + x**2", "--sigma", "1",
                            "--digits", "10"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "linear" in proc.stderr
+
+
+def test_report_writes_the_derivation_documents(tmp_path, capsys):
+    code, out, _ = run(capsys, "report", "--out", str(tmp_path))
+    assert code == 0
+    text = (tmp_path / "claims.md").read_text()
+    assert "si.eq38" in text and "corrected" in text
+    png = (tmp_path / "feff_ratio.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
