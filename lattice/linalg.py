@@ -58,6 +58,9 @@ class AMGPreconditioner:
                           else ("gauss_seidel", {"sweep": "forward"}))
         kwargs.setdefault("postsmoother", ("block_gauss_seidel", {"sweep": "backward"}) if sps.isspmatrix_bsr(a)
                           else ("gauss_seidel", {"sweep": "backward"}))
+        # sparse LU on the coarsest level: pyamg's default dense pinv (an SVD) costs seconds
+        # when stiffness contrasts of 1e6 stall the aggregation at a few thousand unknowns
+        kwargs.setdefault("coarse_solver", "splu")
         self.ml = pyamg.smoothed_aggregation_solver(a, max_coarse=max_coarse, **kwargs)
         self.levels = self.ml.levels
         self.shape = matrix.shape

@@ -79,6 +79,8 @@ class MinimizeResult:
     wall_s: float
     timings: dict = field(default_factory=dict)
     residual_history: tuple = ()
+    #: the AMG hierarchy last used (lets a continuation step or a probe reuse it)
+    preconditioner: object = field(default=None, repr=False, compare=False)
 
     @property
     def relative_residual(self) -> float:
@@ -183,6 +185,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         return ev
 
     ev = evaluate(x)
+    prec = None
     history: list[float] = []
     counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0}
 
@@ -198,7 +201,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             iterations=it, cg_iterations=counters["cg"], amg_setups=counters["amg"],
             true_hessian_steps=counters["true"], psd_hessian_steps=counters["psd"],
             wall_s=time.perf_counter() - t_start, timings={k: round(v, 4) for k, v in tm.items()},
-            residual_history=tuple(history))
+            residual_history=tuple(history), preconditioner=prec)
 
     if not np.isfinite(ev.energy):
         return finish(4, 0)
@@ -461,6 +464,7 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
                        rtol=rtol if final else path_rtol, atol=atol, max_iter=max_iter_step,
                        preconditioner=prec, **minimize_options)
         last = res
+        prec = res.preconditioner
         if res.success:
             x_prev, s_prev = x_done, s_done
             x_done, s_done = np.array(res.positions), s_new

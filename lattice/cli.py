@@ -1,0 +1,223 @@
+"""``nsim scene ...`` and ``nsim bench``: the lattice package's faces (they print; the library does not)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nsim_theory.errors import NsimError
+
+__all__ = ["register_scene", "register_bench"]
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def _positive(kind):
+    def conv(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        return value
+    return conv
+
+
+# ----------------------------------------------------------------------------- scene
+def register_scene(subparsers) -> None:
+    p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
+                              description="Run a lattice scene end to end: build, minimise, probe.")
+    sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
+    lst = sub.add_parser("list", help="list the scenes")
+    lst.set_defaults(handler=_scene_list)
+    run = sub.add_parser("run", help="run one scene")
+    run_sub = run.add_subparsers(dest="scene", metavar="SCENE")
+    h = run_sub.add_parser("homogeneous-prestrain", help="SI §3.1: shell at strain diag(g,-g/2,-g/2) along (111)")
+    h.add_argument("--radius", type=float, default=15.5)
+    h.add_argument("--strain", type=float, default=0.1)
+    h.add_argument("--mu", type=float, default=100.0)
+    h.add_argument("--fiber-length", type=int, default=12)
+    _common(h)
+    ps = run_sub.add_parser("pinned-sphere", help="SI §3.2: nodes within 5.1 of the centre shrunk, shell fixed")
+    ps.add_argument("--radius", type=float, default=25.5)
+    ps.add_argument("--contraction", type=float, default=0.55)
+    ps.add_argument("--cell-radius", type=float, default=5.1)
+    ps.add_argument("--mu", type=float, default=50.0)
+    ps.add_argument("--fiber-length", type=int, default=22)
+    ps.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
+    _common(ps)
+    for q in (p, run):
+        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
+    h.set_defaults(handler=_scene_run)
+    ps.set_defaults(handler=_scene_run)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--probes", type=int, default=20, help="interior nodes to probe (k_lin, local stress)")
+    p.add_argument("--rtol", type=float, default=1e-8, help="residual tolerance relative to the largest bond force")
+    p.add_argument("--out", type=Path, default=None, help="directory for scene.json and scene.npz")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--progress", action="store_true", help="show Newton progress on stderr")
+
+
+def _scene_list(args) -> int:
+    from .scenes import SCENES
+    for name, fn in SCENES.items():
+        print(f"{name:24s} {fn.__doc__.strip().splitlines()[0]}")
+    return 0
+
+
+def _scene_run(args) -> int:
+    from .scenes import homogeneous_prestrain, pinned_sphere
+    if args.scene is None:
+        raise NsimError("name a scene: homogeneous-prestrain or pinned-sphere")
+    if not args.radius >= 2:
+        raise NsimError(f"--radius must be >= 2, got {args.radius}")
+    progress = None
+    if args.progress:
+        def progress(*a):
+            info = a[-1]
+            print(f"  {info!r}", file=sys.stderr, flush=True)
+    if args.scene == "homogeneous-prestrain":
+        result = homogeneous_prestrain(args.radius, args.strain, mu=args.mu, fiber_length=args.fiber_length,
+                                       seed=args.seed, probes=args.probes, rtol=args.rtol, callback=progress)
+    else:
+        result = pinned_sphere(args.radius, args.contraction, cell_radius=args.cell_radius, mu=args.mu,
+                               fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
+                               probes=args.probes, rtol=args.rtol, callback=progress)
+    summary = result.summary()
+    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if args.out is not None:
+        _atomic_write(args.out / "scene.json", json.dumps(summary, indent=2, default=str).encode())
+        import io
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **result.arrays())
+        _atomic_write(args.out / "scene.npz", buf.getvalue())
+    if args.json:
+        from nsim_theory.cli import dump_json
+        dump_json(summary)
+    else:
+        print(f"{summary['scene']}: {summary['message']}")
+        print(f"  nodes {summary['nodes']}, bonds {summary['bonds']}, iterations {summary['iterations']}, "
+              f"wall {summary['wall_s']:.2f} s")
+        print(f"  max residual {summary['max_residual']:.3e} (relative {summary['relative_residual']:.2e}), "
+              f"max bond force {summary['max_bond_force']:.4g}, energy {summary['energy']:.10g}")
+        if "k_lin" in summary:
+            k, s = summary["k_lin"], summary["stress"]
+            print(f"  {summary['probes']} probes: k_lin median {k['median']:.4g} [{k['min']:.4g}, {k['max']:.4g}], "
+                  f"local stress median {s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]")
+        if args.out is not None:
+            print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
+    return 0 if result.success else 1
+
+
+# ----------------------------------------------------------------------------- bench
+def register_bench(subparsers) -> None:
+    p = subparsers.add_parser("bench", help="time the lattice minimiser against scipy L-BFGS-B",
+                              description="Benchmark both lattice scenes at several radii; writes "
+                                          "lattice.json and lattice.md to --out.")
+    p.add_argument("--radii", type=float, nargs="+", default=[8.0, 12.0, 16.0, 25.5])
+    p.add_argument("--scenes", nargs="+", default=["homogeneous-prestrain", "pinned-sphere"],
+                   choices=["homogeneous-prestrain", "pinned-sphere"])
+    p.add_argument("--contraction", type=float, default=0.55)
+    p.add_argument("--strain", type=float, default=0.1)
+    p.add_argument("--mu", type=float, default=50.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-baseline", action="store_true", help="skip scipy L-BFGS-B")
+    p.add_argument("--baseline-max-seconds", type=float, default=300.0)
+    p.add_argument("--out", type=Path, default=Path("docs/benchmarks"))
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_bench)
+
+
+def _bench(args) -> int:
+    from .bench import machine_info, run_case
+    command = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    report = {"command": command, "machine": machine_info(),
+              "started": time.strftime("%Y-%m-%d %H:%M:%S"), "cases": []}
+    log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if not args.json else None
+    for scene in args.scenes:
+        for radius in args.radii:
+            row = run_case(scene, radius, contraction=args.contraction, strain=args.strain, mu=args.mu,
+                           seed=args.seed, baseline=not args.no_baseline,
+                           baseline_max_seconds=args.baseline_max_seconds, progress=log)
+            report["cases"].append(row)
+            _write_report(args.out, report)
+    report["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
+    report["scaling"] = _scaling(report["cases"])
+    _write_report(args.out, report)
+    if args.json:
+        from nsim_theory.cli import dump_json
+        dump_json(report)
+    else:
+        print(_markdown(report))
+    return 0
+
+
+def _scaling(cases) -> dict:
+    out = {}
+    for scene in sorted({c["scene"] for c in cases}):
+        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"]]
+        if len(rows) >= 2:
+            n = np.log([c["free_nodes"] for c in rows])
+            t = np.log([c["newton"]["minimize_s"] for c in rows])
+            out[scene] = round(float(np.polyfit(n, t, 1)[0]), 2)
+    return out
+
+
+def _write_report(out: Path, report: dict) -> None:
+    _atomic_write(out / "lattice.json", json.dumps(report, indent=2, default=str).encode())
+    _atomic_write(out / "lattice.md", _markdown(report).encode())
+
+
+def _markdown(report: dict) -> str:
+    m = report["machine"]
+    lines = ["# Lattice minimiser benchmark", "",
+             f"Command: `{report['command']}`  ", f"Started: {report['started']}"
+             + (f", finished: {report['finished']}" if "finished" in report else " (running or interrupted)") + "  ",
+             f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}, numpy {m['numpy']}, "
+             f"scipy {m['scipy']}, pyamg {m['pyamg']}; BLAS env {m.get('blas_threads_env')}; "
+             f"load average at start {m['load_average_at_start']}", "",
+             "Residual = largest force norm on a free node, relative = residual / largest bond force. "
+             "Newton time is the minimisation alone (network built once, shared by both methods). "
+             "L-BFGS-B runs with ftol = gtol = 0 until it stalls (or its time cap).", "",
+             "| scene | R | free nodes | Newton s | its (CG) | rel. residual | L-BFGS-B s | its | rel. residual | ratio | target |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in report["cases"]:
+        nw = c["newton"]
+        lb = c.get("lbfgs")
+        tgt = ""
+        if "target_s" in c:
+            tgt = f"< {c['target_s']:g} s: {'met' if c['target_met'] else 'MISSED x' + str(c['target_excess'])}"
+        elif c["scene"] == "homogeneous-prestrain" and float(c["radius"]) == 16.0 and lb:
+            ok = nw["minimize_s"] <= 0.5 * lb["wall_s"]
+            tgt = f"<= L-BFGS-B/2: {'met' if ok else 'MISSED x' + str(round(nw['minimize_s'] / (0.5 * lb['wall_s']), 2))}"
+        lb_cells = (f"{lb['wall_s']:.1f} | {lb['iterations']} | {lb['relative_residual']:.1e}"
+                    + (" (time cap)" if lb.get("stopped_by_time") else "")) if lb else "- | - | -"
+        lines.append(f"| {c['scene']} ({_param_text(c['params'])}) | {c['radius']:g} | {c['free_nodes']} | "
+                     f"{nw['minimize_s']:.1f} | {nw['iterations']} ({nw['cg_iterations']}) | "
+                     f"{nw['relative_residual']:.1e}{'' if nw['success'] else ' FAILED'} | {lb_cells} | "
+                     f"{c.get('ratio_lbfgs_over_newton', '-')} | {tgt} |")
+    if report.get("scaling"):
+        lines += ["", "Fitted exponent of Newton wall time against free nodes (target <= 1.3): "
+                  + ", ".join(f"{k}: N^{v}" for k, v in report["scaling"].items())]
+    return "\n".join(lines) + "\n"
+
+
+def _param_text(p: dict) -> str:
+    keys = [k for k in ("strain", "contraction", "mu", "fiber_length") if k in p]
+    return ", ".join(f"{k}={p[k]}" for k in keys)
