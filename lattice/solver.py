@@ -133,7 +133,7 @@ class _LineSearchFailed(Exception):
 def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = None, *,
              external: np.ndarray | None = None, rtol: float = 1e-8, atol: float = 1e-12,
              max_iter: int = 100, hessian: str = "auto", switch_rtol: float = 1e-3,
-             max_step: float = 1.0, cg_maxiter: int = 400,
+             max_step: float = 1.0, cg_maxiter: int = 400, cg_maxiter_far: int = 60,
              callback: Callable[[IterationInfo], None] | None = None,
              preconditioner: AMGPreconditioner | None = None,
              rigid_modes: bool = False, max_extrapolation: float = 8.0) -> MinimizeResult:
@@ -159,6 +159,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         Relative residual below which ``"auto"`` uses the true Hessian.
     max_step
         Largest node displacement of one Newton step (the step is scaled down to it).
+    cg_maxiter, cg_maxiter_far
+        CG iteration caps near the solution and far from it (residual above ``switch_rtol``),
+        where an approximate Newton direction is enough.
     callback
         Called with an :class:`IterationInfo` after each iteration; never printed here.
     preconditioner
@@ -266,7 +269,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         eta = float(np.clip(eta, 1e-10, 0.1))
         eta = max(eta, min(0.1, 0.1 * tol / max(res, 1e-300)))
         t0 = time.perf_counter()
-        p, info = pcg(h, -gflat, prec.apply, rtol=eta, maxiter=cg_maxiter)
+        # far from the solution a rough direction is enough: bound the CG work there
+        budget = cg_maxiter if near else min(cg_maxiter, cg_maxiter_far)
+        p, info = pcg(h, -gflat, prec.apply, rtol=eta, maxiter=budget)
         kind = "true" if want_true else "psd"
         descent = _dot_flat(p, gflat)
         if want_true and (info.status == "negative_curvature" and info.iterations == 0 or descent >= 0):
@@ -274,7 +279,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 t1 = time.perf_counter()
                 h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
                 tm["hessian"] += time.perf_counter() - t1
-            p, info2 = pcg(h_psd, -gflat, prec.apply, rtol=eta, maxiter=cg_maxiter)
+            p, info2 = pcg(h_psd, -gflat, prec.apply, rtol=eta, maxiter=budget)
             info = type(info)(info2.status, info.iterations + info2.iterations, info2.relative_residual)
             kind = "psd"
             descent = _dot_flat(p, gflat)
@@ -284,7 +289,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         counters[kind] += 1
         if cg_after_setup is None:
             cg_after_setup = max(info.iterations, 1)
-        elif info.status == "maxiter" or info.iterations > max(30, 3 * cg_after_setup):
+        elif (info.status == "maxiter" and near) or info.iterations > max(30, 3 * cg_after_setup):
             rebuild = True
         if descent >= 0 or not np.all(np.isfinite(p)):
             p = -gflat / max(np.sqrt(np.max(np.abs(ev.gradient))), 1.0)   # steepest descent, safe
