@@ -394,6 +394,8 @@ class ContinuationResult:
     step_iterations: tuple          # Newton iterations of each converged step
     failed_loads: tuple             # loads whose attempt failed (then the step was halved)
     wall_s: float
+    cg_iterations: int = 0          # CG iterations over all attempts
+    amg_setups: int = 0             # AMG setups over all attempts
 
     @property
     def positions(self) -> np.ndarray:
@@ -407,6 +409,7 @@ class ContinuationResult:
         out = self.result.summary()
         out.update({"success": self.success, "status": self.status, "message": self.message,
                     "iterations": self.iterations, "wall_s": self.wall_s,
+                    "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                     "load_steps": len(self.loads), "loads": list(self.loads),
                     "failed_loads": list(self.failed_loads)})
         return out
@@ -454,6 +457,7 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
     loads, iters, failed = [], [], []
     last = None
     prec = None
+    cg_total = amg_total = 0
     while s_done < 1.0:
         s_new = min(1.0, s_done + ds)
         if 1.0 - s_new < 0.25 * ds:
@@ -470,6 +474,8 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
                        preconditioner=prec, **minimize_options)
         last = res
         prec = res.preconditioner
+        cg_total += res.cg_iterations
+        amg_total += res.amg_setups
         if res.success:
             x_prev, s_prev = x_done, s_done
             x_done, s_done = np.array(res.positions), s_new
@@ -485,6 +491,6 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
             if ds < min_step:
                 return ContinuationResult(
                     STATUS_MESSAGES[5] + f" at load {s_new:.4g}: {res.message}", False, 5, res,
-                    tuple(loads), tuple(iters), tuple(failed), time.perf_counter() - t0)
+                    tuple(loads), tuple(iters), tuple(failed), time.perf_counter() - t0, cg_total, amg_total)
     return ContinuationResult(last.message, last.success, last.status, last, tuple(loads), tuple(iters),
-                              tuple(failed), time.perf_counter() - t0)
+                              tuple(failed), time.perf_counter() - t0, cg_total, amg_total)

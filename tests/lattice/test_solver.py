@@ -95,3 +95,13 @@ def test_bad_shapes_raise():
     x = net.positions.copy(); x[0, 0] = np.nan
     with pytest.raises(DomainError):
         minimize(energy, x, net.shell)
+
+
+def test_continuation_counts_work_over_all_steps():
+    net = fcc_sphere(6.0, fiber_length=5, seed=4)
+    energy = SpringEnergy(net, "exponential", mu=30)
+    bnd = contracted_ball(net, 2.6, 0.2)
+    out = continuation(energy, lambda s: radial_guess(net, 2.6, 0.2 * s), bnd.fixed, steps=2)
+    assert out.success
+    assert out.cg_iterations >= out.result.cg_iterations and out.summary()["cg_iterations"] == out.cg_iterations
+    assert out.iterations == sum(out.step_iterations)
