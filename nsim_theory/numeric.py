@@ -48,6 +48,7 @@ __all__ = [
 
 EPS = float(np.finfo(float).eps)
 TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
+_WIDE = np.longdouble        # condition numbers of the error estimate (range, not digits)
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
 # ---------------------------------------------------------------------------- codes
@@ -510,7 +511,8 @@ def prepare(law: Law | str, *, closed_form: str = "cheap") -> Plan:
     key = (law._key(), closed_form)
     plan = _PLANS.get(key)
     if plan is None:
-        plan = _build_plan(law, closed_form)
+        with np.errstate(all="ignore"):
+            plan = _build_plan(law, closed_form)
         with _PLANS_LOCK:
             if len(_PLANS) > 256:
                 _PLANS.clear()
@@ -775,8 +777,10 @@ def _newton(fun: Callable, dfun: Callable, target: np.ndarray, x0: np.ndarray,
             x = x - step
             steps.append(step)
         s1, s2 = np.abs(steps[-2]), np.abs(steps[-1])
-        est = s2 ** 3 / (s1 * s1 * np.abs(x))
-        done = (s2 < s1 * 0.5) & (est <= eps) & (x > lo_end) & (x < hi_end) & np.isfinite(x)
+        # quadratic convergence: the next correction is about s2^2/s1^2 * s2 (ratio form: no underflow)
+        q = s2 / s1
+        est = q * q * s2 / np.abs(x)
+        done = (q < 0.5) & (est <= eps) & (x > lo_end) & (x < hi_end) & np.isfinite(x) & (s1 > 0)
         est = np.where(done, eps, np.inf)
     if done.all():
         return x, done, est
@@ -816,13 +820,15 @@ def _safeguarded(fun, dfun, target, x0, lo_end, hi_end, eps, max_iter: int = 400
             lo_a = np.where(r < 0, xa, lo[act])
             hi_a = np.where(r > 0, xa, hi[act])
             lo[act], hi[act] = lo_a, hi_a
-            step = r / slope
+            usable = np.isfinite(slope) & (slope > 0) & np.isfinite(r)
+            step = np.where(usable, r / np.where(usable, slope, 1), np.inf)
             xn = xa - step
             bad = ~((xn > lo_a) & (xn < hi_a)) | ~np.isfinite(xn)
             wide = (lo_a > 0) & (hi_a > 4 * lo_a) & np.isfinite(hi_a)
             mid = np.where(wide, np.sqrt(lo_a * hi_a), lo_a + (hi_a - lo_a) / 2)
             xn = np.where(bad, mid, xn)
-            tiny = (np.abs(xn - xa) <= 2 * eps * np.abs(xn)) | (hi_a - lo_a <= 4 * eps * np.abs(hi_a)) | (r == 0)
+            tiny = ((~bad & (np.abs(xn - xa) <= 2 * eps * np.abs(xn)))
+                    | (hi_a - lo_a <= 4 * eps * np.abs(hi_a)) | (r == 0))
             x[act] = xn
             fin = tiny
             est[act[fin]] = np.maximum(2 * eps, np.abs(step[fin] / xn[fin]) ** 2)
@@ -958,6 +964,9 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
     if bad.any():
         status[bad] = OVERFLOW
         route[bad] = NONE
+        feff[bad] = k_lin[bad] = x_eff[bad] = np.nan
+        if est is not None:
+            est[bad] = np.inf
 
 
 def _scatter(plan, fn, s, mask, feff, k_lin, x_eff, route, est) -> None:
@@ -1000,8 +1009,10 @@ def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
 def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
     """The map-by-map route for stresses s (all valid, > 0); long double retry on overflow."""
     out = _root_typed(plan, s.astype(dtype), want_est)
-    f_, k_, x_, st, r_, e_ = out
-    over = (st == OK) & ~(np.isfinite(f_) & np.isfinite(k_) & np.isfinite(x_))
+    f_, k_, x_, st, r_, e_ = out[:6]
+    # float64 range trouble (a value or a derivative overflowing) or a stall: retry wider
+    over = (((st == OK) & ~(np.isfinite(f_) & np.isfinite(k_) & np.isfinite(x_) & np.isfinite(out[6])))
+            | (st == NOT_CONVERGED))
     if over.any() and dtype is float and np.finfo(np.longdouble).max > np.finfo(float).max:
         i = np.flatnonzero(over)
         g = _root_typed(plan, s[i].astype(np.longdouble), want_est)
@@ -1010,7 +1021,8 @@ def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
         f_[i], k_[i], x_[i] = vals
         st[i] = g[3]
         r_[i] = np.where(g[3] == OK, EXTENDED, NONE)
-        e_[i] = g[5]
+        if e_ is not None:
+            e_[i] = g[5]
     return f_, k_, x_, st, r_, e_
 
 
@@ -1021,6 +1033,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     status = np.zeros(n, np.int8)
     route = np.full(n, ROOT, np.int8)
     gamma = np.empty_like(s)
+    gvar = np.empty_like(s)      # the variable gamma was solved in (gamma, or y = hi - gamma)
     err_g = np.zeros(n)
     ls = np.log(s)
     # --- gamma = f^-1(sigma), in gamma or near a finite end in y = hi - gamma
@@ -1035,15 +1048,16 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         x, conv, e = _newton(k["f"], lambda x: plan.k0 + k["D"](x), s[i], g0, 0.0,
                              plan.hi if math.isfinite(plan.hi) else math.inf)
         gamma[i] = x
+        gvar[i] = x
         err_g[i] = e
         status[i[~conv]] = NOT_CONVERGED
     dk = np.empty_like(s)
-    d2 = np.empty_like(s) if want_est else None
+    d2 = np.empty(n, _WIDE) if want_est else None
     if near.any():
         i = np.flatnonzero(near)
         dk[i] = k["D"](gamma[i])
         if want_est:
-            d2[i] = k["d2f"](gamma[i])
+            d2[i] = k["d2f"](gamma[i].astype(_WIDE))
     if edge.any():
         i = np.flatnonzero(edge)
         y0 = np.exp(plan.gamma_edge_table(ls[i])).astype(s.dtype)
@@ -1051,26 +1065,28 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         fe = k["f_e"]
         y, conv, e = _newton(lambda y: -fe(y), lambda y: plan.k0 + k["D_e"](y), -s[i], y0, 0.0, plan.hi / 2)
         gamma[i] = plan.hi - y
+        gvar[i] = y
         err_g[i] = e
         status[i[~conv]] = NOT_CONVERGED
         dk[i] = k["D_e"](y)
         if want_est:
-            d2[i] = k["d2f_e"](y)
+            d2[i] = k["d2f_e"](y.astype(_WIDE))
         route[i] = EDGE
     k_lin = plan.k0 + dk
     soft = (status == OK) & ~(dk > 0)
     status[soft] = SOFTENED
-    beyond = (status == OK) & (dk >= plan.dk_max)
+    beyond = (status == OK) & np.isfinite(dk) & (dk >= plan.dk_max)   # inf: overflow, retried
     status[beyond] = BEYOND_KNL
     # --- x_eff = (f~')^-1(k_lin): solve f~'(x) - k0 = Delta k
     x_eff = np.full_like(s, np.nan)
     feff = np.full_like(s, np.nan)
     err_x = np.zeros(n)
+    xvar = np.ones_like(s)        # x_eff, or z = m - x_eff near the edge
     good = status == OK
     ldk = np.log(np.where(good, dk, 1.0))
     ok_near = good & ~(dk > plan.dk_edge)
     ok_edge = good & (dk > plan.dk_edge)
-    dG = np.empty_like(s) if want_est else None
+    dG = np.empty(n, _WIDE) if want_est else None
     if ok_near.any():
         i = np.flatnonzero(ok_near)
         x0 = np.exp(plan.x_table(ldk[i])).astype(s.dtype)
@@ -1078,22 +1094,24 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
             x0 = np.minimum(x0, plan.m * 0.75)
         x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
         x_eff[i] = x
+        xvar[i] = x
         err_x[i] = e
         status[i[~conv]] = NOT_CONVERGED
         feff[i] = k["odd"](x)
         if want_est:
-            dG[i] = k["d2odd"](x)
+            dG[i] = k["d2odd"](x.astype(_WIDE))
     if ok_edge.any():
         i = np.flatnonzero(ok_edge)
         z0 = np.minimum(np.exp(plan.x_edge_table(ldk[i])).astype(s.dtype), plan.m / 2)
         ge = k["G_e"]
         z, conv, e = _newton(lambda z: -ge(z), k["d2odd_e"], -dk[i], z0, 0.0, plan.m / 2)
         x_eff[i] = plan.m - z
+        xvar[i] = z
         err_x[i] = e
         status[i[~conv]] = NOT_CONVERGED
         feff[i] = k["odd_e"](z)
         if want_est:
-            dG[i] = k["d2odd_e"](z)
+            dG[i] = k["d2odd_e"](z.astype(_WIDE))
         route[i] = EDGE
     bad = status != OK
     feff[bad] = np.nan
@@ -1102,26 +1120,24 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     route[bad] = NONE
     est = None
     if want_est:
-        est = _propagate(plan, s, gamma, dk, d2, x_eff, feff, dG, err_g, err_x, edge, ok_edge, eps)
+        est = _propagate(plan, s, gvar, dk, d2, xvar, feff, dG, err_g, err_x, edge, ok_edge, eps)
         est[bad] = np.inf
-    return feff, k_lin, x_eff, status, route, est
+    return feff, k_lin, x_eff, status, route, est, np.where(bad, 0.0, err_g + err_x)
 
 
-def _propagate(plan, s, gamma, dk, d2, x, F, dG, err_g, err_x, edge, xe, eps):
+def _propagate(plan, s, var, dk, d2, xvar, F, dG, err_g, err_x, edge, xe, eps):
     """First-order propagation of kernel and solver errors through the four maps."""
     k = plan.k
+    s, var, dk, xvar, F = (np.asarray(a, dtype=_WIDE) for a in (s, var, dk, xvar, F))
     with np.errstate(all="ignore"):
         kl = plan.k0 + dk
         kf = np.where(edge, k.get("f_e", k["f"]).error, k["f"].error)
         kd = np.where(edge, k.get("D_e", k["D"]).error, k["D"].error)
-        # gamma in the variable it was solved in: near the edge the error is in y = hi - gamma
-        var = np.where(edge, plan.hi - gamma, gamma)
         rel_var = err_g + (kf + 2 * eps) * s / (kl * var)
         rel_dk = kd + np.abs(d2 * var / dk) * rel_var
         kg = np.where(xe, k.get("G_e", k["G"]).error, k["G"].error)
         ko = np.where(xe, k.get("odd_e", k["odd"]).error, k["odd"].error)
-        xvar = np.where(xe, plan.m - x, x)
         rel_x = err_x + np.abs(dk / (dG * xvar)) * (rel_dk + kg + 2 * eps)
         slope = plan.k0 + dk   # f~'(x_eff) = k_lin
         est = ko + 2 * eps + np.abs(slope * xvar / F) * rel_x
-    return np.where(np.isfinite(est), est, np.inf)
+    return np.where(np.isfinite(est), est, np.inf).astype(float)
