@@ -19,7 +19,7 @@ import sympy as sp
 from .errors import ConvergenceError, DomainError, NotInvertibleError
 from .laws import Law, X, as_law
 
-__all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "invert_increasing"]
+__all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
 
 _GUARD = 12  # guard digits beyond the requested precision
 
@@ -161,3 +161,15 @@ def feff_exact_many(law: Law | str, sigmas: Iterable, digits: int = 50) -> list[
     """:func:`feff_exact` over an iterable of stresses (the law is prepared once)."""
     law = as_law(law)
     return [feff_exact(law, s, digits) for s in sigmas]
+
+
+def feff_fixed_precision(law: Law | str, sigma, dps: int) -> ExactPoint:
+    """The NSIM chain at exactly ``dps`` decimal digits, without raising the precision.
+
+    For measuring what a fixed mpmath precision delivers (the stability map); use
+    :func:`feff_exact` for a result that is correct to the digits asked for.
+    """
+    law = as_law(law)
+    _check_invertible(law)
+    with mpmath.workdps(dps):
+        return _chain(law, mpmath.mpmathify(sigma), dps, dps)
