@@ -5,7 +5,8 @@ K(σ) (factor K0/k0), then horizontally by σ = a F so the nonlinear regimes mee
 log-log. Here both shifts are done at equal stiffening ratio R = K/K0 = k_nl/k0:
 for each R in the range where both curves follow one shared power law,
 a(R) = σ(R) / F(R); a is their geometric mean and its uncertainty combines their
-scatter (the curves are not exactly parallel) with the error of the vertical shift.
+scatter (the curves are not exactly parallel), the sensitivity of a to the choice of
+that range, and the errors of the vertical shift and of the reference.
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ class Calibration:
     exponent_macro: float = math.nan      # mean d ln K / d ln σ over the range
     exponent_micro: float = math.nan      # mean d ln k_nl / d ln F over the range
     n_points: int = 0
+    ln_a_err_range: float = math.nan      # the range-choice part of ln_a_err
     ratio_grid: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     a_of_ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     in_range: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False)
@@ -114,15 +116,41 @@ class Calibration:
                    a_err_Pa_per_pN / a_Pa_per_pN)
 
 
+def _longest_run(good: np.ndarray, max_gap: int) -> tuple[int, int]:
+    """[start, stop) of the longest run of True, bridging gaps of at most ``max_gap`` False."""
+    idx = np.flatnonzero(good)
+    if idx.size == 0:
+        return (0, 0)
+    best, start, prev = (0, 0), int(idx[0]), int(idx[0])
+    for i in list(idx[1:]) + [None]:
+        if i is None or i - prev - 1 > max_gap:
+            if prev + 1 - start > best[1] - best[0]:
+                best = (start, prev + 1)
+            if i is None:
+                break
+            start = int(i)
+        prev = int(i)
+    return best
+
+
 def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float = 1.5,
               min_exponent: float = 0.2, slope_tol: float = 0.2, min_points: int = 5,
-              grid_points: int = 80) -> Calibration:
+              grid_points: int = 80, max_gap: int = 5,
+              tolerance_factors: tuple[float, ...] = (0.5, 1.5)) -> Calibration:
     """Find a by aligning micro k_nl(F) and macro K(σ) (SI §1.3).
 
     The shared power-law range is the longest run of stiffening ratios
     R >= ``min_ratio`` where both local exponents exceed ``min_exponent`` and differ by
-    at most ``slope_tol`` (relative). Non-convergence (no such range) is data:
+    at most ``slope_tol`` (relative); gaps of up to ``max_gap`` grid points (noise in the
+    local exponents) do not end a run. Non-convergence (no such range) is data:
     ``success=False`` with the reason.
+
+    The error of ln a combines, in quadrature: the scatter of ln a(R) over the range,
+    the error of the vertical shift (K0 and k0) and of the reference, each divided by the
+    mean exponent, and the *range choice*: a(R) drifts with R when the curves are not
+    exactly parallel, so a depends on which range is picked. That term is half the spread
+    of a over the ranges picked with ``slope_tol`` times each of ``tolerance_factors``
+    (and ``slope_tol`` itself); on noisy curves the picked range moves about that much.
     """
     k0 = reference.k0_pN_per_um
     kref = reference.k_nl_pN_per_um
@@ -148,17 +176,12 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     with np.errstate(divide="ignore", invalid="ignore"):
         s_macro = 1.0 / np.gradient(lnsig, lnR)
         s_micro = 1.0 / np.gradient(lnF, lnR)
-    good = ((s_macro > min_exponent) & (s_micro > min_exponent)
-            & (np.abs(s_macro - s_micro) <= slope_tol * np.maximum(s_macro, s_micro)))
-    # longest contiguous run of good points
-    best, start = (0, 0), None
-    for i, g in enumerate(np.append(good, False)):
-        if g and start is None:
-            start = i
-        elif not g and start is not None:
-            if i - start > best[1] - best[0]:
-                best = (start, i)
-            start = None
+    def pick(tol: float) -> tuple[int, int]:
+        good = ((s_macro > min_exponent) & (s_micro > min_exponent)
+                & (np.abs(s_macro - s_micro) <= tol * np.maximum(s_macro, s_micro)))
+        return _longest_run(good, max_gap)
+
+    best = pick(slope_tol)
     a_R = np.exp(lnsig - lnF)
     sel = np.zeros(R.size, dtype=bool)
     sel[best[0]:best[1]] = True
@@ -172,7 +195,13 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     s_bar = float(np.mean(0.5 * (s_macro[sel] + s_micro[sel])))
     d_shift = math.hypot(macro.K0_err_Pa / macro.K0_Pa, reference.k0_err_pN_per_um / k0)
     d_ref = float(np.mean(reference.log_sem_at(F[sel]))) / s_bar
-    ln_err = math.sqrt(float(np.var(la, ddof=1)) + (d_shift / s_bar) ** 2 + d_ref ** 2)
+    alts = [ln_a]
+    for fac in tolerance_factors:
+        b = pick(slope_tol * fac)
+        if b[1] - b[0] >= min_points:
+            alts.append(float(np.mean(np.log(a_R[b[0]:b[1]]))))
+    d_range = 0.5 * (max(alts) - min(alts))
+    ln_err = math.sqrt(float(np.var(la, ddof=1)) + (d_shift / s_bar) ** 2 + d_ref ** 2 + d_range ** 2)
     a = math.exp(ln_a)
     i0, i1 = best[0], best[1] - 1
     return Calibration(True, "ok", f"a = {a:.4g} Pa/pN (±{100 * ln_err:.1f} %) over R = {R[i0]:.3g}..{R[i1]:.3g}",
@@ -180,4 +209,4 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
                        stress_range_Pa=(float(math.exp(lnsig[i0])), float(math.exp(lnsig[i1]))),
                        force_range_pN=(float(F[i0]), float(F[i1])),
                        exponent_macro=float(np.mean(s_macro[sel])), exponent_micro=float(np.mean(s_micro[sel])),
-                       n_points=int(sel.sum()), **extra)
+                       n_points=int(sel.sum()), ln_a_err_range=d_range, **extra)

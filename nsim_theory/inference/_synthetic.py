@@ -28,7 +28,7 @@ __all__ = ["SyntheticData", "make_synthetic", "effective_force_law", "power_law_
 
 
 def _solve_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, lo: np.ndarray,
-                      hi: np.ndarray, iters: int = 200) -> np.ndarray:
+                      hi: np.ndarray, iters: int = 64) -> np.ndarray:
     """Vectorised bisection of g(u) = target for g increasing on [lo, hi]."""
     lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
     with np.errstate(all="ignore"):

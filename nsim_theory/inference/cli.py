@@ -33,7 +33,18 @@ def register(subparsers) -> None:
     p.add_argument("--example", choices=["table1"], help="run the paper's Supplementary Table 1")
     p.add_argument("--make-synthetic", metavar="DIR", help="write a synthetic dataset with its truth")
     p.add_argument("--law", default="exponential", help="law for --make-synthetic (catalog name)")
-    p.add_argument("--noise", type=float, default=0.002, help="QPD noise for --make-synthetic (fraction)")
+    p.add_argument("--noise", type=float, nargs="+", default=None,
+                   help="QPD noise (fraction of the largest voltage): one value for --make-synthetic "
+                        "(default 0.002), one or more for --coverage (default 0.002 0.005)")
+    p.add_argument("--coverage", action="store_true",
+                   help="measure how often the stress intervals cover the truth on synthetic data "
+                        "(the acceptance test of the pipeline); see --laws --noise --seeds --points")
+    p.add_argument("--laws", nargs="+", default=None,
+                   help="laws for --coverage (default: exponential powerlaw_buckling cubic wlc)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per law and noise level for --coverage")
+    p.add_argument("--points", type=int, default=12,
+                   help="stressed locations per run for --coverage (plus 1 beyond the reference, 2 controls)")
+    p.add_argument("--workers", type=int, default=1, help="processes for --coverage")
     p.add_argument("--stage-speed", type=float, help="default v_stage_um_per_s")
     p.add_argument("--beta", type=float, help="default beta_um_per_V")
     p.add_argument("--trap-stiffness", type=float, help="default k_trap_pN_per_um")
@@ -48,6 +59,8 @@ def register(subparsers) -> None:
 
 
 def run_infer(args: argparse.Namespace) -> int:
+    if args.coverage:
+        return _coverage(args)
     if args.example:
         return _example(args)
     if args.make_synthetic:
@@ -211,7 +224,10 @@ def _synthetic(args: argparse.Namespace) -> int:
     sig = power_law_field(r, 100.0, 3.0, 2.0)
     r = np.concatenate([r, [5.0, 12.0]])
     sig = np.concatenate([sig, [0.0, 0.0]])          # two unstressed controls
-    data = make_synthetic(args.law, r, sig, noise=args.noise, rng=args.seed)
+    if args.noise is not None and len(args.noise) != 1:
+        raise NsimError(f"--make-synthetic takes one --noise value, got {len(args.noise)}")
+    noise = args.noise[0] if args.noise else 0.002
+    data = make_synthetic(args.law, r, sig, noise=noise, rng=args.seed)
     data.write(args.make_synthetic)
     info = {"wrote": args.make_synthetic, "law": str(data.law), "a_exact_Pa_per_pN": data.a_exact_Pa_per_pN,
             "a_asymptotic_Pa_per_pN": data.a_asymptotic_Pa_per_pN}
@@ -221,3 +237,21 @@ def _synthetic(args: argparse.Namespace) -> int:
     else:
         print(f"wrote a synthetic dataset ({data.law}) to {args.make_synthetic}")
     return 0
+
+
+def _coverage(args: argparse.Namespace) -> int:
+    from ._coverage import DEFAULT_LAWS, measure_coverage
+    if args.seeds < 1 or args.points < 1:
+        raise NsimError(f"--seeds and --points must be >= 1, got {args.seeds} and {args.points}")
+    laws = args.laws or list(DEFAULT_LAWS)
+    noises = args.noise or [0.002, 0.005]
+    res = measure_coverage(laws, noises, seeds=args.seeds, points=args.points, confidence=args.confidence,
+                           workers=args.workers)
+    if args.json:
+        from ..cli import dump_json
+        dump_json(__import__("json").loads(json_text(res.to_dict())))
+    else:
+        print(f"coverage of {100 * args.confidence:g} % stress intervals on synthetic data "
+              f"(truth: a_exact * F_eff_true; target >= {100 * res.target:g} % and exact flags)")
+        print(res.table())
+    return 0 if res.passes() else 1

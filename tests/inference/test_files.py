@@ -104,3 +104,13 @@ def test_cli_pipeline_end_to_end(tmp_path, capsys):
     stress = (out / "stress.csv").read_text().splitlines()
     assert all(",false," in line for line in stress[-2:])
     assert summary["stress"]["n_applies"] >= 5
+
+
+def test_cli_coverage_json(capsys):
+    rc = main(["infer", "--coverage", "--laws", "cubic", "--noise", "0.002", "--seeds", "1", "--points", "2",
+               "--json"])
+    out = json.loads(capsys.readouterr().out)
+    (cell,) = out["cells"]
+    assert cell["law"] == "cubic" and cell["noise"] == 0.002 and cell["n_applicable"] == 2
+    assert rc == (0 if cell["passes"] else 1)
+    assert len(out["runs"]) == 1 and out["settings"]["points"] == 2

@@ -1,0 +1,273 @@
+"""How often the reported stress intervals cover the truth: the acceptance measurement of issue 4.
+
+For each law × QPD noise level × seed, :func:`measure_coverage` generates a synthetic
+experiment (:func:`make_synthetic`) whose near-cell locations have stiffening ratios
+q = k_lin / k0 drawn log-uniformly in ``ratio_range`` (well inside the remote reference,
+which stops at ``stiffening_target`` × k0), plus locations that NSIM must flag: one at
+q = ``beyond_ratio`` (stiffer than any reference point) and two unstressed controls.
+It runs traces → reference → calibration → stress map and counts
+
+* **applicable points**: where NSIM applies to the true field (``truth["applies_true"]``);
+* **covered**: applicable points carrying a stress whose interval holds the truth. The
+  truth is the *exact-NSIM* stress a_exact · F_eff_true, a_exact being the same
+  calibration on noise-free curves; this tests the pipeline, not NSIM's own weak-regime
+  error. Coverage of the input σ is reported too, for information;
+* **flag agreement**: the points flagged (not ``ok``) are exactly those where NSIM does not
+  apply.
+
+Randomness only through the seeds: a run is reproducible from (law, noise, seed).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..laws import Law, as_law
+from ._calibration import calibrate, macro_modulus
+from ._reference import combine_remote
+from ._stress import infer_stress
+from ._synthetic import _bracket, _solve_increasing, make_synthetic
+from ._traces import process_traces
+
+__all__ = ["CoverageRun", "CoverageCell", "CoverageResult", "measure_coverage", "DEFAULT_LAWS"]
+
+#: The laws of the acceptance measurement (catalog names; default parameters).
+DEFAULT_LAWS: tuple[str, ...] = ("exponential", "powerlaw_buckling", "cubic", "wlc")
+
+
+@dataclass(frozen=True)
+class CoverageRun:
+    """One synthetic experiment (law, noise, seed) and what the pipeline made of it."""
+
+    law: str
+    noise: float
+    seed: int
+    calibration_status: str
+    a_Pa_per_pN: float
+    a_err_Pa_per_pN: float
+    a_exact_Pa_per_pN: float
+    stiffening_range: tuple[float, float]
+    n_points: int               # near-cell locations
+    n_applicable: int           # where NSIM applies to the true field
+    n_covered: int              # applicable, recovered, interval holds a_exact F_eff_true
+    n_covered_input: int        # ... holds the input stress
+    n_flag_mismatch: int        # flagged where NSIM applies, or carries a stress where it does not
+    ratio: tuple[float, ...] = field(repr=False)          # true k_lin / k0 (inf: controls have 1)
+    flag: tuple[str, ...] = field(repr=False)
+    applies_true: tuple[bool, ...] = field(repr=False)
+    truth_Pa: tuple[float, ...] = field(repr=False)       # a_exact F_eff_true
+    input_Pa: tuple[float, ...] = field(repr=False)
+    stress_Pa: tuple[float, ...] = field(repr=False)
+    stress_low_Pa: tuple[float, ...] = field(repr=False)
+    stress_high_Pa: tuple[float, ...] = field(repr=False)
+
+    @property
+    def a_pull(self) -> float:
+        """(ln a − ln a_exact) / (error of ln a): how far a lands, in its own errors."""
+        if not (self.a_err_Pa_per_pN > 0 and math.isfinite(self.a_exact_Pa_per_pN)):
+            return math.nan
+        return math.log(self.a_Pa_per_pN / self.a_exact_Pa_per_pN) / (self.a_err_Pa_per_pN / self.a_Pa_per_pN)
+
+
+@dataclass(frozen=True)
+class CoverageCell:
+    """The runs of one law × noise level pooled over seeds."""
+
+    law: str
+    noise: float
+    seeds: tuple[int, ...]
+    n_points: int
+    n_applicable: int
+    n_covered: int
+    n_covered_input: int
+    n_flag_mismatch: int
+    n_calibration_failed: int
+    a_ratio_mean: float          # mean of a / a_exact over seeds
+    a_ratio_max_dev: float       # largest |a / a_exact − 1|
+    a_pull_max: float            # largest |ln a − ln a_exact| / its error
+    a_rel_err_mean: float        # mean reported relative error of a
+
+    @property
+    def coverage(self) -> float:
+        return self.n_covered / self.n_applicable if self.n_applicable else math.nan
+
+    @property
+    def coverage_input(self) -> float:
+        return self.n_covered_input / self.n_applicable if self.n_applicable else math.nan
+
+    @property
+    def flags_agree(self) -> bool:
+        return self.n_flag_mismatch == 0
+
+
+@dataclass(frozen=True)
+class CoverageResult:
+    """Coverage per law × noise level (``cells``) and every run behind it (``runs``)."""
+
+    cells: tuple[CoverageCell, ...]
+    runs: tuple[CoverageRun, ...] = field(repr=False)
+    settings: dict = field(default_factory=dict)
+    target: float = 0.9
+
+    def cell(self, law: str, noise: float) -> CoverageCell:
+        for c in self.cells:
+            if c.law == law and c.noise == noise:
+                return c
+        raise KeyError((law, noise))
+
+    def passes(self, law: str | None = None) -> bool:
+        """Coverage >= ``target`` and exact flag agreement in every cell (of ``law``)."""
+        cs = [c for c in self.cells if law is None or c.law == law]
+        return bool(cs) and all(c.coverage >= self.target and c.flags_agree for c in cs)
+
+    def to_dict(self) -> dict:
+        cells = []
+        for c in self.cells:
+            d = asdict(c)
+            d.update(coverage=c.coverage, coverage_input=c.coverage_input, flags_agree=c.flags_agree,
+                     passes=c.coverage >= self.target and c.flags_agree)
+            cells.append(d)
+        runs = []
+        for r in self.runs:
+            d = asdict(r)
+            d["a_pull"] = r.a_pull
+            runs.append(d)
+        return {"target": self.target, "settings": dict(self.settings), "cells": cells, "runs": runs}
+
+    def table(self) -> str:
+        """A plain-text table, one line per law × noise level."""
+        head = (f"{'law':18s} {'noise':>6s} {'seeds':>5s} {'appl':>5s} {'cover':>6s} {'(input)':>7s} "
+                f"{'flags':>6s} {'a/a_ex':>7s} {'max|dev|':>8s} {'a err':>6s} {'max pull':>8s}  pass")
+        lines = [head]
+        for c in self.cells:
+            ok = c.coverage >= self.target and c.flags_agree
+            lines.append(f"{c.law:18s} {c.noise:6.3g} {len(c.seeds):5d} {c.n_applicable:5d} "
+                         f"{c.coverage:6.3f} {c.coverage_input:7.3f} "
+                         f"{'ok' if c.flags_agree else str(c.n_flag_mismatch) + ' bad':>6s} "
+                         f"{c.a_ratio_mean:7.4f} {100 * c.a_ratio_max_dev:7.2f}% "
+                         f"{100 * c.a_rel_err_mean:5.2f}% {c.a_pull_max:8.2f}  {'yes' if ok else 'NO'}")
+        return "\n".join(lines)
+
+
+def _stress_for_ratios(law: Law, ratios: np.ndarray, stress_scale_Pa: float) -> np.ndarray:
+    """The tension σ with f'(f⁻¹(σ / S)) = q k0 for each stiffening ratio q (S = stress scale)."""
+    target = np.asarray(ratios, dtype=float) * law.k0
+    hi = _bracket(law.np.df, target, +1.0, law.domain[1])
+    x0 = _solve_increasing(law.np.df, target, np.zeros(target.size), hi, iters=80)
+    return stress_scale_Pa * law.np.f(x0)
+
+
+def _law_key(law: Law) -> int:
+    return zlib.crc32(str(law).encode())
+
+
+def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: tuple[float, float],
+             beyond_ratio: float, synthetic_options: dict, trace_options: dict,
+             stress_options: dict) -> CoverageRun:
+    law = as_law(law_name)
+    gen = np.random.default_rng([seed, _law_key(law)])
+    S = float(synthetic_options.get("stress_scale_Pa", 10.0))
+    q = np.exp(gen.uniform(math.log(ratio_range[0]), math.log(ratio_range[1]), points))
+    q = np.concatenate([q, [beyond_ratio]])
+    sig = np.concatenate([_stress_for_ratios(law, q, S), [0.0, 0.0]])
+    ratio = np.concatenate([q, [1.0, 1.0]])
+    r = np.geomspace(3.0, 30.0, sig.size)
+    opts = dict(stress_scale_Pa=S, n_remote=10)
+    opts.update(synthetic_options)
+    d = make_synthetic(law, r, sig, noise=noise, rng=gen, **opts)
+    res = process_traces(d.traces, d.setups, **trace_options)
+    ref = combine_remote([v for k, v in res.items() if k.startswith("remote")])
+    cal = calibrate(ref, macro_modulus(d.macro["strain"], d.macro["stress_Pa"]))
+    truth = d.truth
+    applies = np.asarray(truth["applies_true"], dtype=bool)
+    exact = np.asarray(truth["stress_nsim_exact_Pa"], dtype=float)
+    n = sig.size
+    nan = (math.nan,) * n
+    if not cal.success:
+        return CoverageRun(law.name, noise, seed, cal.status, math.nan, math.nan, d.a_exact_Pa_per_pN,
+                           cal.stiffening_range, n, int(applies.sum()), 0, 0, int(applies.sum()),
+                           tuple(ratio), ("calibration_failed",) * n, tuple(bool(x) for x in applies),
+                           tuple(exact), tuple(sig), nan, nan, nan)
+    cells = [res[f"cell_{i + 1:02d}"] for i in range(n)]
+    sm = infer_stress(r, [c.k_lin_pN_per_um for c in cells], [c.k_lin_err_pN_per_um for c in cells],
+                      ref, cal, **stress_options)
+    ok = sm.applies
+    with np.errstate(invalid="ignore"):
+        cov = ok & applies & (sm.stress_low_Pa <= exact) & (exact <= sm.stress_high_Pa)
+        cov_in = ok & applies & (sm.stress_low_Pa <= sig) & (sig <= sm.stress_high_Pa)
+    return CoverageRun(law.name, noise, seed, cal.status, cal.a_Pa_per_pN, cal.a_err_Pa_per_pN,
+                       d.a_exact_Pa_per_pN, cal.stiffening_range, n, int(applies.sum()), int(cov.sum()),
+                       int(cov_in.sum()), int(np.sum(ok != applies)), tuple(float(x) for x in ratio),
+                       tuple(str(f) for f in sm.flag), tuple(bool(x) for x in applies),
+                       tuple(float(x) for x in exact), tuple(float(x) for x in sig),
+                       tuple(float(x) for x in sm.stress_Pa), tuple(float(x) for x in sm.stress_low_Pa),
+                       tuple(float(x) for x in sm.stress_high_Pa))
+
+
+def _pool(law: str, noise: float, runs: list[CoverageRun]) -> CoverageCell:
+    good = [r for r in runs if r.calibration_status == "ok"]
+    ratios = np.array([r.a_Pa_per_pN / r.a_exact_Pa_per_pN for r in good]) if good else np.array([math.nan])
+    pulls = np.array([abs(r.a_pull) for r in good]) if good else np.array([math.nan])
+    rel = np.array([r.a_err_Pa_per_pN / r.a_Pa_per_pN for r in good]) if good else np.array([math.nan])
+    return CoverageCell(law, noise, tuple(r.seed for r in runs), sum(r.n_points for r in runs),
+                        sum(r.n_applicable for r in runs), sum(r.n_covered for r in runs),
+                        sum(r.n_covered_input for r in runs), sum(r.n_flag_mismatch for r in runs),
+                        len(runs) - len(good), float(np.mean(ratios)), float(np.max(np.abs(ratios - 1))),
+                        float(np.max(pulls)), float(np.mean(rel)))
+
+
+def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float] = (0.002, 0.005), *,
+                     seeds: int | Sequence[int] = 3, points: int = 12,
+                     ratio_range: tuple[float, float] = (2.0, 20.0), beyond_ratio: float = 100.0,
+                     synthetic_options: dict | None = None, trace_options: dict | None = None,
+                     stress_options: dict | None = None, confidence: float = 0.95, target: float = 0.9,
+                     workers: int = 1) -> CoverageResult:
+    """Coverage of the stress intervals and agreement of the flags on synthetic data.
+
+    Parameters
+    ----------
+    laws
+        Catalog names of the laws (default parameters).
+    noises
+        QPD noise levels (fraction of each trace's largest voltage).
+    seeds
+        A count (seeds 0..n−1) or the seeds themselves.
+    points
+        Stressed near-cell locations per run where NSIM applies, at stiffening ratios
+        drawn log-uniformly in ``ratio_range``; each run adds one location at
+        ``beyond_ratio`` and two unstressed controls, which NSIM must flag.
+    synthetic_options, trace_options, stress_options
+        Passed to :func:`make_synthetic` (e.g. ``samples``), :func:`fit_trace`
+        (e.g. ``n_bins``) and :func:`infer_stress`.
+    confidence, target
+        Level of the stress intervals, and the coverage a cell must reach to pass
+        (:meth:`CoverageResult.passes`; also needs exact flag agreement).
+    workers
+        Processes to run the experiments in (results do not depend on it).
+    """
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    jobs = [(str(law), float(nz), s) for law in laws for nz in noises for s in seed_list]
+    common = (int(points), (float(ratio_range[0]), float(ratio_range[1])), float(beyond_ratio),
+              dict(synthetic_options or {}), dict(trace_options or {}),
+              {"confidence": float(confidence), **(stress_options or {})})
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            futs = [ex.submit(_one_run, *j, *common) for j in jobs]
+            runs = [f.result() for f in futs]
+    else:
+        runs = [_one_run(*j, *common) for j in jobs]
+    cells = []
+    for law in laws:
+        for nz in noises:
+            mine = [r for r, j in zip(runs, jobs) if j[0] == str(law) and j[1] == float(nz)]
+            cells.append(_pool(mine[0].law, float(nz), mine))
+    settings = {"laws": [str(x) for x in laws], "noises": [float(x) for x in noises], "seeds": seed_list,
+                "points": int(points), "ratio_range": list(common[1]), "beyond_ratio": float(beyond_ratio),
+                "synthetic_options": common[3], "trace_options": common[4], "stress_options": common[5]}
+    return CoverageResult(tuple(cells), tuple(runs), settings, float(target))
