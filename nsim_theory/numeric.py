@@ -49,6 +49,7 @@ __all__ = [
 EPS = float(np.finfo(float).eps)
 TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
 _WIDE = np.longdouble        # condition numbers of the error estimate (range, not digits)
+_KERNEL_SAFETY = 8.0         # measured kernel error (max over the grid) times this enters the estimate
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
 # ---------------------------------------------------------------------------- codes
@@ -412,7 +413,9 @@ def _calibrate(name: str, expr: sp.Expr, mp_fn: Callable, taylor: list | None, g
         else:
             tc = None
     finite = total[np.isfinite(total)]
-    error = float(np.max(finite)) if finite.size else math.inf
+    # the grid samples the error; between its points a kernel with cancellation can do a few
+    # times worse, so the estimate carries a safety factor
+    error = _KERNEL_SAFETY * float(np.max(finite)) if finite.size else math.inf
     return _Kernel(name, fn, tc, switch, max(error, EPS), str(cand))
 
 
@@ -571,7 +574,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     # calibration grids: dense near 0, out to the edge of each variable's domain
     def grid_to(end):
         top = min(end, 1e3) if math.isfinite(end) else 1e3
-        g = np.logspace(-14, np.log10(top), 90)
+        g = np.logspace(-14, np.log10(top), 150)
         return g[g < end]
     gx, gm = grid_to(hi), grid_to(m)
     mpf_of = {k: sp.lambdify(X, e, modules="mpmath") for k, e in exprs.items()}
@@ -710,8 +713,8 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     if not cands:
         return
     # the reference: the root route (its kernels were checked against mpmath above)
-    top = min(plan.sigma_max, 1e12)
-    sg = np.logspace(-14, np.log10(top), 80)
+    top = min(plan.sigma_max, 1e300)
+    sg = np.logspace(-14, np.log10(top), 160)
     if math.isfinite(plan.sigma_max):
         sg = sg[sg < plan.sigma_max * (1 - 1e-9)]
     with np.errstate(all="ignore"):
@@ -753,8 +756,25 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
         plan.closed = fns
         plan.closed_source = {k: str(v) for k, v in exprs.items()} | {"source": source}
         plan.closed_trust = (lo_t, hi_t)
-        plan.closed_error = float(max(np.max(err[i0:i1 + 1]), EPS))
+        plan.closed_error = _closed_error_vs_mpmath(plan, fns, lo_t, hi_t)
         return
+
+
+def _closed_error_vs_mpmath(plan: Plan, fns: dict, lo: float, hi: float, points: int = 16) -> float:
+    """Max relative error of the closed forms against 20-digit mpmath inside [lo, hi]."""
+    from .exact import feff_exact
+    worst = EPS
+    for s in np.logspace(math.log10(max(lo, 1e-14)), math.log10(hi), points):
+        try:
+            p = feff_exact(plan.law, float(s), digits=20)
+        except NsimError:
+            continue
+        arr = np.array([s])
+        for name, ref in (("feff", p.feff), ("k_lin", p.k_lin), ("x_eff", p.x_eff)):
+            ref = float(ref)
+            if ref != 0 and math.isfinite(ref):
+                worst = max(worst, abs(float(fns[name](arr)[0]) - ref) / abs(ref))
+    return worst
 
 
 # ---------------------------------------------------------------------------- inversions

@@ -28,6 +28,7 @@ __all__ = ["register_stability", "register_bench", "TARGETS"]
 # issue 3: stresses/s on one core at max relative error <= 1e-12 over sigma in [1e-12, 1e6]
 TARGETS = {"quintic": 2e6, "exponential": 2e7}
 TARGET_ERROR = 1e-12
+SERIES_RANGE = 1e-4      # the speed chart judges truncated series on sigma <= this
 _DEFAULT_LAWS = [n for n in CATALOG if n != "linear"]
 
 
@@ -91,8 +92,11 @@ def plot_stability(maps, path: Path) -> None:
         ax.text(m.sigma[0], m.tol * 3, f"tol {m.tol:g}", fontsize=7, color="0.4")
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=6, fontsize=8, frameon=False)
+    seen: dict = {}
+    for ax in axes.flat[:n]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=6, fontsize=8, frameon=False)
     fig.suptitle(f"Stability map of F_eff (reference: {maps[0].reference_digits}-digit mpmath); "
                  "× = overflow / no convergence / out of domain, plotted at the top", fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.96))
@@ -105,22 +109,32 @@ def plot_speed_accuracy(maps, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
-    markers = "os^vD<>ph*"
+    markers = "os^vD<>ph*PXd8"
     names = list(dict.fromkeys(k for m in maps for k in m.methods))
+    labelled = set()
     for j, m in enumerate(maps):
         for i, name in enumerate(names):
             r = m.methods.get(name)
-            if r is None or not np.isfinite(r.seconds_per_point) or not np.isfinite(r.max_error):
+            if r is None or not np.isfinite(r.seconds_per_point):
                 continue
-            ax.plot(r.seconds_per_point, max(r.max_error, 1e-17), markers[i % len(markers)], color=f"C{j}",
-                    ms=7, alpha=0.85, label=name if j == 0 else None)
+            e = r.rel_error
+            if name.startswith("series"):     # a local method: judged where it is meant to be used
+                e = e[m.sigma <= SERIES_RANGE]
+            e = e[np.isfinite(e)]
+            if not e.size:
+                continue
+            ax.plot(r.seconds_per_point, min(max(float(e.max()), 1e-17), 1e2), markers[i % len(markers)],
+                    color=f"C{j}", ms=7, alpha=0.85, label=None if name in labelled else name)
+            labelled.add(name)
     for j, m in enumerate(maps):
         ax.plot([], [], "s", color=f"C{j}", label=m.law_name)
     ax.axhline(TARGET_ERROR, color="0.4", lw=0.8)
     ax.axvline(1 / 2e6, color="0.6", lw=0.8, ls="--")
     ax.axvline(1 / 2e7, color="0.6", lw=0.8, ls=":")
-    ax.set(xscale="log", yscale="log", xlabel="seconds per stress (one core)",
-           ylabel="max relative error over σ ∈ [1e-12, 1e8]",
+    ax.axhspan(1.0, 3e2, color="0.92", zorder=0)
+    ax.text(1.1e-8, 3.0, "no digits left (error clipped at 1e2)", fontsize=7, color="0.35")
+    ax.set(xscale="log", yscale="log", xlabel="seconds per stress (one core, 20,000 stresses per call)",
+           ylabel=f"max relative error, σ ∈ [1e-12, 1e8] (series: σ ≤ {SERIES_RANGE:g})",
            title="Speed vs accuracy of F_eff methods (targets: 1e-12; 2e6/s and 2e7/s)")
     ax.legend(fontsize=7, ncol=2, loc="upper right")
     fig.tight_layout()
@@ -230,7 +244,7 @@ def _bench(args) -> int:
     if args.n < 1000 or args.repeats < 1 or args.accuracy_points < 10:
         raise NsimError("--n must be >= 1000, --repeats >= 1, --accuracy-points >= 10")
     laws = _laws(args.law)
-    command = "nsim bench-feff" + ("" if len(sys.argv) < 2 else " " + " ".join(shlex.quote(a) for a in sys.argv[2:]))
+    command = " ".join(["nsim bench-feff", *(shlex.quote(a) for a in sys.argv[2:])])
     old_affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     if old_affinity:
         os.sched_setaffinity(0, {min(old_affinity)})     # one core
