@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyamg
 import scipy.sparse as sps
+import scipy.sparse.linalg as spla
 
 __all__ = ["AMGPreconditioner", "CGInfo", "pcg", "rigid_body_modes", "cholmod_available"]
 
@@ -39,35 +40,187 @@ def rigid_body_modes(points: np.ndarray) -> np.ndarray:
     return b
 
 
+def greedy_colors(indptr: np.ndarray, indices: np.ndarray, seed: int = 0) -> np.ndarray:
+    """A distance-1 colouring of a symmetric sparsity graph (rows ``indptr``/``indices``),
+    vectorised Jones-Plassmann: in each round the uncoloured rows whose random priority beats
+    every uncoloured neighbour take the smallest colour none of their neighbours has.
+    (An FCC nearest-neighbour graph gets 4-6 colours.)"""
+    n = len(indptr) - 1
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    off = indices != rows
+    rows, cols = rows[off], indices[off]
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+    starts = ptr[:-1]
+    has = np.diff(ptr) > 0
+    prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
+    color = np.full(n, -1, dtype=np.int64)
+    for _ in range(n + 1):
+        todo = color < 0
+        if not todo.any():
+            break
+        # largest priority among uncoloured neighbours (-1 where none)
+        w = np.where(todo[cols], prio[cols], -1)
+        nbmax = np.full(n, -1, dtype=np.int64)
+        if len(w):
+            nbmax[has] = np.maximum.reduceat(w, starts[has])
+        pick = todo & (prio > nbmax)
+        used = np.where(color[cols] >= 0, np.left_shift(np.int64(1), np.maximum(color[cols], 0)), 0)
+        mask = np.zeros(n, dtype=np.int64)
+        if len(used):
+            mask[has] = np.bitwise_or.reduceat(used, starts[has])
+        free_bit = ~mask & (mask + 1)
+        color[pick] = np.log2(free_bit[pick].astype(np.float64)).astype(np.int64)
+    return color
+
+
+def _block_diag_inverse(a: sps.bsr_matrix) -> np.ndarray:
+    """Inverses of the diagonal blocks of a square BSR matrix (singular blocks: pseudo-inverse)."""
+    nb = a.shape[0] // a.blocksize[0]
+    rows = np.repeat(np.arange(nb), np.diff(a.indptr))
+    pos = np.flatnonzero(a.indices == rows)
+    diag = np.zeros((nb,) + a.blocksize)
+    diag[rows[pos]] = a.data[pos]
+    try:
+        return np.linalg.inv(diag)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(diag)
+
+
+class _MulticolorGS:
+    """Block Gauss-Seidel on a 3x3-block BSR matrix, one colour of rows at a time.
+
+    Rows of one colour are not coupled to each other, so updating a colour at once is
+    exact block Gauss-Seidel in the colour-major order; each colour update is one BSR
+    mat-vec of its rows (vectorised) instead of pyamg's row-by-row loop, about 2-3x
+    cheaper per sweep here. Colours in order (forward) before and in reverse order
+    (backward) after the coarse correction keep the V-cycle symmetric.
+    """
+
+    def __init__(self, a: sps.bsr_matrix) -> None:
+        bs = a.blocksize[0]
+        self.bs = bs
+        self.indptr = a.indptr.copy()
+        self.indices = a.indices.copy()
+        self.shape = a.shape
+        color = greedy_colors(a.indptr, a.indices)
+        self.parts = []
+        for c in range(int(color.max()) + 1):
+            brows = np.flatnonzero(color == c)
+            lens = a.indptr[brows + 1] - a.indptr[brows]
+            # block positions of these rows in a.data, row after row
+            first = np.concatenate([[0], np.cumsum(lens)[:-1]])
+            bidx = np.repeat(a.indptr[brows] - first, lens) + np.arange(int(lens.sum()))
+            ptr = np.concatenate([[0], np.cumsum(lens)]).astype(a.indptr.dtype)
+            dofs = (bs * brows[:, None] + np.arange(bs)).ravel()
+            self.parts.append({"brows": brows, "bidx": bidx, "ptr": ptr, "ind": a.indices[bidx], "dofs": dofs})
+        self.n_colors = len(self.parts)
+        self.set_values(a)
+
+    def matches(self, a: sps.bsr_matrix) -> bool:
+        return (a.shape == self.shape and a.blocksize[0] == self.bs and len(a.indices) == len(self.indices)
+                and (a.indices is self.indices or np.array_equal(a.indices, self.indices))
+                and np.array_equal(a.indptr, self.indptr))
+
+    def set_values(self, a: sps.bsr_matrix) -> None:
+        dinv = _block_diag_inverse(a)
+        dtype = a.dtype
+        for part in self.parts:
+            part["mat"] = sps.bsr_matrix((a.data[part["bidx"]], part["ind"], part["ptr"]),
+                                         shape=(self.bs * len(part["brows"]), self.shape[1]),
+                                         blocksize=a.blocksize)
+            part["dinv"] = dinv[part["brows"]].astype(dtype, copy=False)
+
+    def _update(self, part, x: np.ndarray, b: np.ndarray, zero: bool) -> None:
+        dofs = part["dofs"]
+        r = b[dofs] if zero else b[dofs] - part["mat"] @ x
+        x[dofs] += np.einsum("nij,nj->ni", part["dinv"], r.reshape(-1, self.bs)).ravel()
+
+    def forward(self, x: np.ndarray, b: np.ndarray, x_is_zero: bool = False) -> None:
+        for k, part in enumerate(self.parts):
+            self._update(part, x, b, x_is_zero and k == 0)
+
+    def backward(self, x: np.ndarray, b: np.ndarray) -> None:
+        for part in reversed(self.parts):
+            self._update(part, x, b, False)
+
+
 class AMGPreconditioner:
     """One smoothed-aggregation V-cycle as an approximate inverse of an SPD matrix.
 
-    Build once (the expensive part) and apply to many right-hand sides; a Newton loop
-    keeps the hierarchy while CG still converges fast with it.
+    Build once (the expensive part: strength, aggregation, prolongator smoothing) and apply
+    to many right-hand sides. When the matrix changes (the next Newton step), :meth:`refresh`
+    keeps the prolongators and recomputes the Galerkin coarse operators, smoothers and the
+    coarse factorisation for the new matrix: a few times cheaper than a new setup, and CG
+    with a hierarchy built for an old Hessian needed ~3.5x the iterations (84 vs 24 at R = 16).
+
+    The finest level is smoothed by multicolour block Gauss-Seidel (:class:`_MulticolorGS`)
+    for 3x3-block BSR input; coarser levels by pyamg's block Gauss-Seidel.
     """
 
     def __init__(self, matrix: sps.spmatrix, points: np.ndarray | None = None, *,
-                 max_coarse: int = 500) -> None:
+                 max_coarse: int = 500, multicolor: bool = True) -> None:
         a = matrix.tocsr() if not sps.isspmatrix_bsr(matrix) else matrix
         kwargs = {}
         if points is not None:
             kwargs["B"] = rigid_body_modes(points)
+        bsr = sps.isspmatrix_bsr(a)
         # forward Gauss-Seidel before, backward after: a symmetric cycle at half the cost
         # of pyamg's default symmetric sweeps (measured: ~30 % less CG time here)
-        kwargs.setdefault("presmoother", ("block_gauss_seidel", {"sweep": "forward"}) if sps.isspmatrix_bsr(a)
-                          else ("gauss_seidel", {"sweep": "forward"}))
-        kwargs.setdefault("postsmoother", ("block_gauss_seidel", {"sweep": "backward"}) if sps.isspmatrix_bsr(a)
-                          else ("gauss_seidel", {"sweep": "backward"}))
+        self._pre = ("block_gauss_seidel", {"sweep": "forward"}) if bsr else ("gauss_seidel", {"sweep": "forward"})
+        self._post = ("block_gauss_seidel", {"sweep": "backward"}) if bsr else ("gauss_seidel", {"sweep": "backward"})
         # sparse LU on the coarsest level: pyamg's default dense pinv (an SVD) costs seconds
         # when stiffness contrasts of 1e6 stall the aggregation at a few thousand unknowns
-        kwargs.setdefault("coarse_solver", "splu")
-        self.ml = pyamg.smoothed_aggregation_solver(a, max_coarse=max_coarse, **kwargs)
+        self.ml = pyamg.smoothed_aggregation_solver(a, max_coarse=max_coarse, presmoother=self._pre,
+                                                    postsmoother=self._post, coarse_solver="splu", **kwargs)
         self.levels = self.ml.levels
         self.shape = matrix.shape
+        self.refreshes = 0
+        self._fine = None
+        if multicolor and bsr and len(self.levels) > 1 and a.blocksize == (3, 3):
+            self._fine = _MulticolorGS(a)
+        self._factor_coarse()
+
+    def _factor_coarse(self) -> None:
+        ac = self.levels[-1].A
+        try:
+            lu = spla.splu(sps.csc_matrix(ac))
+            self._coarse = lu.solve
+        except RuntimeError:        # singular coarse matrix: dense pseudo-inverse
+            pinv = np.linalg.pinv(ac.toarray())
+            self._coarse = lambda rhs: pinv @ rhs
+
+    def refresh(self, matrix: sps.spmatrix) -> None:
+        """Re-target the hierarchy to ``matrix`` (same sparsity pattern and size as the one
+        it was built for): Galerkin coarse operators ``R A P``, smoothers, coarse LU."""
+        if matrix.shape != self.shape:
+            raise ValueError(f"refresh needs a {self.shape} matrix, got {matrix.shape}")
+        a = matrix.tocsr() if not sps.isspmatrix_bsr(matrix) else matrix
+        levels = self.levels
+        levels[0].A = a
+        for i in range(len(levels) - 1):
+            lv = levels[i]
+            coarse = lv.R @ (lv.A @ lv.P)
+            if sps.isspmatrix_bsr(levels[i + 1].A) or sps.issparse(levels[i + 1].A) and levels[i + 1].A.format == "bsr":
+                coarse = sps.bsr_matrix(coarse, blocksize=levels[i + 1].A.blocksize)
+            else:
+                coarse = sps.csr_matrix(coarse)
+            levels[i + 1].A = coarse
+        for i in range(len(levels) - 1):
+            lv = levels[i]
+            if i == 0 and self._fine is not None:
+                if self._fine.matches(a):
+                    self._fine.set_values(a)
+                else:
+                    self._fine = _MulticolorGS(a)
+                continue
+            lv.presmoother = _setup_smoother(lv, self._pre)
+            lv.postsmoother = _setup_smoother(lv, self._post)
+        self._factor_coarse()
+        self.refreshes += 1
 
     def apply(self, r: np.ndarray) -> np.ndarray:
         if len(self.levels) == 1:   # small enough for the coarse (direct) solver alone
-            return np.asarray(self.ml.coarse_solver(self.levels[0].A, r)).ravel()
+            return np.asarray(self._coarse(r)).ravel()
         x = np.zeros_like(r)
         self._cycle(0, x, r)
         return x
@@ -75,15 +228,28 @@ class AMGPreconditioner:
     def _cycle(self, lvl: int, x: np.ndarray, b: np.ndarray) -> None:
         level = self.levels[lvl]
         a = level.A
-        level.presmoother(a, x, b)
+        fine = self._fine if lvl == 0 else None
+        if fine is not None:
+            fine.forward(x, b, x_is_zero=True)
+        else:
+            level.presmoother(a, x, b)
         coarse_b = level.R @ (b - a @ x)
         if lvl == len(self.levels) - 2:
-            coarse_x = np.asarray(self.ml.coarse_solver(self.levels[-1].A, coarse_b)).ravel()
+            coarse_x = np.asarray(self._coarse(coarse_b)).ravel()
         else:
             coarse_x = np.zeros_like(coarse_b)
             self._cycle(lvl + 1, coarse_x, coarse_b)
         x += level.P @ coarse_x
-        level.postsmoother(a, x, b)
+        if fine is not None:
+            fine.backward(x, b)
+        else:
+            level.postsmoother(a, x, b)
+
+
+def _setup_smoother(level, spec):
+    from pyamg.relaxation import smoothing
+    name, opts = spec
+    return getattr(smoothing, f"setup_{name}")(level, **opts)
 
 
 @dataclass(frozen=True)

@@ -136,7 +136,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
              max_step: float = 1.0, cg_maxiter: int = 400, cg_maxiter_far: int = 60,
              callback: Callable[[IterationInfo], None] | None = None,
              preconditioner: AMGPreconditioner | None = None,
-             rigid_modes: bool = False, max_extrapolation: float = 8.0) -> MinimizeResult:
+             rigid_modes: bool = False, max_extrapolation: float = 8.0,
+             amg_refresh: bool = True) -> MinimizeResult:
     """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
 
     Parameters
@@ -168,6 +169,11 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         An AMG hierarchy to start from (it is rebuilt when CG slows down).
     max_extrapolation
         Longest multiple of an accepted full Newton step tried while the energy falls.
+    amg_refresh
+        Re-target a kept AMG hierarchy to each new Newton matrix (Galerkin coarse operators,
+        smoothers, coarse LU; prolongators kept) instead of preconditioning with the matrix
+        it was built for. A refresh costs ~1/4 of a setup and keeps CG counts near those of
+        a fresh hierarchy.
     rigid_modes
         Give AMG the six rigid-body modes as near-null space (default: the three
         translations pyamg takes for 3x3 blocks; cheaper setup, similar CG counts).
@@ -179,7 +185,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     x, fixed = _check_inputs(energy, x0, fixed, external)
     free = ~fixed
     t_start = time.perf_counter()
-    tm = {"evaluate": 0.0, "hessian": 0.0, "amg_setup": 0.0, "cg": 0.0}
+    tm = {"evaluate": 0.0, "hessian": 0.0, "amg_setup": 0.0, "amg_refresh": 0.0, "cg": 0.0}
 
     def evaluate(y: np.ndarray) -> Evaluation:
         t0 = time.perf_counter()
@@ -190,7 +196,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     ev = evaluate(x)
     prec = None
     history: list[float] = []
-    counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0}
+    counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0}
 
     def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
         g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)
@@ -259,6 +265,12 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             counters["amg"] += 1
             rebuild = False
             cg_after_setup = None
+        elif amg_refresh:
+            # same aggregates, coarse operators and smoothers of this step's matrix
+            t0 = time.perf_counter()
+            prec.refresh(h_psd if h_psd is not None else h)
+            tm["amg_refresh"] += time.perf_counter() - t0
+            counters["refresh"] += 1
         # --- forcing term (Eisenstat-Walker, choice 2), not below what the tolerance needs
         if gnorm_prev is None:
             eta = 0.1
@@ -279,6 +291,11 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 t1 = time.perf_counter()
                 h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
                 tm["hessian"] += time.perf_counter() - t1
+                if amg_refresh:
+                    t1 = time.perf_counter()
+                    prec.refresh(h_psd)
+                    tm["amg_refresh"] += time.perf_counter() - t1
+                    counters["refresh"] += 1
             p, info2 = pcg(h_psd, -gflat, prec.apply, rtol=eta, maxiter=budget)
             info = type(info)(info2.status, info.iterations + info2.iterations, info2.relative_residual)
             kind = "psd"
@@ -331,7 +348,10 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
     """
     best = (1.0, ev1, x1)
     g1 = ev1.gradient[free].ravel()
-    if float(np.multiply(g1, step.ravel()).sum()) > 0.2 * descent:   # already near the 1D minimum
+    slope1 = float(np.multiply(g1, step.ravel()).sum())
+    if slope1 > -0.1 * descent and _REFINE_OVERSHOOT:   # well past the 1D minimum: go back to it
+        return _refine_overshoot(evaluate, x, free, step, ev0, descent, ev1, x1, slope1)
+    if slope1 > 0.2 * descent:   # already near the 1D minimum
         return best
     alpha = 2.0
     full = np.zeros_like(x)
@@ -343,6 +363,50 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
             break
         best = (alpha, evt, xt)
         alpha *= 2.0
+    return best
+
+
+_REFINE_OVERSHOOT = True
+
+
+def _refine_overshoot(evaluate, x, free, step, ev0, descent, ev1, x1, slope1, max_evals: int = 6):
+    """The full step was accepted but the slope there is positive: the energy along the
+    line went through its minimum well before ``alpha = 1``. Exponential springs make that
+    overshoot costly (springs the linear model stretches a little are stretched far, and
+    later Newton steps creep back by ~1/mu each), so locate the 1D minimum by safeguarded
+    secant steps on the slope ``phi'(alpha) = g(x + alpha p) . p`` (Illinois rule).
+    Returns the lowest-energy point found (``alpha = 1`` if nothing beat it).
+    """
+    best = (1.0, ev1, x1)
+    lo, slo = 0.0, descent          # slope < 0
+    hi, shi = 1.0, slope1           # slope > 0
+    full = np.zeros_like(x)
+    flat = step.ravel()
+    side = 0
+    for _ in range(max_evals):
+        a = hi - shi * (hi - lo) / (shi - slo)
+        a = float(np.clip(a, lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo)))
+        full[free] = a * step
+        xt = x + full
+        evt = evaluate(xt)
+        if not np.isfinite(evt.energy):
+            hi, shi = a, np.inf
+            break
+        sa = float(np.multiply(evt.gradient[free].ravel(), flat).sum())
+        if evt.energy < best[1].energy:
+            best = (a, evt, xt)
+        if abs(sa) <= 0.1 * abs(descent):
+            break
+        if sa < 0:
+            lo, slo = a, sa
+            if side == -1:
+                shi *= 0.5
+            side = -1
+        else:
+            hi, shi = a, sa
+            if side == 1:
+                slo *= 0.5
+            side = 1
     return best
 
 
