@@ -4,10 +4,13 @@ Build a network (:func:`fcc_sphere`, :func:`fcc_box`), its energy (:class:`Sprin
 with any :class:`nsim_theory.Law`), a boundary (:func:`fixed_shell`, :func:`contracted_ball`,
 :func:`deform_box`), minimise (:func:`minimize`, :func:`continuation`), then probe
 (:func:`linear_stiffness`, :func:`force_displacement_curve`) and measure stress
-(:func:`local_stress`, :func:`macroscopic_stress`). :mod:`lattice.scenes` runs the paper's
-experiments end to end.
+(:func:`local_stress`, :func:`macroscopic_stress`). A rigid contracting cell with force and
+torque balance: :func:`ellipsoid_body`, :class:`BodyEnergy`, :func:`relax_body`.
+:mod:`lattice.scenes` runs the paper's experiments end to end.
 """
 
+from .bodies import (BodyEnergy, BodyResult, RigidBody, body_guess, ellipsoid_body, relax_body,
+                     rotation_derivatives)
 from .boundaries import (Boundary, affine, axis_frame, contracted_ball, deform_box, fixed_shell,
                          one_pinned_node, pinned_ball, prestrain_111, radial_guess)
 from .energy import Evaluation, HessianPattern, SpringEnergy
@@ -34,6 +37,9 @@ __all__ = [
     # probes
     "linear_stiffness", "finite_displacement_stiffness", "force_displacement_curve", "LinearStiffness",
     "FiniteProbe", "ForceDisplacementCurve", "directions_to_center",
+    # rigid bodies
+    "RigidBody", "ellipsoid_body", "BodyEnergy", "BodyResult", "relax_body", "body_guess",
+    "rotation_derivatives",
     # stress
     "local_stress", "macroscopic_stress", "boundary_stress", "project", "project_strain",
     "fcc_affine_stress", "fcc_elastic_constants",

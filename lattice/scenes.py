@@ -1,4 +1,5 @@
-"""The paper's 3D experiments end to end (SI §3.1 homogeneous prestrain, SI §3.2 pinned sphere).
+"""The paper's 3D experiments end to end (SI §3.1 homogeneous prestrain, SI §3.2 pinned sphere,
+Fig. 3's rigid ellipsoidal cell with force and torque balance).
 
 Each scene builds its network, applies its boundary, minimises, then measures the linear
 stiffness ``k_lin`` (linear response) and the local stress at interior probe nodes, and
@@ -16,6 +17,7 @@ import numpy as np
 
 from nsim_theory.errors import DomainError
 
+from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import affine, contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
@@ -23,8 +25,8 @@ from .probes import directions_to_center, linear_stiffness
 from .solver import ContinuationResult, IterationInfo, MinimizeResult, continuation, minimize
 from .stress import local_stress, project
 
-__all__ = ["SceneResult", "homogeneous_prestrain", "homogeneous_prestrain_series", "pinned_sphere",
-           "SCENES"]
+__all__ = ["SceneResult", "BodySceneResult", "homogeneous_prestrain", "homogeneous_prestrain_series",
+           "pinned_sphere", "ellipsoid_cell", "SCENES"]
 
 AXIS_111 = np.ones(3) / math.sqrt(3.0)
 
@@ -204,5 +206,140 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
                        time.perf_counter() - t0, timings)
 
 
+@dataclass(frozen=True, repr=False)
+class BodySceneResult(SceneResult):
+    """A scene with a rigid body: adds the body's balance and the probes' classes."""
+
+    body: BodyResult | None = None
+    probe_class: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U13"))
+    k_lin_baseline: np.ndarray | None = None   # k_lin at the same probes with no contraction
+    body_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def summary(self) -> dict:
+        out = super().summary()
+        b = self.body
+        out.update({"net_force": [float(v) for v in b.net_force], "net_torque": [float(v) for v in b.net_torque],
+                    "body_nodes": b.body_nodes, "total_force": b.total_force, "total_torque": b.total_torque,
+                    "relative_force": b.relative_force, "relative_torque": b.relative_torque,
+                    "body_translation": [float(v) for v in b.translation],
+                    "body_rotation_rad": float(np.linalg.norm(b.rotation))})
+        groups = {}
+        for name in ("along", "perpendicular"):
+            sel = (self.probe_class == name) & np.isfinite(self.k_lin)
+            if sel.any():
+                groups[name] = {"n": int(sel.sum()), "median": float(np.median(self.k_lin[sel])),
+                                "min": float(self.k_lin[sel].min()), "max": float(self.k_lin[sel].max())}
+                if self.k_lin_baseline is not None:
+                    groups[name]["baseline_median"] = float(np.median(self.k_lin_baseline[sel]))
+        if groups:
+            out["k_lin_by_direction"] = groups
+            out["probe_table"] = [
+                {"node": int(n), "class": str(c), "distance": round(float(d), 4), "k_lin": float(k),
+                 **({"k_lin_baseline": float(kb)} if self.k_lin_baseline is not None else {})}
+                for n, c, d, k, kb in zip(self.probe_nodes, self.probe_class, self.distance, self.k_lin,
+                                          self.k_lin_baseline if self.k_lin_baseline is not None
+                                          else np.full(len(self.k_lin), np.nan))]
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = super().arrays()
+        out["body_nodes"] = np.asarray(self.body_index)
+        out["probe_class"] = np.asarray(self.probe_class)
+        if self.k_lin_baseline is not None:
+            out["k_lin_baseline"] = self.k_lin_baseline
+        return out
+
+
+def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: float,
+                  normal: np.ndarray, cone_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """Free nodes in the plane through the body centre with ``normal`` (it contains the long
+    axis), outside the body and farther than ``margin`` from the shell, within ``cone_deg`` of
+    the long axis ("along") or of the perpendicular in that plane ("perpendicular"); ``count``
+    per class spread evenly in distance (all of them for ``count < 0``)."""
+    rel = net.positions - body.center
+    dist = np.linalg.norm(rel, axis=1)
+    loc = rel @ body.frame / body.semi_axes
+    rho = np.sqrt(np.einsum("ij,ij->i", loc, loc))
+    ok = free & (np.abs(rel @ normal) < 0.3) & (rho > 1.0) & (np.linalg.norm(net.positions, axis=1)
+                                                               < net.radius - margin)
+    cos = np.abs(rel @ body.axis) / np.maximum(dist, 1e-300)
+    nodes, classes = [], []
+    for name, sel in (("along", cos >= math.cos(math.radians(cone_deg))),
+                      ("perpendicular", cos <= math.sin(math.radians(cone_deg)))):
+        cand = np.nonzero(ok & sel)[0]
+        cand = cand[np.argsort(dist[cand], kind="stable")]
+        if count >= 0 and len(cand) > count:
+            cand = cand[np.unique(np.round(np.linspace(0, len(cand) - 1, count)).astype(int))] if count else cand[:0]
+        nodes.append(cand)
+        classes.append(np.full(len(cand), name))
+    return np.concatenate(nodes).astype(np.int64), np.concatenate(classes)
+
+
+def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=(7.1, 1.4, 1.4),
+                   axis=(1.0, 1.0, 1.0), mu: float = 50.0, fiber_length: int | None = 10, seed: int = 0,
+                   steps: int | None = None, probes: int = 6, margin: float = 5.0, rtol: float = 1e-8,
+                   baseline: bool = False, law=None,
+                   callback: Callable[[float, MinimizeResult], None] | None = None,
+                   network: Network | None = None) -> BodySceneResult:
+    """Fig. 3: a rigid ellipsoidal cell contracted along its long axis, force and torque balanced.
+
+    The nodes inside the ellipsoid (``semi_axes``, long axis along ``axis``; the paper's cell
+    is 14.2 x 2.8 x 2.8 along (111)) move as one rigid body contracted by ``contraction``
+    along its long axis; the shell is fixed; the free nodes and the body's six rigid degrees
+    of freedom are relaxed together (:func:`lattice.bodies.relax_body`). Probes: ``probes``
+    free nodes per class in the plane that contains the long axis (normal ``axis x (1,-1,0)``
+    rotated into that plane; (1,-1,0)/sqrt 2 for the (111) axis), along the axis and
+    perpendicular to it, ``k_lin`` towards the cell centre; ``baseline`` also measures them
+    with no contraction (Fig. 3c's non-contracting cell). The paper's system is
+    ``radius=25.5``; the default 15.5 runs in well under a minute.
+    """
+    _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
+    if not 0.0 <= contraction < 1.0:
+        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    net = network if network is not None else fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
+    timings["build_s"] = round(time.perf_counter() - t0, 3)
+    energy = SpringEnergy(net, law if law is not None else "exponential",
+                          **({} if law is not None else {"mu": mu}))
+    body = ellipsoid_body(net, semi_axes, axis=axis, contraction=contraction)
+    t1 = time.perf_counter()
+    res = relax_body(energy, body, net.shell, steps=steps, rtol=rtol, callback=callback)
+    timings["minimize_s"] = round(time.perf_counter() - t1, 3)
+    be = BodyEnergy(energy, body)
+    rfixed = be.fixed(net.shell)
+    helper = np.array([1.0, -1.0, 0.0])
+    normal = helper - (helper @ body.axis) * body.axis
+    if np.linalg.norm(normal) < 1e-6:
+        normal = body.frame[:, 2]
+    normal = normal / np.linalg.norm(normal)
+    free_nodes = ~rfixed[:net.n_nodes]
+    nodes, classes = _plane_probes(net, body, free_nodes, probes, margin, normal)
+    center = body.center + res.translation
+    dirs = directions_to_center(res.positions, nodes, center)
+    k = np.full(len(nodes), np.nan)
+    sig = np.full(len(nodes), np.nan)
+    k_base = None
+    if res.success and len(nodes):
+        t2 = time.perf_counter()
+        k = linear_stiffness(be, res.state, rfixed, nodes, dirs).k
+        timings["probes_s"] = round(time.perf_counter() - t2, 3)
+        sig = project(local_stress(be.inner, res.positions)[nodes], dirs)
+    if baseline and len(nodes):
+        t2 = time.perf_counter()
+        be0 = BodyEnergy(energy, body.with_deformation(np.eye(3)))
+        ref_dirs = directions_to_center(net.positions, nodes, body.center)
+        k_base = linear_stiffness(be0, be0.state(), rfixed, nodes, ref_dirs).k
+        timings["baseline_probes_s"] = round(time.perf_counter() - t2, 3)
+    params = {"radius": float(net.radius), "contraction": contraction, "semi_axes": [float(a) for a in semi_axes],
+              "axis": [float(a) for a in body.axis], "mu": mu, "fiber_length": net.fiber_length, "seed": seed,
+              "law": str(energy.law.f), "rtol": rtol, "probe_plane_normal": [float(v) for v in normal]}
+    dist = np.linalg.norm(net.positions[nodes] - body.center, axis=1)
+    return BodySceneResult("ellipsoid-cell", params, net, res.solve, res.positions, nodes, dirs, k, sig, dist,
+                           time.perf_counter() - t0, timings, body=res, probe_class=classes, k_lin_baseline=k_base,
+                           body_index=np.array(body.nodes))
+
+
 #: scene name -> function
-SCENES = {"homogeneous-prestrain": homogeneous_prestrain, "pinned-sphere": pinned_sphere}
+SCENES = {"homogeneous-prestrain": homogeneous_prestrain, "pinned-sphere": pinned_sphere,
+          "ellipsoid-cell": ellipsoid_cell}
