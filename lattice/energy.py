@@ -74,6 +74,12 @@ class HessianPattern:
         self.indices = cols[order].astype(np.int32)
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nf))]).astype(np.int32)
         self.nnzb = len(order)
+        # one gather builds the BSR data: slot -> row of [diagonal blocks; -bond blocks]
+        src = np.empty(self.nnzb, dtype=np.int64)
+        src[self.slot_diag] = np.arange(nf)
+        src[self.slot_ij] = nf + self.coupled
+        src[self.slot_ji] = nf + self.coupled
+        self._source = src
         # free-node incidence (|B|): diagonal blocks are sums of the blocks of incident bonds
         ends = np.concatenate([fi, fj])
         bidx = np.concatenate([np.arange(len(bonds)), np.arange(len(bonds))])
@@ -82,11 +88,11 @@ class HessianPattern:
 
     def fill(self, blocks: np.ndarray) -> sps.bsr_matrix:
         """The BSR Hessian from per-bond stiffness blocks ``(m, 3, 3)``."""
-        data = np.empty((self.nnzb, 3, 3))
-        data[self.slot_diag] = (self.incidence @ blocks.reshape(-1, 9)).reshape(-1, 3, 3)
-        off = -blocks[self.coupled]
-        data[self.slot_ij] = off
-        data[self.slot_ji] = off
+        flat = blocks.reshape(-1, 9)
+        stacked = np.empty((self.n_free + len(flat), 9))
+        stacked[:self.n_free] = self.incidence @ flat
+        np.negative(flat, out=stacked[self.n_free:])
+        data = np.take(stacked, self._source, axis=0).reshape(-1, 3, 3)
         n = 3 * self.n_free
         return sps.bsr_matrix((data, self.indices, self.indptr), shape=(n, n), blocksize=(3, 3))
 

@@ -226,6 +226,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     best_res = np.inf
     no_progress = 0
     use_true_forced_off = 0
+    refresh_due = True              # a hierarchy handed in was built for another matrix
+    last_true = False
 
     for it in range(max_iter + 1):
         g = ev.gradient[free]
@@ -265,8 +267,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             counters["amg"] += 1
             rebuild = False
             cg_after_setup = None
-        elif amg_refresh:
-            # same aggregates, coarse operators and smoothers of this step's matrix
+        elif amg_refresh and (refresh_due or want_true != last_true):
+            # same aggregates, coarse operators and smoothers of this step's matrix; skipped
+            # while CG converges in a few iterations anyway (a refresh costs ~4 CG iterations)
             t0 = time.perf_counter()
             prec.refresh(h_psd if h_psd is not None else h)
             tm["amg_refresh"] += time.perf_counter() - t0
@@ -303,6 +306,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             use_true_forced_off = 2
         tm["cg"] += time.perf_counter() - t0
         counters["cg"] += info.iterations
+        refresh_due = info.iterations > _REFRESH_AFTER_CG or info.status == "maxiter"
+        last_true = want_true
         counters[kind] += 1
         if cg_after_setup is None:
             cg_after_setup = max(info.iterations, 1)
@@ -335,6 +340,12 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     return finish(1, max_iter)
 
 
+#: a kept AMG hierarchy is refreshed before the next solve once a solve needs more CG iterations
+#: than this (-1: before every solve). Measured at R = 25.5 (homogeneous prestrain, loaded VM):
+#: refreshing every step 30.3 s / 69 CG, only after solves of > 4 iterations 37.7 s / 111 CG.
+_REFRESH_AFTER_CG = -1
+
+
 def _dot_flat(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.multiply(a, b).sum())
 
@@ -348,10 +359,7 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
     """
     best = (1.0, ev1, x1)
     g1 = ev1.gradient[free].ravel()
-    slope1 = float(np.multiply(g1, step.ravel()).sum())
-    if slope1 > -0.1 * descent and _REFINE_OVERSHOOT:   # well past the 1D minimum: go back to it
-        return _refine_overshoot(evaluate, x, free, step, ev0, descent, ev1, x1, slope1)
-    if slope1 > 0.2 * descent:   # already near the 1D minimum
+    if float(np.multiply(g1, step.ravel()).sum()) > 0.2 * descent:   # already near the 1D minimum
         return best
     alpha = 2.0
     full = np.zeros_like(x)
@@ -363,50 +371,6 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
             break
         best = (alpha, evt, xt)
         alpha *= 2.0
-    return best
-
-
-_REFINE_OVERSHOOT = True
-
-
-def _refine_overshoot(evaluate, x, free, step, ev0, descent, ev1, x1, slope1, max_evals: int = 6):
-    """The full step was accepted but the slope there is positive: the energy along the
-    line went through its minimum well before ``alpha = 1``. Exponential springs make that
-    overshoot costly (springs the linear model stretches a little are stretched far, and
-    later Newton steps creep back by ~1/mu each), so locate the 1D minimum by safeguarded
-    secant steps on the slope ``phi'(alpha) = g(x + alpha p) . p`` (Illinois rule).
-    Returns the lowest-energy point found (``alpha = 1`` if nothing beat it).
-    """
-    best = (1.0, ev1, x1)
-    lo, slo = 0.0, descent          # slope < 0
-    hi, shi = 1.0, slope1           # slope > 0
-    full = np.zeros_like(x)
-    flat = step.ravel()
-    side = 0
-    for _ in range(max_evals):
-        a = hi - shi * (hi - lo) / (shi - slo)
-        a = float(np.clip(a, lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo)))
-        full[free] = a * step
-        xt = x + full
-        evt = evaluate(xt)
-        if not np.isfinite(evt.energy):
-            hi, shi = a, np.inf
-            break
-        sa = float(np.multiply(evt.gradient[free].ravel(), flat).sum())
-        if evt.energy < best[1].energy:
-            best = (a, evt, xt)
-        if abs(sa) <= 0.1 * abs(descent):
-            break
-        if sa < 0:
-            lo, slo = a, sa
-            if side == -1:
-                shi *= 0.5
-            side = -1
-        else:
-            hi, shi = a, sa
-            if side == 1:
-                slo *= 0.5
-            side = 1
     return best
 
 
