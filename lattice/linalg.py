@@ -144,6 +144,13 @@ class _MulticolorGS:
             self._update(part, x, b, False)
 
 
+#: pyamg setup options: no candidate improvement (4 symmetric GS sweeps on B) and a local
+#: (row-sum) bound instead of an Arnoldi estimate of rho(D^-1 A) for the prolongator smoother.
+#: Measured at R = 16: setup 1.2 s -> 0.55 s, CG iterations unchanged (26 to 1e-6).
+_SETUP_OPTIONS: dict = {"improve_candidates": None,
+                        "smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})}
+
+
 class AMGPreconditioner:
     """One smoothed-aggregation V-cycle as an approximate inverse of an SPD matrix.
 
@@ -170,6 +177,7 @@ class AMGPreconditioner:
         self._post = ("block_gauss_seidel", {"sweep": "backward"}) if bsr else ("gauss_seidel", {"sweep": "backward"})
         # sparse LU on the coarsest level: pyamg's default dense pinv (an SVD) costs seconds
         # when stiffness contrasts of 1e6 stall the aggregation at a few thousand unknowns
+        kwargs.update(_SETUP_OPTIONS)
         self.ml = pyamg.smoothed_aggregation_solver(a, max_coarse=max_coarse, presmoother=self._pre,
                                                     postsmoother=self._post, coarse_solver="splu", **kwargs)
         self.levels = self.ml.levels

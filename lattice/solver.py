@@ -137,7 +137,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
              callback: Callable[[IterationInfo], None] | None = None,
              preconditioner: AMGPreconditioner | None = None,
              rigid_modes: bool = False, max_extrapolation: float = 8.0,
-             amg_refresh: bool = True) -> MinimizeResult:
+             amg_refresh: bool = True, tension_growth: float = 4.0) -> MinimizeResult:
     """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
 
     Parameters
@@ -174,6 +174,12 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         smoothers, coarse LU; prolongators kept) instead of preconditioning with the matrix
         it was built for. A refresh costs ~1/4 of a setup and keeps CG counts near those of
         a fresh hierarchy.
+    tension_growth
+        While the energy decides the line search, a step that multiplies the largest bond
+        tension by more than this is shortened (halving, down to 1/8 of the Newton step):
+        from an affine start the first Newton step otherwise stretched exponential springs
+        ~300x (12.7 -> 3500 at R = 12) and the next 4-5 steps crept back by ~1/mu each.
+        0 disables it.
     rigid_modes
         Give AMG the six rigid-body modes as near-null space (default: the three
         translations pyamg takes for 3x3 blocks; cheaper setup, similar CG counts).
@@ -276,13 +282,13 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             counters["refresh"] += 1
         # --- forcing term (Eisenstat-Walker, choice 2), not below what the tolerance needs
         if gnorm_prev is None:
-            eta = 0.1
+            eta = _ETA_MAX
         else:
             eta = 0.9 * (gnorm / gnorm_prev) ** 2
             if 0.9 * eta_prev ** 2 > 0.1:
                 eta = max(eta, 0.9 * eta_prev ** 2)
-        eta = float(np.clip(eta, 1e-10, 0.1))
-        eta = max(eta, min(0.1, 0.1 * tol / max(res, 1e-300)))
+        eta = float(np.clip(eta, 1e-10, _ETA_MAX))
+        eta = max(eta, min(_ETA_MAX, 0.1 * tol / max(res, 1e-300)))
         t0 = time.perf_counter()
         # far from the solution a rough direction is enough: bound the CG work there
         budget = cg_maxiter if near else min(cg_maxiter, cg_maxiter_far)
@@ -324,7 +330,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         try:
             room = max_step / max(_row_norm_max(step), 1e-300)
             alpha, ev_new, x_new = _line_search(evaluate, x, free, step, ev, descent, gnorm,
-                                                max_alpha=min(max_extrapolation, room))
+                                                max_alpha=min(max_extrapolation, room),
+                                                tension_cap=tension_growth if tension_growth > 0 else np.inf)
         except _LineSearchFailed as exc:
             if kind == "true" and hessian == "auto":
                 use_true_forced_off = 3
@@ -374,11 +381,15 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
     return best
 
 
+_ETA_MAX = 0.1
+
+
 def _line_search(evaluate, x, free, step, ev0: Evaluation, descent: float, gnorm0: float,
-                 max_alpha: float = 1.0):
+                 max_alpha: float = 1.0, tension_cap: float = np.inf):
     """Backtracking on the energy where its change is resolvable, on |gradient| below that."""
     noise = 64 * np.finfo(float).eps * max(ev0.energy_scale, abs(ev0.energy))
     alpha = 1.0
+    capped = None       # the first acceptable step that broke the tension cap
     full = np.zeros_like(x)
     for _ in range(40):
         full[free] = alpha * step
@@ -390,6 +401,16 @@ def _line_search(evaluate, x, free, step, ev0: Evaluation, descent: float, gnorm
             gt = evt.gradient[free].ravel()
             gn = float(np.sqrt(np.multiply(gt, gt).sum()))
             if -pred > 1e3 * noise:
+                if de <= 1e-4 * pred and tension_cap < np.inf and \
+                        evt.max_bond_force > tension_cap * max(ev0.max_bond_force, 1e-300):
+                    # acceptable, but it multiplies the largest tension: the linear model
+                    # overshoots an exponential spring; try shorter steps down to 1/8
+                    if capped is None:
+                        capped = (alpha, evt, xt)
+                    if alpha > 0.125:
+                        alpha *= 0.5
+                        continue
+                    alpha, evt, xt = capped
                 if de <= 1e-4 * pred:
                     if alpha == 1.0 and max_alpha > 1.0:
                         return _extrapolate(evaluate, x, free, step, ev0, descent, evt, xt, max_alpha)
