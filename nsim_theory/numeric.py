@@ -430,6 +430,7 @@ class _Table:
     s: np.ndarray
     lo_slope: float
     hi_slope: float
+    outer: "_Table | None" = None
 
     def __call__(self, lt: np.ndarray) -> np.ndarray:
         t = (lt - self.u0) / self.h
@@ -439,32 +440,42 @@ class _Table:
         out = np.take(self.v, i) + frac * np.take(self.s, i)
         below = t < 0
         if np.any(below):
-            out[below] = self.v[0] + (lt[below] - self.u0) * self.lo_slope
+            out[below] = (self.outer(lt[below]) if self.outer is not None
+                          else self.v[0] + (lt[below] - self.u0) * self.lo_slope)
         above = t > n - 1
         if np.any(above):
-            out[above] = self.v[-1] + (lt[above] - (self.u0 + (n - 1) * self.h)) * self.hi_slope
+            out[above] = (self.outer(lt[above]) if self.outer is not None
+                          else self.v[-1] + (lt[above] - (self.u0 + (n - 1) * self.h)) * self.hi_slope)
         return out
 
 
-def _make_table(x: np.ndarray, y: np.ndarray, n: int = 4096) -> _Table | None:
-    """Table of ln x against ln y from samples of an increasing map x -> y > 0."""
+def _make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None = 1e24) -> _Table | None:
+    """Table of ln x against ln y from samples of a monotonic map x -> y > 0.
+
+    The fine table spans y in [1/clip, clip] (where the curvature of ln x(ln y) is); a
+    coarse table over every finite sample serves the tails, linear extrapolation beyond.
+    """
     ok = np.isfinite(y) & (y > 0) & np.isfinite(x) & (x > 0)
     x, y = x[ok], y[ok]
+    outer = _make_table(x, y, 2048, None) if clip is not None else None
+    if clip is not None:
+        inner = (y > 1 / clip) & (y < clip)
+        x, y = x[inner], y[inner]
     if x.size < 4:
-        return None
+        return outer
     order = np.argsort(y)
     lx, ly = np.log(x[order]), np.log(y[order])
     keep = np.concatenate([[True], np.diff(ly) > 0])
     lx, ly = lx[keep], ly[keep]
     if ly.size < 4:
-        return None
+        return outer
     u = np.linspace(ly[0], ly[-1], n)
     v = np.interp(u, ly, lx)
     h = float(u[1] - u[0])
     s = np.append(np.diff(v), 0.0)
     lo_slope = float((lx[1] - lx[0]) / (ly[1] - ly[0]))
     hi_slope = float((lx[-1] - lx[-2]) / (ly[-1] - ly[-2]))
-    return _Table(float(u[0]), h, v, s, lo_slope, hi_slope)
+    return _Table(float(u[0]), h, v, s, lo_slope, hi_slope, outer)
 
 
 @dataclass
@@ -600,23 +611,23 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
 def _build_tables(plan: Plan) -> None:
     k = plan.k
     top = plan.hi / 2 if math.isfinite(plan.hi) else 1e6
-    xs = np.logspace(-9, np.log10(top), 3000) if top > 1e-9 else np.array([])
+    xs = np.logspace(-9, np.log10(top), 20000) if top > 1e-9 else np.array([])
     with np.errstate(all="ignore"):
         plan.gamma_table = _make_table(xs, k["f"](xs))
         mt = plan.m / 2 if math.isfinite(plan.m) else 1e6
-        xm = np.logspace(-9, np.log10(mt), 3000)
+        xm = np.logspace(-9, np.log10(mt), 20000)
         g = k["G"](xm)
         plan.x_table = _make_table(xm, g)
         if math.isfinite(plan.hi):
-            ys = np.logspace(-160, np.log10(plan.hi / 2), 3000)
+            ys = np.logspace(-40, np.log10(plan.hi / 2), 20000)
             fy = k["f_e"](ys)
             plan.sigma_edge = float(k["f"](np.array([plan.hi / 2]))[0])
             plan.gamma_edge_table = _make_table(ys, fy)
         if math.isfinite(plan.m):
-            zs = np.logspace(-160, np.log10(plan.m / 2), 3000)
-            gz = k["G_e"](zs)
+            zs = np.logspace(-40, np.log10(plan.m / 2), 20000)
             plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
-            plan.x_edge_table = _make_table(zs, gz)
+            plan.x_edge_table = _make_table(zs, k["G_e"](zs))
+            gz = k["G_e"](np.logspace(-160, np.log10(plan.m / 2), 3000))   # bounded k_nl?
             top_g = gz[np.isfinite(gz)]
             if top_g.size and not np.any(np.isinf(gz)):
                 plan.dk_max = float(np.max(top_g))
@@ -885,7 +896,7 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
         raise ValueError(f"errors must be 'raise' or 'flag', got {errors!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    law = as_law(law)
+    law = _as_law_cached(law)
     s = np.asarray(sigma, dtype=float)
     shape = s.shape
     flat = np.ascontiguousarray(s.ravel())
@@ -917,6 +928,19 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
     if errors == "raise":
         _raise_first(res, law)
     return res
+
+
+_STRING_LAWS: dict[str, Law] = {}
+
+
+def _as_law_cached(law: Law | str | sp.Expr) -> Law:
+    """as_law, but a catalog name or expression string is built once."""
+    if isinstance(law, str):
+        got = _STRING_LAWS.get(law)
+        if got is None:
+            got = _STRING_LAWS.setdefault(law, as_law(law)) if len(_STRING_LAWS) < 256 else as_law(law)
+        return got
+    return as_law(law)
 
 
 def _raise_first(res: FeffArrays, law: Law) -> None:
@@ -1031,18 +1055,20 @@ def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
     out = _root_typed(plan, s.astype(dtype), want_est)
     f_, k_, x_, st, r_, e_ = out[:6]
     # float64 range trouble (a value or a derivative overflowing) or a stall: retry wider
-    over = (((st == OK) & ~(np.isfinite(f_) & np.isfinite(k_) & np.isfinite(x_) & np.isfinite(out[6])))
+    over = (((st == OK) & ~(np.isfinite(f_) & np.isfinite(k_) & np.isfinite(x_) & (out[6] <= 1e-13)))
             | (st == NOT_CONVERGED))
     if over.any() and dtype is float and np.finfo(np.longdouble).max > np.finfo(float).max:
         i = np.flatnonzero(over)
         g = _root_typed(plan, s[i].astype(np.longdouble), want_est)
+        took = g[3] == OK            # keep the float64 outcome (flagged later) where the retry fails too
+        j = i[took]
         with np.errstate(over="ignore"):
-            vals = [v.astype(float) for v in g[:3]]
-        f_[i], k_[i], x_[i] = vals
-        st[i] = g[3]
-        r_[i] = np.where(g[3] == OK, EXTENDED, NONE)
+            vals = [v[took].astype(float) for v in g[:3]]
+        f_[j], k_[j], x_[j] = vals
+        st[j] = OK
+        r_[j] = EXTENDED
         if e_ is not None:
-            e_[i] = g[5]
+            e_[j] = g[5][took]
     return f_, k_, x_, st, r_, e_
 
 
@@ -1083,7 +1109,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         y0 = np.exp(plan.gamma_edge_table(ls[i])).astype(s.dtype)
         y0 = np.minimum(y0, plan.hi / 2)
         fe = k["f_e"]
-        y, conv, e = _newton(lambda y: -fe(y), lambda y: plan.k0 + k["D_e"](y), -s[i], y0, 0.0, plan.hi / 2)
+        y, conv, e = _newton(lambda y: -fe(y), lambda y: plan.k0 + k["D_e"](y), -s[i], y0, 0.0, plan.hi)
         gamma[i] = plan.hi - y
         gvar[i] = y
         err_g[i] = e
@@ -1124,7 +1150,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         i = np.flatnonzero(ok_edge)
         z0 = np.minimum(np.exp(plan.x_edge_table(ldk[i])).astype(s.dtype), plan.m / 2)
         ge = k["G_e"]
-        z, conv, e = _newton(lambda z: -ge(z), k["d2odd_e"], -dk[i], z0, 0.0, plan.m / 2)
+        z, conv, e = _newton(lambda z: -ge(z), k["d2odd_e"], -dk[i], z0, 0.0, plan.m)
         x_eff[i] = plan.m - z
         xvar[i] = z
         err_x[i] = e

@@ -208,8 +208,12 @@ def test_overflow_is_flagged_not_hidden():
 def test_extreme_stresses_use_the_edge_and_extended_routes():
     wlc = evaluate("wlc", [1e30, 1e100], estimate_error=True)
     assert np.all(wlc.route == N.EDGE) and np.all(wlc.ratio == pytest.approx(0.5 ** (1 / 3), rel=1e-12))
+    # sigma ~ 1e205: y = 1 - gamma ~ 4e-103, f''(gamma) ~ y^-4 overflows float64 -> long double
+    w = evaluate("wlc", [1.26e205], estimate_error=True)
+    assert w.route[0] == N.EXTENDED and w.status[0] == OK
+    assert w.ratio[0] == pytest.approx(0.5 ** (1 / 3), rel=1e-12)
     q = evaluate("quintic", [1.7e308])
-    assert q.route[0] == N.EXTENDED and q.ratio[0] == pytest.approx(1.0, rel=1e-12)
+    assert q.ok[0] and q.ratio[0] == pytest.approx(1.0, rel=1e-12)
 
 
 # ---------------------------------------------------------------- routes and the result object

@@ -25,7 +25,7 @@ def test_generated_laws_have_an_effective_force_everywhere(law, data):
     res = evaluate(law, sigma, errors="flag")
     assert np.all(res.status == OK), res.message
     assert np.all(res.feff > 0)
-    assert np.all(res.k_lin > law.k0)
+    assert np.all(res.k_lin >= law.k0)      # k0 + a3 gamma^2 can round to k0
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))
