@@ -12,10 +12,11 @@ that range, and the errors of the vertical shift and of the reference.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
+from scipy.optimize import minimize_scalar
 
 from ..errors import DataError
 from ._reference import ReferenceCurve, isotonic_increasing
@@ -36,18 +37,33 @@ class MacroCurve:
     K0_Pa: float = math.nan
     K0_err_Pa: float = math.nan
     n_linear: int = 0
+    stress_raw_Pa: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)  # as measured
+    log_strain_knots: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    lam: float = math.nan     # the smoothing parameter used
 
     def stiffening(self) -> tuple[np.ndarray, np.ndarray]:
         """(stress_Pa, K/K0) with K/K0 made non-decreasing, for inversion."""
         return self.stress_Pa, np.exp(isotonic_increasing(np.log(self.K_Pa / self.K0_Pa)))
 
 
+def _gcv_lambda(u: np.ndarray, y: np.ndarray, fitted: np.ndarray) -> float:
+    """The smoothing parameter of a GCV fit (which scipy does not return): the λ whose
+    fit reproduces ``fitted``, by a bounded search in log λ."""
+    def miss(loglam: float) -> float:
+        return float(np.sum((make_smoothing_spline(u, y, lam=math.exp(loglam))(u) - fitted) ** 2))
+    best = min(np.linspace(-30.0, 10.0, 21), key=miss)
+    res = minimize_scalar(miss, bounds=(best - 2.0, best + 2.0), method="bounded",
+                          options={"xatol": 1e-3})
+    return math.exp(float(res.x))
+
+
 def macro_modulus(strain: np.ndarray, stress_Pa: np.ndarray, *, linear_tol: float = 0.1,
-                  file: str | None = None) -> MacroCurve:
+                  file: str | None = None, lam: float | None = None) -> MacroCurve:
     """K(σ) from a strain ramp. Rows with strain = 0 are dropped; others need stress > 0.
 
     The linear regime is the run of smallest strains where the spline's K stays
-    within ``linear_tol`` of its first value; K0 is the mean of σ/γ there.
+    within ``linear_tol`` of its first value; K0 is the mean of σ/γ there. ``lam``: the
+    spline's smoothing parameter (default: generalised cross-validation).
     """
     g = np.asarray(strain, dtype=float)
     s = np.asarray(stress_Pa, dtype=float)
@@ -66,7 +82,7 @@ def macro_modulus(strain: np.ndarray, stress_Pa: np.ndarray, *, linear_tol: floa
         raise DataError(f"stress {s[j]:g} Pa at strain {g[j]:g} must be > 0 (a tensile ramp)",
                         file=file, column="stress_Pa", row=int(rows[j]))
     u, y = np.log(g), np.log(s)
-    spl = make_smoothing_spline(u, y)
+    spl = make_smoothing_spline(u, y, lam=lam)
     slope = spl.derivative()(u)
     s_fit = np.exp(spl(u))
     K = s_fit / g * slope
@@ -81,7 +97,8 @@ def macro_modulus(strain: np.ndarray, stress_Pa: np.ndarray, *, linear_tol: floa
     K0 = float(np.mean(ratio))
     K0_err = float(np.std(ratio, ddof=1) / math.sqrt(n_lin))
     return MacroCurve(True, "ok", f"{g.size} points; linear regime: first {n_lin} points, "
-                      f"K0 = {K0:.4g} ± {K0_err:.2g} Pa", g, s_fit, K, K0, K0_err, n_lin)
+                      f"K0 = {K0:.4g} ± {K0_err:.2g} Pa", g, s_fit, K, K0, K0_err, n_lin, s, u,
+                      float(lam) if lam is not None else math.nan)
 
 
 @dataclass(frozen=True)
@@ -102,6 +119,8 @@ class Calibration:
     exponent_micro: float = math.nan      # mean d ln k_nl / d ln F over the range
     n_points: int = 0
     ln_a_err_range: float = math.nan      # the range-choice part of ln_a_err
+    ln_a_err_boot: float = math.nan       # bootstrap spread of ln a (range choice included)
+    n_boot: int = 0
     ratio_grid: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     a_of_ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     in_range: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False)
@@ -136,7 +155,8 @@ def _longest_run(good: np.ndarray, max_gap: int) -> tuple[int, int]:
 def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float = 1.5,
               min_exponent: float = 0.2, slope_tol: float = 0.2, min_points: int = 5,
               grid_points: int = 80, max_gap: int = 5,
-              tolerance_factors: tuple[float, ...] = (0.5, 1.5)) -> Calibration:
+              tolerance_factors: tuple[float, ...] = (0.5, 1.5), n_boot: int = 200,
+              rng: np.random.Generator | int | None = 0) -> Calibration:
     """Find a by aligning micro k_nl(F) and macro K(σ) (SI §1.3).
 
     The shared power-law range is the longest run of stiffening ratios
@@ -150,7 +170,16 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     mean exponent, and the *range choice*: a(R) drifts with R when the curves are not
     exactly parallel, so a depends on which range is picked. That term is half the spread
     of a over the ranges picked with ``slope_tol`` times each of ``tolerance_factors``
-    (and ``slope_tol`` itself); on noisy curves the picked range moves about that much.
+    (and ``slope_tol`` itself).
+
+    That term alone under-covers: where a(R) drifts (``powerlaw_buckling``, ``wlc``: a
+    rises by 30-40 % over R = 2.6-30), the noise of the macro ramp moves the picked range
+    by more than the tolerance spread (on synthetic data the range R = 4.5-18 of the
+    exact curves became 1.6-4.0, a −19 %, reported ±12 %). So the whole calibration is
+    also redone on ``n_boot`` bootstrap replicates: the macro ramp with its log residuals
+    about the spline resampled, and k0 and K0 redrawn within their errors; each replicate
+    picks its own range. The shift-and-range part of the error is the larger of the
+    analytic one and the replicates' standard deviation of ln a. ``rng`` seeds them.
     """
     k0 = reference.k0_pN_per_um
     kref = reference.k_nl_pN_per_um
@@ -201,7 +230,38 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
         if b[1] - b[0] >= min_points:
             alts.append(float(np.mean(np.log(a_R[b[0]:b[1]]))))
     d_range = 0.5 * (max(alts) - min(alts))
-    ln_err = math.sqrt(float(np.var(la, ddof=1)) + (d_shift / s_bar) ** 2 + d_ref ** 2 + d_range ** 2)
+    boot_sd, n_used = math.nan, 0
+    raw = np.asarray(macro.stress_raw_Pa, dtype=float)
+    if n_boot > 0 and raw.size == macro.strain.size:
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        res = np.log(raw) - np.log(macro.stress_Pa)
+        res = res - res.mean()
+        u = np.log(macro.strain)
+        lam = macro.lam if math.isfinite(macro.lam) else _gcv_lambda(u, np.log(raw), np.log(macro.stress_Pa))
+        opts = dict(min_ratio=min_ratio, min_exponent=min_exponent, slope_tol=slope_tol,
+                    min_points=min_points, grid_points=grid_points, max_gap=max_gap,
+                    tolerance_factors=(), n_boot=0)
+        boots = []
+        for _ in range(n_boot):
+            s_star = macro.stress_Pa * np.exp(res[gen.integers(0, res.size, res.size)])
+            try:
+                m_star = macro_modulus(macro.strain, s_star, lam=lam)
+            except DataError:
+                continue
+            k0_star = k0 + reference.k0_err_pN_per_um * gen.standard_normal()
+            if not k0_star > 0:
+                continue
+            ref_star = replace(reference, k0_pN_per_um=float(k0_star))
+            c = calibrate(ref_star, m_star, **opts)
+            if c.success:
+                boots.append(math.log(c.a_Pa_per_pN))
+        n_used = len(boots)
+        if n_used >= 10:
+            boot_sd = float(np.std(boots, ddof=1))
+    var_sr = (d_shift / s_bar) ** 2 + d_range ** 2
+    if math.isfinite(boot_sd):
+        var_sr = max(var_sr, boot_sd ** 2)
+    ln_err = math.sqrt(float(np.var(la, ddof=1)) + d_ref ** 2 + var_sr)
     a = math.exp(ln_a)
     i0, i1 = best[0], best[1] - 1
     return Calibration(True, "ok", f"a = {a:.4g} Pa/pN (±{100 * ln_err:.1f} %) over R = {R[i0]:.3g}..{R[i1]:.3g}",
@@ -209,4 +269,5 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
                        stress_range_Pa=(float(math.exp(lnsig[i0])), float(math.exp(lnsig[i1]))),
                        force_range_pN=(float(F[i0]), float(F[i1])),
                        exponent_macro=float(np.mean(s_macro[sel])), exponent_micro=float(np.mean(s_micro[sel])),
-                       n_points=int(sel.sum()), ln_a_err_range=d_range, **extra)
+                       n_points=int(sel.sum()), ln_a_err_range=d_range, ln_a_err_boot=boot_sd,
+                       n_boot=n_used, **extra)

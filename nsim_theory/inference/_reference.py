@@ -9,9 +9,9 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import DataError
-from ._traces import TraceResult
+from ._traces import TraceResult, lepski
 
-__all__ = ["ReferenceCurve", "combine_remote", "isotonic_increasing"]
+__all__ = ["ReferenceCurve", "combine_remote", "isotonic_increasing", "pooled_k0"]
 
 
 def isotonic_increasing(y: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
@@ -56,6 +56,19 @@ class ReferenceCurve:
     k0_spread_pN_per_um: float
     k0_heterogeneity_pN_per_um: float = 0.0
     trace_ids: tuple[str, ...] = ()
+    # the remote k_lin at every window: rows (window / trace duration, mean, its error, heterogeneity)
+    k0_windows: np.ndarray = field(default_factory=lambda: np.empty((0, 4)), repr=False)
+
+    def k0_at_window(self, fraction: float) -> tuple[float, float, float]:
+        """(k0, its error, heterogeneity) from the window nearest ``fraction`` (of a trace's
+        duration); the pooled values when there is no window table. A cell's k_lin from a
+        window w carries that window's bias; so does the remote mean at w, so the two
+        compare like with like."""
+        kw = self.k0_windows
+        if kw.shape[0] == 0 or not math.isfinite(fraction):
+            return self.k0_pN_per_um, self.k0_err_pN_per_um, self.k0_heterogeneity_pN_per_um
+        j = int(np.argmin(np.abs(np.log(kw[:, 0] / fraction))))
+        return float(kw[j, 1]), float(kw[j, 2]), float(kw[j, 3])
 
     @property
     def force_max_pN(self) -> float:
@@ -110,15 +123,62 @@ def combine_remote(curves: Sequence[TraceResult], *, grid_points: int = 300,
         spread = np.nanstd(logk, axis=0, ddof=1)
     sem = spread / np.sqrt(n)
     mono = isotonic_increasing(mean, w=n.astype(float))
-    klin = np.array([c.k_lin_pN_per_um for c in ok])
-    k0 = float(np.mean(klin))
-    k0_spread = float(np.std(klin, ddof=1))
-    kerr = np.array([c.k_lin_err_pN_per_um for c in ok])
-    hetero = math.sqrt(max(k0_spread ** 2 - float(np.mean(kerr ** 2)), 0.0))
+    k0, k0_err, k0_spread, hetero, table = pooled_k0(ok)
     msg = (f"{len(ok)} of {len(curves)} remote curves combined up to F = {ftop:.4g} pN; "
-           f"k0 = {k0:.4g} ± {k0_spread / math.sqrt(len(ok)):.2g} pN/um")
+           f"k0 = {k0:.4g} ± {k0_err:.2g} pN/um")
     return ReferenceCurve(True, "ok", msg, grid, np.exp(mono), spread, sem, n, k0,
-                          k0_spread / math.sqrt(len(ok)), k0_spread, hetero, tuple(c.trace_id for c in ok))
+                          k0_err, k0_spread, hetero, tuple(c.trace_id for c in ok), table)
+
+
+def pooled_k0(curves: Sequence[TraceResult], *, kappa: float = 2.0,
+              bias_order: int = 3) -> tuple[float, float, float, float, np.ndarray]:
+    """k0 = the remote k_lin, pooled over curves before the window is chosen.
+
+    k_lin of one trace comes from Lepski's rule on growing windows, which stops where
+    the window's bias shows at *that trace's* precision. k0 is a mean over n curves, n
+    times more precise, so a window chosen per trace leaves a bias that dominates the
+    mean's error (on synthetic unstressed traces: +6 % / +12 % for ``powerlaw_buckling``
+    at 0.2 % / 0.5 % QPD noise, the mean over 10 curves reporting ±3 %). Here, at every
+    window w (a fraction of each trace), the curves' k_lin(w) are averaged, with error
+    sqrt(max(s², mean δ²) / n) (s: their spread, which includes the heterogeneity of the
+    locations; δ: each fit's own error), and Lepski's rule runs on that sequence. The
+    drift to the previous window is scaled to a bias ~ w^``bias_order`` with order 3, not
+    the 6 of an analytic odd response: ``powerlaw_buckling`` is piecewise at zero tension,
+    its odd part has a |u|u³ term and the slope's bias grows as w³ (seen in the pooled
+    sequence). On 48 synthetic sets of 10 remote curves (4 laws, 0.2 % / 0.5 % noise, 6
+    seeds): |k0 − truth| > 1.96 errors in 12.5 % with order 6, 6.3 % with order 3.
+
+    Returns (k0, its error, the spread of k_lin over curves at the chosen window, the
+    heterogeneity: the part of that spread the fit errors do not explain, and the table of
+    rows (window, mean, error, heterogeneity) for every window). Falls back
+    to the plain mean of the curves' k_lin when they share fewer than two windows.
+    """
+    wins: dict[float, list[tuple[float, float]]] = {}
+    for c in curves:
+        for frac, k, e in np.asarray(c.k_lin_windows, dtype=float).reshape(-1, 3):
+            if math.isfinite(k) and math.isfinite(e) and e > 0:
+                wins.setdefault(round(float(frac), 9), []).append((k, e))
+    n_all = len(curves)
+    keys = sorted(f for f, v in wins.items() if len(v) >= max(2, math.ceil(0.7 * n_all)))
+    ests, info = [], []
+    for f in keys:
+        kv = np.array(wins[f])
+        m = kv.shape[0]
+        sd = float(np.std(kv[:, 0], ddof=1))
+        me2 = float(np.mean(kv[:, 1] ** 2))
+        ests.append((float(np.mean(kv[:, 0])), math.sqrt(max(sd ** 2, me2) / m), f))
+        info.append((sd, me2))
+    if len(ests) < 2:
+        klin = np.array([c.k_lin_pN_per_um for c in curves])
+        kerr = np.array([c.k_lin_err_pN_per_um for c in curves])
+        spread = float(np.std(klin, ddof=1))
+        return (float(np.mean(klin)), spread / math.sqrt(len(klin)), spread,
+                math.sqrt(max(spread ** 2 - float(np.mean(kerr ** 2)), 0.0)), np.empty((0, 4)))
+    k0, k0_err, f = lepski(ests, kappa=kappa, bias_order=bias_order)
+    sd, me2 = info[keys.index(f)]
+    table = np.array([(f_, e[0], e[1], math.sqrt(max(i[0] ** 2 - i[1], 0.0)))
+                      for f_, e, i in zip(keys, ests, info)])
+    return k0, k0_err, sd, math.sqrt(max(sd ** 2 - me2, 0.0)), table
 
 
 def reference_from_arrays(force_pN: np.ndarray, k_nl_pN_per_um: np.ndarray, *,

@@ -70,7 +70,8 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
                  k_lin_err_pN_per_um: Sequence[float], reference: ReferenceCurve,
                  calibration: Calibration, *, confidence: float = 0.95,
                  reference_systematic: float = 0.02,
-                 location_id: Sequence[str] | None = None) -> StressMap:
+                 location_id: Sequence[str] | None = None,
+                 k_lin_window_fraction: Sequence[float] | None = None) -> StressMap:
     """NSIM at each location: F_eff with k_nl(F_eff) = k_lin, then σ = a F_eff (Eq. 1).
 
     A point is ``below_k0`` unless k_lin − z·hypot(δ, δ0) > k0, with δ its own error and
@@ -79,6 +80,13 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
     reference curve. δ_ln combines δ/k_lin, the reference's standard error at F_eff and
     ``reference_systematic`` (relative; the curve fit's smoothing bias, 1-3 % on
     synthetic traces).
+
+    ``k_lin_window_fraction``: the window (fraction of its trace) each k_lin came from.
+    Given, the below_k0 test compares k_lin with the remote k_lin *at that window*
+    (:meth:`ReferenceCurve.k0_at_window`): an unstressed location's k_lin then has the
+    same window bias as the remote one it is compared with. Without it, unstressed
+    controls whose per-trace window is biased (+6 %/+12 % for ``powerlaw_buckling``)
+    carried a stress against the pooled, unbiased k0.
     """
     r = np.asarray(r_um, dtype=float)
     k = np.asarray(k_lin_pN_per_um, dtype=float)
@@ -102,8 +110,15 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
     k0 = reference.k0_pN_per_um
     d0 = math.hypot(reference.k0_heterogeneity_pN_per_um, reference.k0_err_pN_per_um)
     a, la_err = calibration.a_Pa_per_pN, calibration.ln_a_err
+    wf = (np.full(n, np.nan) if k_lin_window_fraction is None
+          else np.asarray(k_lin_window_fraction, dtype=float))
     for i in np.flatnonzero(usable):
-        if not k[i] - z * math.hypot(dk[i], d0) > k0:
+        if math.isfinite(wf[i]):
+            k0_i, e0, h0 = reference.k0_at_window(float(wf[i]))
+            k0_i, d0_i = k0_i, math.hypot(e0, h0)
+        else:
+            k0_i, d0_i = k0, d0
+        if not k[i] - z * math.hypot(dk[i], d0_i) > k0_i:
             flag[i] = "below_k0"
             continue
         f_c = float(reference.invert(k[i]))

@@ -218,7 +218,7 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
     # exact (noise-free) reference and calibration, by the same algorithm
     yy = np.concatenate([[0.0], np.geomspace(1e-4, 1.0, 400)]) * u_top(law, Ft / Fs, m_odd)
     ref = reference_from_arrays(Fs * law.np.odd(yy), k0_pN_per_um * law.np.dodd(yy) / law.k0)
-    cal_exact = calibrate(ref, macro_modulus(strain, stress))
+    cal_exact = calibrate(ref, macro_modulus(strain, stress), n_boot=0)
     Rb = np.array([1e6])
     xb = _solve_increasing(law.np.df, Rb * law.k0, np.zeros(1), _bracket(law.np.df, Rb * law.k0, 1.0, law.domain[1]))
     yb = _solve_increasing(law.np.dodd, Rb * law.k0, np.zeros(1), _bracket(law.np.dodd, Rb * law.k0, 1.0, m_odd))

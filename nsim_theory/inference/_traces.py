@@ -83,6 +83,8 @@ class TraceResult:
     k_lin_err_pN_per_um: float = math.nan
     k_lin_window_s: float = math.nan
     force_max_pN: float = math.nan
+    # k_lin from every window of the Lepski sequence: rows (window / trace duration, k_lin, error)
+    k_lin_windows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)), repr=False)
     # the fitted curve on a regular time grid
     time_s: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     displacement_um: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
@@ -138,7 +140,7 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
     The window grows while the new estimate agrees with every smaller window's within
     ``kappa`` times that window's error; the chosen estimate's error adds the drift from
     the previous window scaled to a bias ~ w^(2·terms) (the first neglected odd term).
-    Returns (slope, error, window_s).
+    Returns (slope, error, window_s, [(slope, error, window_s) for every window]).
 
     Measured on 672 synthetic traces (4 laws, stiffening ratios 1-20, QPD noise 0.2 % and
     0.5 %): the earlier choice (odd cubics, ``kappa`` = 1) stopped at small windows by
@@ -155,7 +157,18 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
         ests.append((b, eb, w))
     if not ests:
         _, _, b, eb = _fit(t, v, T, "odd", terms, offset)
-        return b, eb, T
+        return b, eb, T, [(b, eb, T)]
+    b, eb, w = lepski(ests, kappa=kappa, bias_order=2 * terms)
+    return b, eb, w, ests
+
+
+def lepski(ests, *, kappa: float = 2.0, bias_order: int = 6) -> tuple[float, float, float]:
+    """Lepski's rule on estimates ``(value, error, window)`` of growing windows.
+
+    The largest window whose value agrees with every smaller window's within ``kappa``
+    times that window's error; its error adds the drift from the previous window scaled
+    to a bias ~ w^bias_order. Returns (value, error, window).
+    """
     q = 0
     for j in range(1, len(ests)):
         if all(abs(ests[j][0] - ests[p][0]) <= kappa * ests[p][1] for p in range(j)):
@@ -165,8 +178,8 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
     b, eb, w = ests[q]
     if q > 0:
         rho = ests[q][2] / ests[q - 1][2]
-        eb = math.hypot(eb, (b - ests[q - 1][0]) / (1 - rho ** (-2 * terms)))
-    return b, eb, w
+        eb = math.hypot(eb, (b - ests[q - 1][0]) / (1 - rho ** (-bias_order)))
+    return float(b), float(eb), float(w)
 
 
 def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
@@ -295,10 +308,14 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
     x = vs * tg - D
     F = k * D
     knl = k * beta * dV / (vs - beta * dV)
+    kwin = np.empty((0, 3))
     if model == "quadratic":     # the paper: k_lin from b of V = a t^2 + b t
         b, eb, w = b_glob, eb_glob, T
     else:
-        b, eb, w = _window_slope(t, v, T, False)
+        b, eb, w, ests = _window_slope(t, v, T, False)
+        rows = [(ww / T, k * beta * bb / (vs - beta * bb), abs(k * beta * vs / (vs - beta * bb) ** 2) * ee)
+                for bb, ee, ww in ests if 0 < beta * bb < vs]
+        kwin = np.array(rows, dtype=float).reshape(-1, 3)
     if not 0 < beta * b < vs:
         return _fail(trace_id, "non_monotonic", f"the initial slope dV/dt = {b:.3g} V/s gives no "
                      "positive k_lin (needs 0 < beta*dV/dt < v_stage)", **base)
@@ -307,7 +324,7 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
     return TraceResult(trace_id, True, "ok", f"{model} fit of degree {d}, R^2 = {r2:.5f}; k_lin from "
                        f"the first {w:.3g} s", **base, k_lin_pN_per_um=float(klin),
                        k_lin_err_pN_per_um=float(klin_err), k_lin_window_s=float(w),
-                       force_max_pN=float(F[-1]), time_s=tg, displacement_um=x, force_pN=F,
+                       k_lin_windows=kwin, force_max_pN=float(F[-1]), time_s=tg, displacement_um=x, force_pN=F,
                        k_nl_pN_per_um=knl)
 
 
