@@ -63,7 +63,7 @@ def register_scene(subparsers) -> None:
         "ellipsoid-cell", help="Fig. 3: rigid ellipsoidal cell contracted along (111), force and torque balanced",
         description="A rigid ellipsoidal cell (the paper's 14.2 x 2.8 x 2.8, long axis along (111)) contracted "
                     "along its long axis; its six rigid degrees of freedom are minimised with the network, so "
-                    "the net force and torque on it vanish. Default --radius 15.5 (about 20-40 s here); the "
+                    "the net force and torque on it vanish. Default --radius 15.5 (about 40 s on a 2-core VM); the "
                     "paper's system is --radius 25.5 (several times longer).")
     ec.add_argument("--radius", type=float, default=15.5, help="system radius (paper: 25.5; default scaled down)")
     ec.add_argument("--contraction", type=float, default=0.5, help="fractional contraction along the long axis")
@@ -75,7 +75,7 @@ def register_scene(subparsers) -> None:
     ec.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
     ec.add_argument("--baseline", action="store_true",
                     help="also measure k_lin at the same probes with a non-contracting cell")
-    _common(ec, probes=6, probes_help="probe nodes per class (along / perpendicular to the axis, in the plane "
+    _common(ec, probes=4, probes_help="probe nodes per class (along / perpendicular to the axis, in the plane "
                                       "containing it); -1 for all")
     for q in (p, run):
         q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])

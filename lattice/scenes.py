@@ -277,7 +277,7 @@ def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: floa
 
 def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=(7.1, 1.4, 1.4),
                    axis=(1.0, 1.0, 1.0), mu: float = 50.0, fiber_length: int | None = 10, seed: int = 0,
-                   steps: int | None = None, probes: int = 6, margin: float = 5.0, rtol: float = 1e-8,
+                   steps: int | None = None, probes: int = 4, margin: float = 5.0, rtol: float = 1e-8,
                    baseline: bool = False, law=None,
                    callback: Callable[[float, MinimizeResult], None] | None = None,
                    network: Network | None = None) -> BodySceneResult:
