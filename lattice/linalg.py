@@ -43,33 +43,38 @@ def rigid_body_modes(points: np.ndarray) -> np.ndarray:
 def greedy_colors(indptr: np.ndarray, indices: np.ndarray, seed: int = 0) -> np.ndarray:
     """A distance-1 colouring of a symmetric sparsity graph (rows ``indptr``/``indices``),
     vectorised Jones-Plassmann: in each round the uncoloured rows whose random priority beats
-    every uncoloured neighbour take the smallest colour none of their neighbours has.
-    (An FCC nearest-neighbour graph gets 4-6 colours.)"""
+    every uncoloured neighbour take the smallest colour none of their neighbours has; each
+    round only visits the rows still uncoloured. (An FCC nearest-neighbour graph gets ~9.)"""
     n = len(indptr) - 1
     rows = np.repeat(np.arange(n), np.diff(indptr))
     off = indices != rows
-    rows, cols = rows[off], indices[off]
-    ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
-    starts = ptr[:-1]
-    has = np.diff(ptr) > 0
+    rows, cols = rows[off], np.asarray(indices[off], dtype=np.int64)
+    deg = np.bincount(rows, minlength=n)
+    ptr = np.concatenate([[0], np.cumsum(deg)])
     prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
     color = np.full(n, -1, dtype=np.int64)
-    for _ in range(n + 1):
-        todo = color < 0
-        if not todo.any():
+    act = np.arange(n)
+    one = np.int64(1)
+    while act.size:
+        lens = deg[act]
+        total = int(lens.sum())
+        if total == 0:
+            color[act] = 0
             break
-        # largest priority among uncoloured neighbours (-1 where none)
-        w = np.where(todo[cols], prio[cols], -1)
-        nbmax = np.full(n, -1, dtype=np.int64)
-        if len(w):
-            nbmax[has] = np.maximum.reduceat(w, starts[has])
-        pick = todo & (prio > nbmax)
-        used = np.where(color[cols] >= 0, np.left_shift(np.int64(1), np.maximum(color[cols], 0)), 0)
-        mask = np.zeros(n, dtype=np.int64)
-        if len(used):
-            mask[has] = np.bitwise_or.reduceat(used, starts[has])
-        free_bit = ~mask & (mask + 1)
-        color[pick] = np.log2(free_bit[pick].astype(np.float64)).astype(np.int64)
+        first = np.concatenate([[0], np.cumsum(lens)[:-1]])
+        nb = cols[np.repeat(ptr[act] - first, lens) + np.arange(total)]
+        has = lens > 0
+        cnb = color[nb]
+        w = np.where(cnb < 0, prio[nb], -1)
+        nbmax = np.full(len(act), -1, dtype=np.int64)
+        nbmax[has] = np.maximum.reduceat(w, first[has])
+        pick = prio[act] > nbmax
+        used = np.where(cnb >= 0, np.left_shift(one, np.maximum(cnb, 0)), 0)
+        mask = np.zeros(len(act), dtype=np.int64)
+        mask[has] = np.bitwise_or.reduceat(used, first[has])
+        free_bit = (~mask & (mask + 1))[pick]
+        color[act[pick]] = np.log2(free_bit.astype(np.float64)).astype(np.int64)
+        act = act[~pick]
     return color
 
 
