@@ -219,11 +219,8 @@ class SpringEnergy:
         t = f / length
         if psd:
             t = np.maximum(t, 0.0)
-        nn = n[:, :, None] * n[:, None, :]
-        blocks = (k - t)[:, None, None] * nn
-        blocks[:, 0, 0] += t
-        blocks[:, 1, 1] += t
-        blocks[:, 2, 2] += t
+        blocks = (n * (k - t)[:, None])[:, :, None] * n[:, None, :]
+        blocks.reshape(-1, 9)[:, ::4] += t[:, None]          # the diagonal entries 0, 4, 8
         return blocks
 
     def pattern(self, free: np.ndarray) -> HessianPattern:
