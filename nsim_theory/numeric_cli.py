@@ -231,7 +231,9 @@ def _machine() -> dict:
         pools = [{"api": p.get("internal_api"), "threads": p.get("num_threads")} for p in threadpool_info()]
     except Exception:
         pools = []
-    return {"cpu": cpu, "cores_visible": os.cpu_count(), "python": platform.python_version(),
+    load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    return {"cpu": cpu, "cores_visible": os.cpu_count(), "load_average_1_5_15min": load,
+            "python": platform.python_version(),
             "numpy": np.__version__, "platform": platform.platform(), "thread_env": threads,
             "threadpools": pools, "pinned_to_one_core": hasattr(os, "sched_setaffinity")}
 
@@ -324,7 +326,9 @@ def _markdown(rep: dict) -> str:
         "# F_eff benchmark (vectorised float64 evaluator)", "",
         f"Command: `{rep['command']}`  ",
         f"Date: {rep['date']}  ",
-        f"Machine: {m['cpu']}, {m['cores_visible']} cores visible, pinned to one core: {m['pinned_to_one_core']}; "
+        f"Machine: {m['cpu']}, {m['cores_visible']} cores visible, pinned to one core: {m['pinned_to_one_core']}, "
+        f"load average at the end {m['load_average_1_5_15min']} (other processes share the cores: "
+        "throughput varies about 2x between runs); "
         f"Python {m['python']}, numpy {m['numpy']}; thread env {m['thread_env'] or '{}'}; "
         f"thread pools {m['threadpools'] or 'n/a'}  ",
         f"Throughput: {rep['n']:,} log-uniform stresses in [1e-12, 1e6] (∩ the law's range) per call, "
