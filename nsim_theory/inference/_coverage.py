@@ -196,8 +196,7 @@ def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: t
                            tuple(exact), tuple(sig), nan, nan, nan)
     cells = [res[f"cell_{i + 1:02d}"] for i in range(n)]
     sm = infer_stress(r, [c.k_lin_pN_per_um for c in cells], [c.k_lin_err_pN_per_um for c in cells],
-                      ref, cal, k_lin_window_fraction=[c.k_lin_window_s / c.time_s[-1] if c.success
-                                                       else math.nan for c in cells], **stress_options)
+                      ref, cal, k_lin_windows=[c.k_lin_windows for c in cells], **stress_options)
     ok = sm.applies
     with np.errstate(invalid="ignore"):
         cov = ok & applies & (sm.stress_low_Pa <= exact) & (exact <= sm.stress_high_Pa)

@@ -176,7 +176,7 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
     cells = np.flatnonzero(role == "cell")
     k = np.full(cells.size, np.nan)
     dk = np.full(cells.size, np.nan)
-    wf = np.full(cells.size, np.nan)      # window of each k_lin (NaN: supplied in the file)
+    kw = [np.empty((0, 3))] * cells.size   # k_lin per window (none when supplied in the file)
     for i, j in enumerate(cells):
         if math.isfinite(locations["k_lin_pN_per_um"][j]):
             k[i], dk[i] = locations["k_lin_pN_per_um"][j], locations["k_lin_err_pN_per_um"][j]
@@ -184,10 +184,9 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
             tr = results.get(str(locations["trace_id"][j]))
             if tr is not None and tr.success:
                 k[i], dk[i] = tr.k_lin_pN_per_um, tr.k_lin_err_pN_per_um
-                if tr.time_s.size and tr.time_s[-1] > 0:
-                    wf[i] = tr.k_lin_window_s / tr.time_s[-1]
+                kw[i] = tr.k_lin_windows
     stress = infer_stress(locations["r_um"][cells], k, dk, reference, calibration, confidence=confidence,
-                          location_id=list(locations["location_id"][cells]), k_lin_window_fraction=wf)
+                          location_id=list(locations["location_id"][cells]), k_lin_windows=kw)
     ok = stress.applies
     if ok.sum() >= 3:
         z = 2 * float(np.sqrt(2)) * float(__import__("scipy").special.erfinv(confidence))

@@ -59,16 +59,7 @@ class ReferenceCurve:
     # the remote k_lin at every window: rows (window / trace duration, mean, its error, heterogeneity)
     k0_windows: np.ndarray = field(default_factory=lambda: np.empty((0, 4)), repr=False)
 
-    def k0_at_window(self, fraction: float) -> tuple[float, float, float]:
-        """(k0, its error, heterogeneity) from the window nearest ``fraction`` (of a trace's
-        duration); the pooled values when there is no window table. A cell's k_lin from a
-        window w carries that window's bias; so does the remote mean at w, so the two
-        compare like with like."""
-        kw = self.k0_windows
-        if kw.shape[0] == 0 or not math.isfinite(fraction):
-            return self.k0_pN_per_um, self.k0_err_pN_per_um, self.k0_heterogeneity_pN_per_um
-        j = int(np.argmin(np.abs(np.log(kw[:, 0] / fraction))))
-        return float(kw[j, 1]), float(kw[j, 2]), float(kw[j, 3])
+    k0_window_fraction: float = math.nan   # the window (of a trace's duration) k0 comes from
 
     @property
     def force_max_pN(self) -> float:
@@ -124,10 +115,11 @@ def combine_remote(curves: Sequence[TraceResult], *, grid_points: int = 300,
     sem = spread / np.sqrt(n)
     mono = isotonic_increasing(mean, w=n.astype(float))
     k0, k0_err, k0_spread, hetero, table = pooled_k0(ok)
+    k0_frac = float(table[np.argmin(np.abs(table[:, 1] - k0)), 0]) if table.shape[0] else math.nan
     msg = (f"{len(ok)} of {len(curves)} remote curves combined up to F = {ftop:.4g} pN; "
            f"k0 = {k0:.4g} ± {k0_err:.2g} pN/um")
     return ReferenceCurve(True, "ok", msg, grid, np.exp(mono), spread, sem, n, k0,
-                          k0_err, k0_spread, hetero, tuple(c.trace_id for c in ok), table)
+                          k0_err, k0_spread, hetero, tuple(c.trace_id for c in ok), table, k0_frac)
 
 
 def pooled_k0(curves: Sequence[TraceResult], *, kappa: float = 2.0,

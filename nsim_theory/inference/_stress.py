@@ -71,7 +71,7 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
                  calibration: Calibration, *, confidence: float = 0.95,
                  reference_systematic: float = 0.02,
                  location_id: Sequence[str] | None = None,
-                 k_lin_window_fraction: Sequence[float] | None = None) -> StressMap:
+                 k_lin_windows: Sequence[np.ndarray] | None = None) -> StressMap:
     """NSIM at each location: F_eff with k_nl(F_eff) = k_lin, then σ = a F_eff (Eq. 1).
 
     A point is ``below_k0`` unless k_lin − z·hypot(δ, δ0) > k0, with δ its own error and
@@ -81,12 +81,12 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
     ``reference_systematic`` (relative; the curve fit's smoothing bias, 1-3 % on
     synthetic traces).
 
-    ``k_lin_window_fraction``: the window (fraction of its trace) each k_lin came from.
-    Given, the below_k0 test compares k_lin with the remote k_lin *at that window*
-    (:meth:`ReferenceCurve.k0_at_window`): an unstressed location's k_lin then has the
-    same window bias as the remote one it is compared with. Without it, unstressed
-    controls whose per-trace window is biased (+6 %/+12 % for ``powerlaw_buckling``)
-    carried a stress against the pooled, unbiased k0.
+    ``k_lin_windows``: per point, the k_lin of every window of its trace (rows: window /
+    trace duration, k_lin, error; :attr:`TraceResult.k_lin_windows`). Given, the below_k0
+    test uses the point's k_lin from the window k0 was taken from
+    (``reference.k0_window_fraction``), so both carry the same window bias: the per-trace
+    window of an unstressed trace is biased (+6 % / +12 % for ``powerlaw_buckling`` at
+    0.2 % / 0.5 % noise) and such controls carried a stress against the pooled k0.
     """
     r = np.asarray(r_um, dtype=float)
     k = np.asarray(k_lin_pN_per_um, dtype=float)
@@ -110,15 +110,16 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
     k0 = reference.k0_pN_per_um
     d0 = math.hypot(reference.k0_heterogeneity_pN_per_um, reference.k0_err_pN_per_um)
     a, la_err = calibration.a_Pa_per_pN, calibration.ln_a_err
-    wf = (np.full(n, np.nan) if k_lin_window_fraction is None
-          else np.asarray(k_lin_window_fraction, dtype=float))
+    w0 = reference.k0_window_fraction
     for i in np.flatnonzero(usable):
-        if math.isfinite(wf[i]):
-            k0_i, e0, h0 = reference.k0_at_window(float(wf[i]))
-            k0_i, d0_i = k0_i, math.hypot(e0, h0)
-        else:
-            k0_i, d0_i = k0, d0
-        if not k[i] - z * math.hypot(dk[i], d0_i) > k0_i:
+        k_t, dk_t = k[i], dk[i]
+        if k_lin_windows is not None and math.isfinite(w0):
+            kw = np.asarray(k_lin_windows[i], dtype=float).reshape(-1, 3)
+            if kw.shape[0]:
+                j = int(np.argmin(np.abs(np.log(kw[:, 0] / w0))))
+                if abs(math.log(kw[j, 0] / w0)) < 1e-6:
+                    k_t, dk_t = float(kw[j, 1]), float(kw[j, 2])
+        if not k_t - z * math.hypot(dk_t, d0) > k0:
             flag[i] = "below_k0"
             continue
         f_c = float(reference.invert(k[i]))
