@@ -452,16 +452,18 @@ def _sqrt_claim() -> Outcome:
     powers = {}
     for name in ("exponential", "wlc", "powerlaw_buckling", "polynomial"):
         powers[name] = str(weak_series(_law(name), sp.Rational(1, 2))[0].power)
-    # the exception the generic assumption excludes: a3 = 0
+    # the exceptions the generic assumption excludes: a3 = 0, and f'' jumping at 0
     special = weak_series(Law("x + x**2/2 + x**5/5"), sp.Rational(1, 4))[0].power
+    kink = weak_series(Law("powerlaw_buckling", n=3, fb=2), 1)[0].power
     # numeric log-slope on the exponential law
     with mpmath.workdps(_DPS):
         a, b = (feff_exact(_law("exponential"), s, 25).feff for s in ("1e-10", "1e-12"))
         slope = mpmath.log(a / b) / mpmath.log(100)
     ok = all(p == "1/2" for p in powers.values()) and abs(float(slope) - 0.5) < 1e-3
     return Outcome(ok, f"leading power 1/2 for {', '.join(powers)}; mpmath log-slope {float(slope):.5f} on exp(50x)-1; "
-                   f"holds when a3 != 0 (f = x + x^2/2 + x^5/5 gives sigma^{special})",
-                   details={"leading_powers": powers, "a3_zero_power": str(special)})
+                   f"holds for analytic f with a2, a3 > 0 (f = x + x^2/2 + x^5/5 gives sigma^{special}; "
+                   f"a Piecewise law whose f'' jumps at 0, powerlaw_buckling with fb=2, gives sigma^{kink})",
+                   details={"leading_powers": powers, "a3_zero_power": str(special), "kink_power": str(kink)})
 
 
 # ---------------------------------------------------------------------------- strong regime

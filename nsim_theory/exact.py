@@ -118,16 +118,21 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
     if digits < 1:
         raise ValueError(f"digits must be a positive integer, got {digits}")
     _check_invertible(law)
-    dps = digits + _GUARD
+    # f(x) written as exp(mu x) - 1 (or any sum of O(1) terms) cancels to ~log10(k0/sigma)
+    # digits near 0, and f~(x_eff) to about half of that: pay for it up front.
+    with mpmath.workdps(20):
+        s = abs(mpmath.mpmathify(sigma))
+        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mpmath.mpmathify(law._k0))))))
+    dps = digits + _GUARD + small
     for _ in range(4):
         with mpmath.workdps(dps):
             point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
             k0 = mpmath.mpmathify(law._k0)
             gap = abs(point.k_lin - k0)
             lost = 0 if gap == 0 or point.sigma == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
-        if lost <= dps - digits - _GUARD // 2:
+        if lost <= dps - digits - small - _GUARD // 2:
             return point
-        dps = digits + _GUARD + lost
+        dps = digits + _GUARD + small + lost
     return point
 
 

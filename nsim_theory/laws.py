@@ -247,6 +247,8 @@ class Law:
                 except (ZeroDivisionError, ValueError, OverflowError) as exc:
                     raise LawError(f"f'({x:.6g}) cannot be evaluated for f(x) = {self.f} ({exc}); "
                                    "restrict the law with domain=(lo, hi)") from None
+                if isinstance(value, (int, float)):  # a constant piece lambdifies to a Python number
+                    value = mpmath.mpf(value)
                 if not isinstance(value, mpmath.mpf) or not mpmath.isfinite(value):
                     raise LawError(f"f'({x:.6g}) = {value} is not a finite real number for f(x) = {self.f}; "
                                    "restrict the law with domain=(lo, hi)")

@@ -57,3 +57,19 @@ def test_stress_beyond_the_range_of_f():
     top = law.sigma_max
     with pytest.raises(DomainError, match="beyond"):
         feff_exact(law, top * 1.01, 20)
+
+
+@pytest.mark.parametrize("sigma", ["1e-300", "1e-100"])
+def test_tiny_stresses_pay_for_the_cancellation_inside_f(sigma):
+    # exp(50x) - 1 at x ~ sigma/50 cancels ~log10(1/sigma) digits; the result must not
+    p = feff_exact("exponential", sigma, 30)
+    with mpmath.workdps(p.working_dps + 10):
+        s = mpmath.mpf(sigma)
+        ref = mpmath.sqrt(s * (s + 2))
+        assert abs(p.feff / ref - 1) < mpmath.mpf("1e-29")
+
+
+def test_piecewise_law_with_a_linear_branch_is_accepted():
+    law = Law("Piecewise((x + x**3, x >= 0), (x, True))")
+    assert law.validation.stable
+    assert feff_exact(law, "1", 20).feff > 1
