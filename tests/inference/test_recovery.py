@@ -30,7 +30,7 @@ def _flag_mismatches(law: str, noise: float):
 
 @pytest.mark.parametrize("law", ["exponential", "powerlaw_buckling", "cubic", "wlc"])
 def test_coverage(law):
-    # wlc passes at this seed; the documented 3-seed measurement (docs/inference.md) does not
+    # pooled over both noise levels; the documented 3-seed table (docs/inference.md) has >= 0.944 per cell
     res = _coverage(law)
     n_app = sum(c.n_applicable for c in res.cells)
     n_cov = sum(c.n_covered for c in res.cells)
@@ -39,8 +39,10 @@ def test_coverage(law):
     assert n_cov / n_app >= 0.9, res.table()
 
 
-_WIDE = ("known: the k_lin tail (a few traces with k_lin errors above 30 %) gives one interval per "
-         "law wider than a factor 4 (e.g. 7.0..34 Pa) at a low stiffening ratio")
+_WIDE = ("known: some intervals are wider than a factor 4 at this cheap setting (8 remote curves): "
+         "powerlaw_buckling at 0.5 % noise 10.6x and 73.5x (k_lin tail), cubic 5.8x at 0.2 % and a "
+         "lower bound of 0 at 0.5 %, where the pooled k0 of 8 curves has a large error (order-3 "
+         "drift term) and the calibration bootstrap turns it into a 60 % error of a")
 
 
 @pytest.mark.parametrize("law", [
@@ -53,20 +55,20 @@ def test_intervals_informative(law):
                 assert hi / lo < 4.0, (r.noise, lo, hi)
 
 
-_K_LIN_TAIL = ("known: at 0.5 % noise about 5 % of traces get a k_lin error above 30 % (Lepski's rule "
-               "stops at a small window); one stressed point (k_lin = 2.2 k0 resp. 2.8 k0) is then "
-               "flagged below_k0 although NSIM applies")
+_K_LIN_TAIL = ("known: at 0.5 % noise one cubic point at k_lin = 2.2 k0 is flagged below_k0 although "
+               "NSIM applies, and the point at 100 k0 is flagged below_k0 instead of beyond_reference (the "
+               "k0 of 8 remote curves has a large error at this setting)")
 
 
 @pytest.mark.parametrize("law, noise", [
     ("exponential", 0.002), ("exponential", 0.005), ("powerlaw_buckling", 0.002),
-    pytest.param("powerlaw_buckling", 0.005, marks=pytest.mark.xfail(strict=True, reason=_K_LIN_TAIL)),
+    ("powerlaw_buckling", 0.005),
     ("cubic", 0.002),
     pytest.param("cubic", 0.005, marks=pytest.mark.xfail(strict=True, reason=_K_LIN_TAIL)),
     ("wlc", 0.002), ("wlc", 0.005)])
 def test_flags_exactly_where_nsim_does_not_apply(law, noise):
     assert not _flag_mismatches(law, noise)
-    for r in _coverage(law).runs:          # the beyond-reference point and the two controls
+    for r in (r for r in _coverage(law).runs if r.noise == noise):   # beyond-reference point, 2 controls
         assert r.flag[-3] == "beyond_reference" and set(r.flag[-2:]) <= {"below_k0", "no_k_lin"}, r.flag
 
 
