@@ -10,8 +10,11 @@ Strategy (each part answers a failure seen in prototypes):
 * The line search tests the energy (Armijo) while its decrease is resolvable in float64,
   and the gradient norm below that, where energy differences are rounding noise.
 * Linear solves: CG preconditioned by a smoothed-aggregation AMG hierarchy of the PSD
-  Hessian, reused across Newton steps until CG slows down; inexact Newton forcing terms
-  (Eisenstat-Walker) so early steps are cheap.
+  Hessian; its aggregates are kept across Newton steps (until CG slows down) and its coarse
+  operators refreshed for each new matrix; inexact Newton forcing terms (Eisenstat-Walker)
+  so early steps are cheap.
+* A step that multiplies the largest bond tension by more than ``tension_growth`` is
+  shortened: the linear model overshoots exponential springs.
 * :func:`continuation` moves the boundary in load steps, with a secant predictor and
   step halving on failure; intermediate steps are solved loosely, the last one tightly.
 
@@ -273,9 +276,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             counters["amg"] += 1
             rebuild = False
             cg_after_setup = None
-        elif amg_refresh and (refresh_due or want_true != last_true):
-            # same aggregates, coarse operators and smoothers of this step's matrix; skipped
-            # while CG converges in a few iterations anyway (a refresh costs ~4 CG iterations)
+        elif amg_refresh and hasattr(prec, "refresh") and (refresh_due or want_true != last_true):
+            # same aggregates; coarse operators, smoothers and coarse LU of this step's matrix
+            # (every step by default, see _REFRESH_AFTER_CG)
             t0 = time.perf_counter()
             prec.refresh(h_psd if h_psd is not None else h)
             tm["amg_refresh"] += time.perf_counter() - t0
@@ -300,7 +303,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 t1 = time.perf_counter()
                 h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
                 tm["hessian"] += time.perf_counter() - t1
-                if amg_refresh:
+                if amg_refresh and hasattr(prec, "refresh"):
                     t1 = time.perf_counter()
                     prec.refresh(h_psd)
                     tm["amg_refresh"] += time.perf_counter() - t1
@@ -381,6 +384,7 @@ def _extrapolate(evaluate, x, free, step, ev0, descent, ev1, x1, max_alpha):
     return best
 
 
+#: largest (and first) inexact-Newton forcing term; 0.01 was measured no faster (more CG, same its)
 _ETA_MAX = 0.1
 
 
