@@ -58,7 +58,7 @@ from nsim_theory.errors import DomainError
 from .boundaries import axis_frame
 from .energy import Evaluation, SpringEnergy
 from .geometry import Network
-from .solver import ContinuationResult, MinimizeResult, continuation, minimize
+from .solver import ContinuationResult, MinimizeResult, continuation
 
 __all__ = ["RigidBody", "ellipsoid_body", "BodyEnergy", "BodyResult", "relax_body", "body_guess",
            "rotation_derivatives", "skew"]

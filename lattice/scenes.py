@@ -18,7 +18,7 @@ import numpy as np
 from nsim_theory.errors import DomainError
 
 from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
-from .boundaries import affine, contracted_ball, fixed_shell, prestrain_111, radial_guess
+from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
 from .probes import directions_to_center, linear_stiffness

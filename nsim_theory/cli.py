@@ -111,7 +111,8 @@ def _verify(args: argparse.Namespace) -> int:
         if bar:
             bar.close()
     if args.markdown:
-        from .report import claims_markdown, write_atomic
+        from .atomic import write_atomic
+        from .report import claims_markdown
         command = "nsim verify --markdown " + args.markdown + "".join(f" --id {i}" for i in args.id or ())
         write_atomic(args.markdown, claims_markdown(results, command))
     if args.json:
@@ -238,7 +239,8 @@ def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .claims import verify
-    from .report import claims_markdown, ratio_curves, ratio_figure, write_atomic
+    from .atomic import write_atomic
+    from .report import claims_markdown, ratio_curves, ratio_figure
     out = Path(args.out)
     md = write_atomic(out / "claims.md", claims_markdown(verify(), f"nsim report --out {args.out}"))
     png = ratio_figure(out / "feff_ratio.png", ratio_curves())

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from types import SimpleNamespace
-from typing import Callable, Mapping
+from typing import Callable
 
 import mpmath
 import numpy as np

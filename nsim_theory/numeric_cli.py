@@ -7,19 +7,18 @@ chart ``docs/feff_speed_accuracy.png``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import platform
 import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic
 from .catalog import CATALOG
 from .errors import NsimError
 
@@ -41,15 +40,6 @@ def _laws(names):
         except NsimError as exc:
             raise NsimError(f"--law {n!r}: {exc}") from None
     return out
-
-
-def _atomic_write(path: Path, data: bytes | str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, mode) as fh:
-        fh.write(data)
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------- figures
@@ -147,7 +137,7 @@ def _save(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
-    _atomic_write(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 # ---------------------------------------------------------------------------- stability
@@ -311,8 +301,8 @@ def _bench(args) -> int:
                                                 "trusted": v.trusted, "note": v.note}
                                             for k, v in m.methods.items()} for m in maps}
     report["figures"] = figures
-    _atomic_write(args.out / "feff.json", json.dumps(report, indent=2, default=str) + "\n")
-    _atomic_write(args.out / "feff.md", _markdown(report))
+    write_atomic(args.out / "feff.json", json.dumps(report, indent=2, default=str) + "\n")
+    write_atomic(args.out / "feff.md", _markdown(report))
     if args.json:
         dump_json(report)
     else:

@@ -12,8 +12,8 @@ import keyword
 import re
 
 import sympy as sp
-from sympy.parsing.sympy_parser import (convert_xor, implicit_multiplication,
-                                        parse_expr, standard_transformations)
+from sympy.parsing.sympy_parser import (convert_xor, parse_expr,
+                                        standard_transformations)
 
 from .errors import ParseError
 

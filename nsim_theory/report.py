@@ -6,33 +6,19 @@ verdicts and correct forms in ``docs/`` are always the ones the library computes
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterable
 
 import sympy as sp
 
+from .atomic import write_atomic
 from .catalog import CATALOG
 from .claims import Verdict
 from .laws import Law
 
 __all__ = ["claims_markdown", "laws_table", "write_atomic"]
-
-
-def write_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def laws_table() -> list[dict]:
@@ -123,10 +109,7 @@ def ratio_figure(path: str | os.PathLike, curves: dict[str, dict]) -> Path:
     ax.set_title("1D two-spring model: dotted = weak series, dashed = $b = q^{1-\\alpha}$")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, buf.getvalue())

@@ -191,7 +191,6 @@ def _weak_series_cached(f_plus_s: str, f_minus_s: str, order: sp.Rational) -> li
     # Taylor orders needed: k_lin to sigma^(p + N/2m), k_nl to x^(2m + N/p), f~ to x^(N/p + 1)
     n = max(p + N // two_m + 2, two_m + N // p + 2, N // p + 2)
     c = taylor_coefficients(f_plus, n)
-    k0 = c[1]
     d = taylor_coefficients(odd, n + 1)
     dk = [sp.expand((i + 1) * d[i + 1]) for i in range(n + 1)]
     ginv = _revert(c, n)
