@@ -104,6 +104,21 @@ def _measure(energy, x, fixed, nodes, directions, timings) -> tuple[np.ndarray, 
     return k, sig
 
 
+def _network_and_energy(network, radius, fiber_length, seed, law, mu, timings):
+    """The scene's network (built unless given, timed) and its spring energy (law or exp(mu x) - 1)."""
+    t0 = time.perf_counter()
+    net = network if network is not None else fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
+    timings["build_s"] = round(time.perf_counter() - t0, 3)
+    energy = SpringEnergy(net, law if law is not None else "exponential",
+                          **({} if law is not None else {"mu": mu}))
+    return net, energy
+
+
+def _check_contraction(contraction):
+    if not 0.0 <= contraction < 1.0:
+        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
+
+
 def _check_common(radius, mu, fiber_length, probes):
     if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
         raise DomainError(f"mu must be a positive number, got {mu!r}")
@@ -126,10 +141,7 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     _check_common(radius, mu, fiber_length, probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    net = network if network is not None else fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
-    timings["build_s"] = round(time.perf_counter() - t0, 3)
-    energy = SpringEnergy(net, law if law is not None else "exponential",
-                          **({} if law is not None else {"mu": mu}))
+    net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
     bnd = fixed_shell(net, prestrain_111(strain))
     start = bnd.positions if x0 is None else np.where(bnd.fixed[:, None], bnd.positions, x0)
     t1 = time.perf_counter()
@@ -179,14 +191,10 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
     radial stress at random nodes between the cell and ``margin`` from the shell.
     """
     _check_common(radius, mu, fiber_length, probes)
-    if not 0.0 <= contraction < 1.0:
-        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
+    _check_contraction(contraction)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    net = network if network is not None else fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
-    timings["build_s"] = round(time.perf_counter() - t0, 3)
-    energy = SpringEnergy(net, law if law is not None else "exponential",
-                          **({} if law is not None else {"mu": mu}))
+    net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
     bnd = contracted_ball(net, cell_radius, contraction)
     steps = max(1, math.ceil(contraction / 0.15)) if steps is None else int(steps)
     t1 = time.perf_counter()
@@ -294,14 +302,10 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     ``radius=25.5``; the default 15.5 runs in well under a minute.
     """
     _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
-    if not 0.0 <= contraction < 1.0:
-        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
+    _check_contraction(contraction)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    net = network if network is not None else fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
-    timings["build_s"] = round(time.perf_counter() - t0, 3)
-    energy = SpringEnergy(net, law if law is not None else "exponential",
-                          **({} if law is not None else {"mu": mu}))
+    net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
     body = ellipsoid_body(net, semi_axes, axis=axis, contraction=contraction)
     t1 = time.perf_counter()
     res = relax_body(energy, body, net.shell, steps=steps, rtol=rtol, callback=callback)
