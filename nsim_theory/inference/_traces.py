@@ -134,7 +134,8 @@ def _fit(t: np.ndarray, v: np.ndarray, T: float, model: str, m: int, offset: boo
 
 
 def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa: float = 2.0,
-                  terms: int = 3, n_windows: int = 14, first: float = 0.03, min_points: int = 20):
+                  terms: int = 3, n_windows: int = 14, first: float = 0.03, min_points: int = 20,
+                  max_outliers: int = 1):
     """dV/dt at t = 0 from odd polynomials b t + c t³ + e t⁵ on growing windows [0, w] (Lepski's rule).
 
     The window grows while the new estimate agrees with every smaller window's within
@@ -147,6 +148,13 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
     chance, with a median relative k_lin error of 5.5 % / 14 %; odd quintics with
     ``kappa`` = 2 give 0.9 % / 1.9 %, and |k_lin − truth| > 1.96 errors in 5.7 % / 7.1 %
     of the traces (a normal error would give 5 %).
+
+    ``max_outliers`` = 1: the gross-failure check of :func:`lepski` (a plain stop caused by
+    one outlying window is overruled when leaving that window out reaches two or more
+    windows further). On the 288 stressed near-cell traces of the documented coverage
+    run (4 laws × 2 noise levels × 3 seeds, 2-20 k0): median reported relative error of
+    k_lin 0.55 % / 1.21 % -> 0.37 % / 0.71 % at 0.2 % / 0.5 % noise, the largest 31 % / 78 % ->
+    11 % / 25 %, |k_lin − truth| > 1.96 errors in 13.2 % / 10.4 % -> 12.5 % / 11.8 %.
     """
     ests = []
     for w in np.geomspace(first, 1.0, n_windows) * T:
@@ -158,23 +166,55 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
     if not ests:
         _, _, b, eb = _fit(t, v, T, "odd", terms, offset)
         return b, eb, T, [(b, eb, T)]
-    b, eb, w = lepski(ests, kappa=kappa, bias_order=2 * terms)
+    b, eb, w = lepski(ests, kappa=kappa, bias_order=2 * terms, max_outliers=max_outliers)
     return b, eb, w, ests
 
 
-def lepski(ests, *, kappa: float = 2.0, bias_order: int = 6) -> tuple[float, float, float]:
+def lepski(ests, *, kappa: float = 2.0, bias_order: int = 6,
+           max_outliers: int = 0) -> tuple[float, float, float]:
     """Lepski's rule on estimates ``(value, error, window)`` of growing windows.
 
     The largest window whose value agrees with every smaller window's within ``kappa``
     times that window's error; its error adds the drift from the previous window scaled
     to a bias ~ w^bias_order. Returns (value, error, window).
+
+    ``max_outliers`` (0 or 1): a check for gross failure. With the all-pairs test a single
+    window off by more than ``kappa`` errors, typically one of the smallest and noisiest,
+    blocks every larger window, and the drift from it inflates the error (synthetic traces
+    at 0.5 % noise, 14-18 k0: the rule stopped at the 2nd window with k_lin errors of
+    20-80 % while the larger windows agree to 1 %, and the points were flagged
+    ``beyond_reference``). So the rule is rerun with each window left out in turn (out of
+    the comparisons and the drift). A real bias grows with the window (~w^bias_order, a
+    factor rho^bias_order per window) and conflicts with several precise smaller windows,
+    so leaving one out can delay a bias-driven stop by one window; that is
+    indistinguishable from noise and the plain rule's choice is kept. Only when leaving a
+    window out reaches at least two windows further is the plain stop a false alarm, and
+    the largest such choice is taken.
     """
+    i0 = _lepski_index(ests, kappa)
+    best = _lepski_at(ests, i0, bias_order)
+    if max_outliers >= 1:
+        reach = i0
+        for x in range(min(i0 + 2, len(ests))):   # a window up to the stop, or the one that tripped it
+            rest = ests[:x] + ests[x + 1:]
+            q = _lepski_index(rest, kappa)
+            orig = q + (1 if q >= x else 0)  # its index in the full sequence
+            if orig >= i0 + 2 and orig > reach:
+                reach, best = orig, _lepski_at(rest, q, bias_order)
+    return best
+
+
+def _lepski_index(ests, kappa: float) -> int:
     q = 0
     for j in range(1, len(ests)):
         if all(abs(ests[j][0] - ests[p][0]) <= kappa * ests[p][1] for p in range(j)):
             q = j
         else:
             break
+    return q
+
+
+def _lepski_at(ests, q: int, bias_order: int) -> tuple[float, float, float]:
     b, eb, w = ests[q]
     if q > 0:
         rho = ests[q][2] / ests[q - 1][2]

@@ -9,9 +9,11 @@ pooled over 32 applicable points per law. The truth is the exact-NSIM stress a_e
 
 from functools import lru_cache
 
+import numpy as np
 import pytest
 
 from nsim_theory.inference._coverage import measure_coverage
+from nsim_theory.inference._traces import lepski
 
 NOISES = (0.002, 0.005)
 FAST = dict(seeds=[0], points=16, synthetic_options={"n_remote": 8},
@@ -37,12 +39,38 @@ def test_coverage(law):
     assert n_app >= 30, n_app
     assert all(c.n_calibration_failed == 0 for c in res.cells), res.table()
     assert n_cov / n_app >= 0.9, res.table()
+    assert all(c.coverage >= 0.9 for c in res.cells), res.table()     # and per noise level
+
+
+def test_lepski_outlier_window_is_a_false_alarm():
+    # a plateau at 1.0 whose first (noisiest) window is 2.2 errors off (the 2nd +0.5): the all-pairs rule
+    # stops at the 2nd window and the drift from the outlier makes the error ~0.16; the gross-failure check
+    # leaves the outlier out and reaches the plateau (issue 4: such points were beyond_reference)
+    w = list(np.geomspace(0.03, 1.0, 14))
+    e = [0.07 * (w[0] / x) ** 1.5 for x in w]
+    v = [1.0 + 0.1 * ((-1) ** i) * e[i] for i in range(14)]
+    v[0], v[1] = 1.0 + 2.2 * e[0], 1.0 + 0.5 * e[1]
+    ests = list(zip(v, e, w))
+    b0, eb0, w0 = lepski(ests, max_outliers=0)
+    b1, eb1, w1 = lepski(ests, max_outliers=1)
+    assert w0 == w[1] and eb0 > 0.1
+    assert w1 == w[-1] and abs(b1 - 1.0) <= 2 * eb1 and eb1 < 0.01
+
+
+def test_lepski_keeps_a_bias_driven_stop():
+    # a real bias ~ w^6 stops the rule where it shows; leaving one window out must not move the stop
+    w = np.geomspace(0.03, 1.0, 14)
+    e = 0.02 * (w[0] / w) ** 1.5
+    v = 1.0 + 0.5 * w ** 6
+    ests = list(zip(v, e, w))
+    assert lepski(ests, max_outliers=1) == lepski(ests, max_outliers=0)
+    assert lepski(ests)[2] < w[-1]
 
 
 _WIDE = ("known: some intervals are wider than a factor 4 at this cheap setting (8 remote curves): "
-         "powerlaw_buckling at 0.5 % noise 10.6x and 73.5x (k_lin tail), cubic 5.8x at 0.2 % and a "
-         "lower bound of 0 at 0.5 %, where the pooled k0 of 8 curves has a large error (order-3 "
-         "drift term) and the calibration bootstrap turns it into a 60 % error of a")
+         "powerlaw_buckling at 0.5 % noise one point at 10.6x; cubic at 0.5 % all points at 10.7x, "
+         "where the pooled k0 of 8 curves has a large error (order-3 drift term) and the calibration "
+         "bootstrap turns it into a 60 % error of a")
 
 
 @pytest.mark.parametrize("law", [
@@ -55,9 +83,9 @@ def test_intervals_informative(law):
                 assert hi / lo < 4.0, (r.noise, lo, hi)
 
 
-_K_LIN_TAIL = ("known: at 0.5 % noise one cubic point at k_lin = 2.2 k0 is flagged below_k0 although "
+_K_LIN_TAIL = ("known: at 0.5 % noise one cubic point at k_lin = 2.19 k0 is flagged below_k0 although "
                "NSIM applies, and the point at 100 k0 is flagged below_k0 instead of beyond_reference (the "
-               "k0 of 8 remote curves has a large error at this setting)")
+               "k0 of 8 remote curves has a large error at this setting, a 60 % error of a)")
 
 
 @pytest.mark.parametrize("law, noise", [
