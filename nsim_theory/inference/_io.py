@@ -19,6 +19,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..atomic import write_atomic
 from ..errors import DataError
 
 __all__ = ["Column", "Table", "read_table", "atomic_write_text", "atomic_directory", "write_csv"]
@@ -200,16 +201,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Iterable[Any]]) -> 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, text)
 
 
 def json_text(obj: Any) -> str:

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import DomainError, LawError
 from ..laws import Law, as_law
-from ._calibration import Calibration, calibrate, macro_modulus
+from ._calibration import calibrate, macro_modulus
 from ._io import atomic_directory, write_csv
 from ._reference import ReferenceCurve, reference_from_arrays
 from ._traces import TraceSetup

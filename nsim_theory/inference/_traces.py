@@ -278,11 +278,9 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
                      f"|V| = {amax:g} V (the detector clips)", n_points=n, n_nan=n_nan)
     t = t - t[0]
     T = float(t[-1])
-    off = 1 if fit_offset else 0
     if fit_offset:
         v = v - _fit(t[: max(min_points, n // 20)], v[: max(min_points, n // 20)],
                      float(t[max(min_points, n // 20) - 1]), "odd", 2, True)[0][0]
-        off = 0
     if model == "spline":
         nb = min(n_bins, n)
         e = np.linspace(0, n, nb + 1).astype(int)

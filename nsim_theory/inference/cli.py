@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, NsimError
+from ..errors import NsimError
 from ._calibration import Calibration
 from ._example import table1_example
 from ._io import atomic_directory, atomic_write_text, json_text, write_csv
