@@ -164,14 +164,19 @@ def _rel(a, b):
 
 
 # ============================================================================ §4.1 model
+def _energy_conjugate_stress() -> sp.Expr:
+    """sigma = dU/dgamma for the two half-springs (law f/2 each) both stretched by gamma."""
+    U = 2 * sp.Integral(_f(_t) / 2, (_t, 0, _g))
+    return sp.diff(U, _g).doit()
+
+
 @claim("si.eq3", "SI §4.1 Eq. 3", r"\sigma(\gamma) = f(\gamma)")
 def _eq3() -> Outcome:
-    # two springs of law f/2 stretched by gamma carry tension f(gamma)/2 each
-    tension = sp.Rational(1, 2) * _f(_g)
-    ok = _zero(2 * tension - _f(_g))
-    return Outcome(ok, "a definition: sigma is twice the tension f(gamma)/2 carried by each half-spring; "
-                   "a constant factor rescales b and a but not the proportionality", details={
-                       "spring_tension": str(tension)})
+    sigma = _energy_conjugate_stress()
+    ok = _zero(sigma - _f(_g))
+    return Outcome(ok, "sigma = dU/dgamma of the two half-springs (energy of f/2 each) is f(gamma), symbolic; "
+                   "it is twice the tension f(gamma)/2 each half-spring carries, a convention that rescales b "
+                   "and a but not the proportionality", details={"dU_dgamma": str(sigma)})
 
 
 @claim("si.eq4", "SI §4.1 Eq. 4", r"F(x,\gamma) = [f(\gamma+x) - f(\gamma-x)]/2")
@@ -251,28 +256,28 @@ def _eq10() -> Outcome:
                    f"sqrt(sigma(sigma+2)) of exp(50x)-1 to {_fmt(worst, 2)}")
 
 
-def _restatement(eq: str, of: str, lhs: sp.Expr, rhs: sp.Expr) -> Outcome:
+def _restatement(of: str, lhs: sp.Expr, rhs: sp.Expr) -> Outcome:
     return Outcome(_zero(lhs - rhs), f"restates Eq. {of} (symbolic identity)")
 
 
 @claim("si.eq11", "SI §4.2 Eq. 11", r"\sigma(\gamma) = f(\gamma)")
 def _eq11() -> Outcome:
-    return _restatement("11", "3", _f(_g), _f(_g))
+    return _restatement("3", _energy_conjugate_stress(), _f(_g))
 
 
 @claim("si.eq12", "SI §4.2 Eq. 12", r"k_{lin}(\gamma) = f'(\gamma)")
 def _eq12() -> Outcome:
-    return _restatement("12", "6", sp.diff(_F_printed, _x).subs(_x, 0), sp.diff(_f(_g), _g))
+    return _restatement("6", sp.diff(_F_printed, _x).subs(_x, 0), sp.diff(_f(_g), _g))
 
 
 @claim("si.eq13", "SI §4.2 Eq. 13", r"F_{ref}(x) = [f(x) - f(-x)]/2 = \tilde f(x)")
 def _eq13() -> Outcome:
-    return _restatement("13", "5", _F_printed.subs(_g, 0), _odd_generic)
+    return _restatement("5", _F_printed.subs(_g, 0), _odd_generic)
 
 
 @claim("si.eq14", "SI §4.2 Eq. 14", r"k_{nl}(x) = \tilde f'(x)")
 def _eq14() -> Outcome:
-    return _restatement("14", "7", sp.diff(_F_printed, _x).subs(_g, 0), sp.diff(_odd_generic, _x))
+    return _restatement("7", sp.diff(_F_printed, _x).subs(_g, 0), sp.diff(_odd_generic, _x))
 
 
 def _closed_form_check(name: str) -> tuple[float, str]:
