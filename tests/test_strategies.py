@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 from hypothesis.errors import InvalidArgument
 
@@ -77,12 +77,13 @@ def test_every_invalid_law_raises_its_tagged_error(case: InvalidLaw):
         assert res.status[0] != OK and np.isnan(res.feff[0])
 
 
-@pytest.mark.filterwarnings("ignore::hypothesis.errors.NonInteractiveExampleWarning")
-def test_invalid_laws_cover_every_error_kind():
-    seen = set()
-    for _ in range(300):
-        seen.add(invalid_laws().example().error.__name__)
-    assert seen >= {"LawError", "NotMonotonicError", "ParseError", "NotInvertibleError", "DomainError"}
+@pytest.mark.parametrize("kind", ["LawError", "NotMonotonicError", "ParseError", "NotInvertibleError",
+                                  "DomainError"])
+def test_invalid_laws_cover_every_error_kind(kind):
+    # hypothesis.find searches the strategy for a case of this kind (NoSuchExample if there is none)
+    case = find(invalid_laws(), lambda c: c.error.__name__ == kind,
+                settings=settings(max_examples=2000, database=None, phases=[Phase.generate]))
+    assert case.error.__name__ == kind
 
 
 @settings(max_examples=30, deadline=None)
