@@ -56,7 +56,7 @@ import scipy.sparse as sps
 from nsim_theory.errors import DomainError
 
 from .boundaries import axis_frame
-from .energy import Evaluation, SpringEnergy
+from .energy import Evaluation, SpringEnergy, cached_by_mask
 from .geometry import Network
 from .solver import ContinuationResult, MinimizeResult, continuation
 
@@ -419,14 +419,7 @@ class BodyEnergy:
 
     def pattern(self, free: np.ndarray) -> "_BodyPattern":
         """The (cached) reduced Hessian pattern for a reduced free mask (see :meth:`fixed`)."""
-        free = np.asarray(free, dtype=bool)
-        key = np.packbits(free).tobytes()
-        pat = self._patterns.get(key)
-        if pat is None:
-            if len(self._patterns) > 4:
-                self._patterns.clear()
-            pat = self._patterns[key] = _BodyPattern(self, free)
-        return pat
+        return cached_by_mask(self._patterns, free, lambda m: _BodyPattern(self, m))
 
     def hessian(self, y: np.ndarray, free: np.ndarray | None = None, *, psd: bool = False) -> sps.bsr_matrix:
         """Reduced Hessian over the free rows (default: every non-body node plus the 6 dofs)."""

@@ -225,16 +225,21 @@ class SpringEnergy:
 
     def pattern(self, free: np.ndarray) -> HessianPattern:
         """The (cached) Hessian pattern for a free-node mask."""
-        free = np.asarray(free, dtype=bool)
-        key = np.packbits(free).tobytes()
-        pat = self._patterns.get(key)
-        if pat is None:
-            if len(self._patterns) > 4:
-                self._patterns.clear()
-            pat = self._patterns[key] = HessianPattern(self.network.bonds, free)
-        return pat
+        return cached_by_mask(self._patterns, free, lambda m: HessianPattern(self.network.bonds, m))
 
     def hessian(self, x: np.ndarray, free: np.ndarray | None = None, *, psd: bool = False) -> sps.bsr_matrix:
         """Sparse Hessian over the free nodes (all nodes by default), 3x3 blocks, node-major DOFs."""
         free = np.ones(self.n_nodes, dtype=bool) if free is None else free
         return self.pattern(free).fill(self.bond_blocks(x, psd=psd))
+
+
+def cached_by_mask(cache: dict, free: np.ndarray, build):
+    """``build(free)`` memoised in ``cache`` by the bytes of the boolean mask (a few masks kept)."""
+    free = np.asarray(free, dtype=bool)
+    key = np.packbits(free).tobytes()
+    value = cache.get(key)
+    if value is None:
+        if len(cache) > 4:
+            cache.clear()
+        value = cache[key] = build(free)
+    return value

@@ -25,10 +25,10 @@ def effective_force(law: Law | str, sigma: Any, *, digits: int | None = None, **
     """
     law = as_law(law, **params)
     if digits is not None:
-        from .exact import feff_exact
+        from .exact import feff_exact, feff_exact_many
         if np.ndim(sigma) == 0 and not isinstance(sigma, (list, tuple)):
             return feff_exact(law, sigma, digits).feff
-        return [feff_exact(law, s, digits).feff for s in np.ravel(np.asarray(sigma, dtype=object))]
+        return [p.feff for p in feff_exact_many(law, np.ravel(np.asarray(sigma, dtype=object)), digits)]
     from .numeric import evaluate
     result = evaluate(law, np.asarray(sigma, dtype=float), errors="raise")
     return float(result.feff) if np.ndim(sigma) == 0 else result.feff
