@@ -18,7 +18,8 @@ import pyamg
 import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
-__all__ = ["AMGPreconditioner", "CGInfo", "pcg", "rigid_body_modes", "cholmod_available"]
+__all__ = ["AMGPreconditioner", "CGInfo", "pcg", "TrustRegionStep", "steihaug", "rigid_body_modes",
+           "cholmod_available"]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -311,6 +312,81 @@ def pcg(a: sps.spmatrix, b: np.ndarray, precondition=None, *, rtol: float = 1e-6
         p += z
         rz = rz_new
     return x, CGInfo("maxiter", maxiter, rnorm / bnorm)
+
+
+@dataclass(frozen=True)
+class TrustRegionStep:
+    """How a :func:`steihaug` solve ended.
+
+    ``status``: ``converged`` (interior Newton step to ``rtol``), ``boundary`` (CG reached the
+    trust radius), ``negative_curvature`` (a direction of negative curvature followed to the
+    trust radius) or ``maxiter``. ``norm`` is the step's length in the preconditioner norm,
+    ``radius`` the trust radius used (finite even when ``inf`` was asked for and negative
+    curvature forced one).
+    """
+
+    status: str
+    iterations: int
+    relative_residual: float
+    norm: float
+    radius: float
+
+
+def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rtol: float = 1e-6,
+             maxiter: int = 500) -> tuple[np.ndarray, TrustRegionStep]:
+    """Steihaug-Toint truncated CG: approximately minimise ``q(s) = -b.s + s.a.s / 2`` over
+    ``||s||_M <= radius`` for a symmetric, possibly indefinite ``a``.
+
+    ``precondition(r)`` applies ``M^-1`` (symmetric positive definite); the trust region is
+    measured in the ``M`` norm, whose lengths follow from CG's own scalars (Conn, Gould &
+    Toint, *Trust-Region Methods*, §7.5), so no product with ``M`` is formed. On negative
+    curvature the current direction is followed to the boundary; with ``radius = inf`` the
+    boundary is put at the larger of the current step's norm and the preconditioned
+    gradient's, so the step stays a finite descent step.
+    """
+    x = np.zeros_like(b)
+    r = b.copy()
+    bnorm = np.sqrt(_dot(b, b))
+    if bnorm == 0.0:
+        return x, TrustRegionStep("converged", 0, 0.0, 0.0, radius)
+    z = precondition(r) if precondition is not None else r.copy()
+    p = z.copy()
+    rz = _dot(r, z)
+    if not rz > 0:
+        raise ValueError("the preconditioner is not positive definite (r.M^-1 r <= 0)")
+    xx, xp, pp = 0.0, 0.0, rz           # ||x||_M^2, <x, p>_M, ||p||_M^2
+    target = rtol * bnorm
+    rnorm = bnorm
+
+    def to_boundary(status, k, delta):
+        tau = (-xp + np.sqrt(max(xp * xp + pp * (delta * delta - xx), 0.0))) / pp
+        return x + tau * p, TrustRegionStep(status, k, rnorm / bnorm, float(delta), float(delta))
+
+    for k in range(1, maxiter + 1):
+        ap = a @ p
+        curv = _dot(p, ap)
+        if curv <= 0.0 or not np.isfinite(curv):
+            delta = radius if np.isfinite(radius) else max(np.sqrt(xx), np.sqrt(rz))
+            return to_boundary("negative_curvature", k - 1, delta)
+        alpha = rz / curv
+        xx_new = xx + 2.0 * alpha * xp + alpha * alpha * pp
+        if xx_new >= radius * radius:
+            return to_boundary("boundary", k, radius)
+        x += alpha * p
+        r -= alpha * ap
+        xx, xp = xx_new, xp + alpha * pp
+        rnorm = np.sqrt(_dot(r, r))
+        if rnorm <= target:
+            return x, TrustRegionStep("converged", k, rnorm / bnorm, float(np.sqrt(xx)), radius)
+        z = precondition(r) if precondition is not None else r
+        rz_new = _dot(r, z)
+        beta = rz_new / rz
+        p *= beta
+        p += z
+        xp *= beta
+        pp = rz_new + beta * beta * pp
+        rz = rz_new
+    return x, TrustRegionStep("maxiter", maxiter, rnorm / bnorm, float(np.sqrt(xx)), radius)
 
 
 def cholmod_available() -> bool:

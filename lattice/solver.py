@@ -4,10 +4,16 @@ Strategy (each part answers a failure seen in prototypes):
 
 * Far from the solution the Newton matrix is the *PSD Hessian* (compressed springs'
   negative transverse stiffness dropped): always a descent direction.
-* Once the residual is small (``switch_rtol``) or PSD steps converge only linearly, the
-  *true Hessian* is used, giving quadratic convergence after buckling; CG stops on
-  negative curvature, and a step that is no descent direction falls back to the PSD matrix.
-* The line search tests the energy (Armijo) while its decrease is resolvable in float64,
+* Once the residual is small (``switch_rtol``) or PSD steps converge only linearly (from
+  then on), the *true Hessian* is used in a *trust-region* Newton method: Steihaug-CG
+  (preconditioned by the AMG hierarchy of the PSD Hessian, the region measured in its
+  norm) follows directions of negative curvature to the region's boundary, so a network
+  that buckles and snaps through (linear springs keep their full compressive force) gets
+  past the saddle instead of creeping along PSD directions; steps are accepted by the
+  ratio of actual to predicted energy decrease. Quadratic convergence near the solution.
+* Converged means the largest free-node force is below ``rtol`` of the largest tension
+  *and* every node is in equilibrium against its own bonds' force scale (``local_rtol``).
+* The PSD line search tests the energy (Armijo) while its decrease is resolvable in float64,
   and the gradient norm below that, where energy differences are rounding noise.
 * Linear solves: CG preconditioned by a smoothed-aggregation AMG hierarchy of the PSD
   Hessian; its aggregates are kept across Newton steps (until CG slows down) and its coarse
@@ -32,7 +38,7 @@ import numpy as np
 from nsim_theory.errors import DomainError
 
 from .energy import Evaluation, SpringEnergy
-from .linalg import AMGPreconditioner, pcg
+from .linalg import AMGPreconditioner, pcg, steihaug
 
 __all__ = ["MinimizeResult", "IterationInfo", "ContinuationResult", "minimize", "continuation",
            "STATUS_MESSAGES"]
@@ -84,6 +90,9 @@ class MinimizeResult:
     residual_history: tuple = ()
     #: the AMG hierarchy last used (lets a continuation step or a probe reuse it)
     preconditioner: object = field(default=None, repr=False, compare=False)
+    #: largest over free nodes of |force on the node| / largest |tension| of its own bonds
+    max_local_residual: float = np.nan
+    local_rtol: float = np.inf      # the local residual the run had to reach
 
     @property
     def relative_residual(self) -> float:
@@ -94,6 +103,7 @@ class MinimizeResult:
         return {"success": self.success, "status": self.status, "message": self.message,
                 "energy": self.energy, "max_residual": self.max_residual,
                 "max_bond_force": self.max_bond_force, "relative_residual": self.relative_residual,
+                "max_local_residual": self.max_local_residual, "local_rtol": self.local_rtol,
                 "tolerance": self.tolerance, "iterations": self.iterations,
                 "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                 "true_hessian_steps": self.true_hessian_steps,
@@ -103,11 +113,49 @@ class MinimizeResult:
     def __repr__(self) -> str:
         return (f"MinimizeResult(message={self.message!r}, success={self.success}, status={self.status}, "
                 f"max_residual={self.max_residual:.3e}, max_bond_force={self.max_bond_force:.3e}, "
+                f"max_local_residual={self.max_local_residual:.3e}, "
                 f"iterations={self.iterations}, wall_s={self.wall_s:.2f})")
 
 
 def _row_norm_max(g: np.ndarray) -> float:
     return float(np.sqrt(np.max(np.einsum("ij,ij->i", g, g)))) if g.size else 0.0
+
+
+def _bonds_of(energy) -> np.ndarray | None:
+    """The ``(m, 2)`` bonds whose tensions ``energy.evaluate`` returns (duck-typed: a
+    :class:`SpringEnergy`, or a wrapper holding one as ``inner`` such as ``BodyEnergy``)."""
+    for e in (energy, getattr(energy, "inner", None)):
+        bonds = getattr(getattr(e, "network", None), "bonds", None)
+        if bonds is not None:
+            return np.asarray(bonds)
+    return None
+
+
+def _local_residual_function(energy, free: np.ndarray, floor: float) -> Callable[[Evaluation], float]:
+    """``ev -> max over free nodes with bonds of |g_i| / max(max_b |f_b|, floor)``, the bonds
+    ``b`` those of node ``i``: equilibrium measured against each node's own force scale, so
+    the far field (forces orders of magnitude below the cell's) counts as much as the cell.
+    Rows without bonds (a rigid body's pose) are left to their own balance checks."""
+    bonds = _bonds_of(energy)
+    if bonds is None or bonds.size == 0:
+        return lambda ev: 0.0
+    m = len(bonds)
+    ends = bonds.T.ravel()                                   # i of every bond, then j
+    keep = free[ends] if ends.max() < len(free) else np.zeros(len(ends), bool)
+    ends, which = ends[keep], np.tile(np.arange(m), 2)[keep]
+    order = np.argsort(ends, kind="stable")
+    ends, which = ends[order], which[order]
+    if ends.size == 0:
+        return lambda ev: 0.0
+    starts = np.flatnonzero(np.concatenate([[True], ends[1:] != ends[:-1]]))
+    nodes = ends[starts]
+
+    def local(ev: Evaluation) -> float:
+        scale = np.maximum.reduceat(np.abs(ev.tension[which]), starts)
+        g = ev.gradient[nodes]
+        gn = np.sqrt(np.einsum("ij,ij->i", g, g))
+        return float(np.max(gn / np.maximum(scale, max(floor, 1e-300))))
+    return local
 
 
 def _check_inputs(energy: SpringEnergy, x0: np.ndarray, fixed, external) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +188,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
              callback: Callable[[IterationInfo], None] | None = None,
              preconditioner: AMGPreconditioner | None = None,
              rigid_modes: bool = False, max_extrapolation: float = 8.0,
-             amg_refresh: bool = True, tension_growth: float = 4.0) -> MinimizeResult:
+             amg_refresh: bool = True, tension_growth: float = 4.0,
+             local_rtol: float = 1e-6) -> MinimizeResult:
     """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
 
     Parameters
@@ -156,7 +205,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         Optional ``(N, 3)`` external forces (the energy gains ``-external . x``).
     rtol, atol
         Converged when the largest force norm on a free node is at most
-        ``max(rtol * max_bond_force, atol)``.
+        ``max(rtol * max_bond_force, atol)`` (and the local test of ``local_rtol`` holds).
     hessian
         ``"auto"`` (PSD far from the solution, true near it), ``"psd"`` or ``"true"``.
     switch_rtol
@@ -186,6 +235,11 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     rigid_modes
         Give AMG the six rigid-body modes as near-null space (default: the three
         translations pyamg takes for 3x3 blocks; cheaper setup, similar CG counts).
+    local_rtol
+        Converged also needs every free node in equilibrium against its own force scale:
+        ``|force on node i| <= local_rtol * max(largest |tension| of i's bonds, atol)``
+        (``max_local_residual`` of the result; ``inf`` disables the test). Far-field forces
+        are orders of magnitude below the cell's, so ``rtol`` alone can leave them wrong.
     """
     if hessian not in ("auto", "psd", "true"):
         raise DomainError(f"hessian must be 'auto', 'psd' or 'true', got {hessian!r}")
@@ -207,6 +261,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     history: list[float] = []
     counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0}
 
+    local_of = _local_residual_function(energy, free, atol)
+
     def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
         g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)
         res = _row_norm_max(g) if np.isfinite(ev.energy) else np.inf
@@ -219,7 +275,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             iterations=it, cg_iterations=counters["cg"], amg_setups=counters["amg"],
             true_hessian_steps=counters["true"], psd_hessian_steps=counters["psd"],
             wall_s=time.perf_counter() - t_start, timings={k: round(v, 4) for k, v in tm.items()},
-            residual_history=tuple(history), preconditioner=prec)
+            residual_history=tuple(history), preconditioner=prec,
+            max_local_residual=local_of(ev) if np.isfinite(ev.energy) else np.inf, local_rtol=local_rtol)
 
     if not np.isfinite(ev.energy):
         return finish(4, 0)
@@ -234,9 +291,11 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     slow = 0
     best_res = np.inf
     no_progress = 0
-    use_true_forced_off = 0
     refresh_due = True              # a hierarchy handed in was built for another matrix
     last_true = False
+    trust = False                   # sticky: once the true Hessian is needed far away, stay
+    radius = np.inf                 # trust radius (preconditioner norm); inf: Newton until a step fails
+    resolvable = True               # whether the last step's energy change was above float64 noise
 
     for it in range(max_iter + 1):
         g = ev.gradient[free]
@@ -244,25 +303,25 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         fmax = ev.max_bond_force
         tol = max(rtol * fmax, atol)
         history.append(res)
-        if res <= tol:
+        local = local_of(ev) if (res <= tol and local_rtol < np.inf) else 0.0
+        if res <= tol and local <= local_rtol:
             return finish(0, it)
         if it == max_iter:
-            return finish(1, it, f"residual {res:.3e} > tolerance {tol:.3e}")
+            return finish(1, it, _unmet(res, tol, local, local_rtol))
         if res < 0.999 * best_res:
             best_res, no_progress = res, 0
-        else:
+        elif not resolvable or res <= tol:
+            # the energy no longer tells progress (or only the local criterion is unmet)
             no_progress += 1
             if no_progress >= 8:
-                return finish(3, it, f"residual {res:.3e} > tolerance {tol:.3e}")
+                return finish(3, it, _unmet(res, tol, local, local_rtol))
 
         gflat = g.ravel()
         gnorm = float(np.sqrt(np.multiply(gflat, gflat).sum()))
         # --- which Hessian
         near = res <= switch_rtol * max(fmax, atol)
-        want_true = hessian == "true" or (hessian == "auto" and (near or slow >= 2))
-        if use_true_forced_off > 0 and hessian == "auto":
-            want_true = False
-            use_true_forced_off -= 1
+        trust = trust or (hessian == "auto" and slow >= 2)
+        want_true = hessian == "true" or (hessian == "auto" and (near or trust))
         t0 = time.perf_counter()
         h_psd = None
         if not want_true or rebuild:
@@ -277,9 +336,13 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             rebuild = False
             cg_after_setup = None
         elif amg_refresh and hasattr(prec, "refresh") and (refresh_due or want_true != last_true):
-            # same aggregates; coarse operators, smoothers and coarse LU of this step's matrix
-            # (every step by default, see _REFRESH_AFTER_CG)
+            # same aggregates; coarse operators, smoothers and coarse LU of this step's matrix.
+            # Near a (stable) solution the true Hessian is positive definite and preconditions
+            # itself best; in the trust-region phase it may be indefinite, and the trust-region
+            # norm needs a positive definite preconditioner: the PSD matrix then
             t0 = time.perf_counter()
+            if h_psd is None and not (near and not trust):
+                h_psd = _psd_for_refresh(energy, pattern, x, tm)
             prec.refresh(h_psd if h_psd is not None else h)
             tm["amg_refresh"] += time.perf_counter() - t0
             counters["refresh"] += 1
@@ -292,62 +355,151 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 eta = max(eta, 0.9 * eta_prev ** 2)
         eta = float(np.clip(eta, 1e-10, _ETA_MAX))
         eta = max(eta, min(_ETA_MAX, 0.1 * tol / max(res, 1e-300)))
-        t0 = time.perf_counter()
+        if res <= tol:          # only the local criterion is unmet: solve tighter
+            eta = min(eta, 1e-3)
         # far from the solution a rough direction is enough: bound the CG work there
-        budget = cg_maxiter if near else min(cg_maxiter, cg_maxiter_far)
-        p, info = pcg(h, -gflat, prec.apply, rtol=eta, maxiter=budget)
-        kind = "true" if want_true else "psd"
-        descent = _dot_flat(p, gflat)
-        if want_true and (info.status == "negative_curvature" and info.iterations == 0 or descent >= 0):
-            if h_psd is None:
-                t1 = time.perf_counter()
-                h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
-                tm["hessian"] += time.perf_counter() - t1
-                if amg_refresh and hasattr(prec, "refresh"):
-                    t1 = time.perf_counter()
-                    prec.refresh(h_psd)
-                    tm["amg_refresh"] += time.perf_counter() - t1
-                    counters["refresh"] += 1
-            p, info2 = pcg(h_psd, -gflat, prec.apply, rtol=eta, maxiter=budget)
-            info = type(info)(info2.status, info.iterations + info2.iterations, info2.relative_residual)
+        budget = cg_maxiter if (near or trust) else min(cg_maxiter, cg_maxiter_far)
+        t0 = time.perf_counter()
+        if want_true:
+            kind = "true"
+            out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget, max_step)
+            cg_its, cg_status = out.cg_iterations, out.cg_status
+            tm["cg"] += time.perf_counter() - t0 - out.evaluate_s
+            counters["cg"] += cg_its
+            if out.accepted is None:
+                return finish(2, it, "the trust region shrank to nothing: no step lowers the energy or "
+                                     "the gradient")
+            radius = out.radius
+            alpha, ev_new, x_new = out.accepted
+            resolvable = out.resolvable
+        else:
             kind = "psd"
+            p, info = pcg(h, -gflat, prec.apply, rtol=eta, maxiter=budget)
+            tm["cg"] += time.perf_counter() - t0
+            cg_its, cg_status = info.iterations, info.status
+            counters["cg"] += cg_its
             descent = _dot_flat(p, gflat)
-            use_true_forced_off = 2
-        tm["cg"] += time.perf_counter() - t0
-        counters["cg"] += info.iterations
-        refresh_due = info.iterations > _REFRESH_AFTER_CG or info.status == "maxiter"
+            if descent >= 0 or not np.all(np.isfinite(p)):
+                p = -gflat / max(np.sqrt(np.max(np.abs(ev.gradient))), 1.0)   # steepest descent, safe
+                descent = _dot_flat(p, gflat)
+            step = p.reshape(-1, 3)
+            longest = _row_norm_max(step)
+            if longest > max_step:
+                step = step * (max_step / longest)
+                descent *= max_step / longest
+            try:
+                room = max_step / max(_row_norm_max(step), 1e-300)
+                alpha, ev_new, x_new = _line_search(evaluate, x, free, step, ev, descent, gnorm,
+                                                    max_alpha=min(max_extrapolation, room),
+                                                    tension_cap=tension_growth if tension_growth > 0 else np.inf)
+            except _LineSearchFailed as exc:
+                if hessian == "auto":
+                    trust = True        # the PSD model is no longer good enough here
+                    continue
+                return finish(2, it, str(exc))
+            resolvable = -alpha * descent > 1e3 * _noise(ev)
+        refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
         last_true = want_true
         counters[kind] += 1
         if cg_after_setup is None:
-            cg_after_setup = max(info.iterations, 1)
-        elif (info.status == "maxiter" and near) or info.iterations > max(30, 3 * cg_after_setup):
+            cg_after_setup = max(cg_its, 1)
+        elif (cg_status == "maxiter" and near) or cg_its > max(30, 3 * cg_after_setup):
             rebuild = True
-        if descent >= 0 or not np.all(np.isfinite(p)):
-            p = -gflat / max(np.sqrt(np.max(np.abs(ev.gradient))), 1.0)   # steepest descent, safe
-            descent = _dot_flat(p, gflat)
-        step = p.reshape(-1, 3)
-        longest = _row_norm_max(step)
-        if longest > max_step:
-            step = step * (max_step / longest)
-            descent *= max_step / longest
-        try:
-            room = max_step / max(_row_norm_max(step), 1e-300)
-            alpha, ev_new, x_new = _line_search(evaluate, x, free, step, ev, descent, gnorm,
-                                                max_alpha=min(max_extrapolation, room),
-                                                tension_cap=tension_growth if tension_growth > 0 else np.inf)
-        except _LineSearchFailed as exc:
-            if kind == "true" and hessian == "auto":
-                use_true_forced_off = 3
-                continue
-            return finish(2, it, str(exc))
         ratio = res and _row_norm_max(ev_new.gradient[free]) / res
         slow = slow + 1 if (kind == "psd" and ratio > 0.5) else 0
         x, ev = x_new, ev_new
         gnorm_prev, eta_prev = gnorm, eta
         if callback is not None:
             callback(IterationInfo(it + 1, ev.energy, _row_norm_max(ev.gradient[free]), tol, alpha, kind,
-                                   info.iterations, time.perf_counter() - t_start))
+                                   cg_its, time.perf_counter() - t_start))
     return finish(1, max_iter)
+
+
+def _unmet(res: float, tol: float, local: float, local_rtol: float) -> str:
+    if res > tol:
+        return f"residual {res:.3e} > tolerance {tol:.3e}"
+    return f"max local residual {local:.3e} > {local_rtol:.1e}"
+
+
+def _noise(ev: Evaluation) -> float:
+    """Float64 rounding of the summed energy: below ~1e3 times this an energy change is noise."""
+    return 64 * np.finfo(float).eps * max(ev.energy_scale, abs(ev.energy))
+
+
+def _psd_for_refresh(energy, pattern, x, tm):
+    t0 = time.perf_counter()
+    h = pattern.fill(energy.bond_blocks(x, psd=True))
+    tm["hessian"] += time.perf_counter() - t0
+    return h
+
+
+@dataclass
+class _TrustOutcome:
+    accepted: tuple | None          # (step scale, evaluation, positions) or None: no step found
+    radius: float
+    resolvable: bool
+    cg_iterations: int
+    cg_status: str
+    evaluate_s: float
+
+
+def _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget, max_step,
+                       max_tries: int = 30) -> _TrustOutcome:
+    """One trust-region Newton iteration on the (possibly indefinite) true Hessian ``h``.
+
+    The step minimises the quadratic model within ``radius`` (Steihaug-CG, the trust region
+    measured in the norm of the AMG preconditioner of the PSD Hessian, i.e. roughly the
+    elastic energy norm); it is accepted by the ratio of actual to predicted energy
+    decrease while the energy change is resolvable in float64, by a decrease of the
+    gradient norm below that. A rejected step shrinks the radius and is re-solved on the
+    same matrix. Negative curvature is followed to the boundary: this is what lets a
+    buckling network snap through instead of stalling on a saddle.
+    """
+    cg_its, status, t_eval = 0, "converged", 0.0
+    noise = _noise(ev)
+    full = np.zeros_like(x)
+    for _ in range(max_tries):
+        s, info = steihaug(h, -gflat, prec.apply, radius, rtol=eta, maxiter=budget)
+        cg_its += info.iterations
+        status = info.status
+        norm = info.norm
+        if not np.all(np.isfinite(s)):
+            radius = 0.25 * (norm if np.isfinite(norm) else 1.0)
+            continue
+        step = s.reshape(-1, 3)
+        longest = _row_norm_max(step)
+        if longest > max_step:          # the node-displacement cap shortens the step itself
+            s = s * (max_step / longest)
+            norm *= max_step / longest
+        hs = h @ s
+        pred = _dot_flat(gflat, s) + 0.5 * _dot_flat(s, hs)
+        full[free] = s.reshape(-1, 3)
+        xt = x + full
+        t0 = time.perf_counter()
+        evt = evaluate(xt)
+        t_eval += time.perf_counter() - t0
+        boundary = info.status in ("boundary", "negative_curvature") or not np.isfinite(radius)
+        if not np.isfinite(evt.energy):
+            radius = 0.25 * norm
+            continue
+        resolvable = -pred > 1e3 * noise
+        if resolvable:
+            rho = (evt.energy - ev.energy) / pred if pred < 0 else -1.0
+            ok = rho > 1e-4
+        else:
+            gt = evt.gradient[free].ravel()
+            gn = float(np.sqrt(np.multiply(gt, gt).sum()))
+            ok = evt.energy - ev.energy <= 2 * noise and gn < gnorm
+            rho = 1.0 if ok else 0.0
+        if rho < 0.25:
+            radius = 0.25 * norm
+        elif rho > 0.75 and boundary and np.isfinite(radius):
+            radius = max(radius, 2.0 * norm)
+        if ok:
+            return _TrustOutcome((1.0, evt, xt), radius, resolvable, cg_its, status, t_eval)
+        if radius <= 1e-12 * max(np.sqrt(max(-_dot_flat(gflat, s), 0.0)), 1e-300):
+            break
+    return _TrustOutcome(None, radius, True, cg_its, status, t_eval)
 
 
 #: a kept AMG hierarchy is refreshed before the next solve once a solve needs more CG iterations
