@@ -644,7 +644,8 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
     steps
         Initial number of equal load steps; a failed step is halved, an easy one grown.
     path_rtol
-        Tolerance of the intermediate steps (the last step uses ``rtol``).
+        Tolerance of the intermediate steps (the last step uses ``rtol`` and the
+        ``local_rtol`` of ``minimize_options``; intermediate steps skip the local test).
     external
         Optional ``external(s)`` forces at load ``s`` (for force-controlled paths).
     callback
@@ -674,9 +675,12 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
         elif s_done > 0.0:
             guess[free] = x_done[free] + (guess[free] - np.asarray(target(s_done))[free])
         final = s_new >= 1.0
+        options = dict(minimize_options)
+        if not final:       # intermediate steps are loose: no per-node equilibrium test there
+            options["local_rtol"] = np.inf
         res = minimize(energy, guess, fixed, external=None if external is None else external(s_new),
                        rtol=rtol if final else path_rtol, atol=atol, max_iter=max_iter_step,
-                       preconditioner=prec, **minimize_options)
+                       preconditioner=prec, **options)
         last = res
         prec = res.preconditioner
         cg_total += res.cg_iterations

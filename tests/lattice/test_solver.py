@@ -105,3 +105,84 @@ def test_continuation_counts_work_over_all_steps():
     assert out.success
     assert out.cg_iterations >= out.result.cg_iterations and out.summary()["cg_iterations"] == out.cg_iterations
     assert out.iterations == sum(out.step_iterations)
+
+
+def _local_residual_by_loops(energy, x, free):
+    """max over free nodes of |force| / largest |tension| among the node's bonds, node by node
+    (a plain loop over an adjacency list: another route than the solver's sorted reduceat)."""
+    ev = energy.evaluate(x)
+    scale = {}
+    for (i, j), t in zip(energy.network.bonds.tolist(), np.abs(ev.tension).tolist()):
+        scale[i] = max(scale.get(i, 0.0), t)
+        scale[j] = max(scale.get(j, 0.0), t)
+    return max(float(np.linalg.norm(ev.gradient[i])) / scale[i] for i in scale if free[i])
+
+
+def test_max_local_residual_is_reported_and_reached():
+    """Success means every free node is in equilibrium against its own bonds' force scale,
+    not only the largest force against the largest tension."""
+    net = fcc_sphere(9.0, fiber_length=10, seed=2)
+    energy = SpringEnergy(net, "exponential", mu=50)
+    bnd = contracted_ball(net, 3.1, 0.4)
+    loose = minimize(energy, bnd.positions, bnd.fixed, rtol=1e-6, local_rtol=np.inf)
+    assert loose.success
+    assert loose.max_local_residual == pytest.approx(_local_residual_by_loops(energy, loose.positions, ~bnd.fixed),
+                                                      rel=1e-12)
+    # the global test alone leaves some node far from its own equilibrium ...
+    assert loose.max_local_residual > 1e-5
+    tight = minimize(energy, loose.positions, bnd.fixed, rtol=1e-6)
+    assert tight.success and tight.local_rtol == 1e-6
+    # ... the default local test drives every node there (checked node by node)
+    assert _local_residual_by_loops(energy, tight.positions, ~bnd.fixed) <= 1e-6
+    assert tight.summary()["max_local_residual"] == tight.max_local_residual
+    strict = minimize(energy, loose.positions, bnd.fixed, rtol=1e-6, local_rtol=1e-300, max_iter=3)
+    assert not strict.success and "local residual" in strict.message
+
+
+def test_linear_springs_buckle_and_snap_through():
+    """Linear springs keep their full compressive force: a strongly contracted cell buckles the
+    network around it. PSD-Newton with step halving stalled here (load 0.974 at R = 12.5,
+    85 %); the trust-region Newton on the true Hessian follows the negative curvature."""
+    from nsim_theory import Law
+    net = fcc_sphere(12.5, fiber_length=22, seed=0)
+    energy = SpringEnergy(net, Law("50*x"))
+    bnd = contracted_ball(net, 5.1, 0.85)
+    res = continuation(energy, lambda s: radial_guess(net, 5.1, 0.85 * s), bnd.fixed, steps=6)
+    assert res.success, res
+    out = res.result
+    assert out.relative_residual <= 1e-8 and out.max_local_residual <= 1e-6
+    assert out.true_hessian_steps > 0
+    # an equilibrium, checked without the solver: forces on free nodes from a fresh evaluation
+    g = energy.gradient(res.positions)[~bnd.fixed]
+    assert np.linalg.norm(g, axis=1).max() <= 1e-8 * np.abs(energy.tension(res.positions)).max()
+    # buckled: some springs are compressed far beyond the contraction's affine strain
+    assert energy.tension(res.positions).min() < -1.0
+
+
+def test_steihaug_against_dense_linear_algebra():
+    """Steihaug-CG: the interior step is the Newton step; the boundary steps have exactly the
+    trust radius in the preconditioner norm (computed densely here, not by CG's recurrences);
+    negative curvature gives a step of lower model value than the radius-limited SPD case."""
+    import scipy.sparse as sps
+    from lattice.linalg import steihaug
+    rng = np.random.default_rng(3)
+    n = 40
+    q = rng.normal(size=(n, n))
+    a = q @ q.T / n + 0.05 * np.eye(n)
+    b = rng.normal(size=n)
+    d = np.diag(a).copy()
+    mnorm = lambda v: float(np.sqrt(v @ (d * v)))            # M = diag(a); precondition = M^-1
+    model = lambda m, v: float(-b @ v + 0.5 * v @ m @ v)
+    x, info = steihaug(sps.csr_matrix(a), b, lambda r: r / d, np.inf, rtol=1e-12, maxiter=400)
+    assert info.status == "converged" and np.allclose(x, np.linalg.solve(a, b), rtol=1e-8, atol=1e-10)
+    for radius in (0.1, 1.0):
+        x, info = steihaug(sps.csr_matrix(a), b, lambda r: r / d, radius, rtol=1e-12, maxiter=400)
+        assert info.status == "boundary" and mnorm(x) == pytest.approx(radius, rel=1e-10)
+        assert model(a, x) < 0
+    indefinite = a - 0.5 * np.eye(n)
+    assert np.linalg.eigvalsh(indefinite).min() < 0
+    for radius in (1.0, 1e3, np.inf):
+        x, info = steihaug(sps.csr_matrix(indefinite), b, lambda r: r / d, radius, rtol=1e-12, maxiter=400)
+        assert info.status == ("boundary" if radius == 1.0 else "negative_curvature")
+        assert mnorm(x) == pytest.approx(info.radius, rel=1e-10) and np.isfinite(info.radius)
+        assert model(indefinite, x) < 0
