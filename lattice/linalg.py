@@ -342,7 +342,8 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
     Toint, *Trust-Region Methods*, §7.5), so no product with ``M`` is formed. On negative
     curvature the current direction is followed to the boundary; with ``radius = inf`` the
     boundary is put at the larger of the current step's norm and the preconditioned
-    gradient's, so the step stays a finite descent step.
+    gradient's, so the step stays a finite descent step. A preconditioner found not positive
+    definite (``r.M^-1 r <= 0``) raises ``ValueError``: the region's norm would be meaningless.
     """
     x = np.zeros_like(b)
     r = b.copy()
@@ -370,6 +371,8 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
             return to_boundary("negative_curvature", k - 1, delta)
         alpha = rz / curv
         xx_new = xx + 2.0 * alpha * xp + alpha * alpha * pp
+        if not xx_new >= 0:
+            raise ValueError("the preconditioner is not positive definite (negative M-norm)")
         if xx_new >= radius * radius:
             return to_boundary("boundary", k, radius)
         x += alpha * p
@@ -380,6 +383,8 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
             return x, TrustRegionStep("converged", k, rnorm / bnorm, float(np.sqrt(xx)), radius)
         z = precondition(r) if precondition is not None else r
         rz_new = _dot(r, z)
+        if not rz_new > 0:
+            raise ValueError("the preconditioner is not positive definite (r.M^-1 r <= 0)")
         beta = rz_new / rz
         p *= beta
         p += z

@@ -362,7 +362,19 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         t0 = time.perf_counter()
         if want_true:
             kind = "true"
-            out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget, max_step)
+            try:
+                out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget,
+                                         max_step)
+            except ValueError:
+                # a hierarchy refreshed with the true Hessian was not positive definite: from
+                # now on precondition with the PSD matrix (the region's norm needs SPD)
+                trust = True
+                t1 = time.perf_counter()
+                prec.refresh(_psd_for_refresh(energy, pattern, x, tm))
+                tm["amg_refresh"] += time.perf_counter() - t1
+                counters["refresh"] += 1
+                out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget,
+                                         max_step)
             cg_its, cg_status = out.cg_iterations, out.cg_status
             tm["cg"] += time.perf_counter() - t0 - out.evaluate_s
             counters["cg"] += cg_its
