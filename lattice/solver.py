@@ -237,7 +237,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         translations pyamg takes for 3x3 blocks; cheaper setup, similar CG counts).
     local_rtol
         Converged also needs every free node in equilibrium against its own force scale:
-        ``|force on node i| <= local_rtol * max(largest |tension| of i's bonds, atol)``
+        ``|force on node i| <= local_rtol * max(largest |tension| of i's bonds, atol / local_rtol)``
+        (the floor: no node is asked for less than ``atol``)
         (``max_local_residual`` of the result; ``inf`` disables the test). Far-field forces
         are orders of magnitude below the cell's, so ``rtol`` alone can leave them wrong.
     """
@@ -261,7 +262,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     history: list[float] = []
     counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0}
 
-    local_of = _local_residual_function(energy, free, atol)
+    local_of = _local_residual_function(energy, free, atol / local_rtol if 0 < local_rtol < np.inf else atol * 1e6)
 
     def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
         g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)

@@ -115,7 +115,7 @@ def _local_residual_by_loops(energy, x, free):
     for (i, j), t in zip(energy.network.bonds.tolist(), np.abs(ev.tension).tolist()):
         scale[i] = max(scale.get(i, 0.0), t)
         scale[j] = max(scale.get(j, 0.0), t)
-    return max(float(np.linalg.norm(ev.gradient[i])) / scale[i] for i in scale if free[i])
+    return max(float(np.linalg.norm(ev.gradient[i])) / max(scale[i], 1e-12 / 1e-6) for i in scale if free[i])
 
 
 def test_max_local_residual_is_reported_and_reached():
