@@ -293,6 +293,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     best_res = np.inf
     no_progress = 0
     refresh_due = True              # a hierarchy handed in was built for another matrix
+    cg_after_refresh = None
     last_true = False
     trust = False                   # sticky: once the true Hessian is needed far away, stay
     radius = np.inf                 # trust radius (preconditioner norm); inf: Newton until a step fails
@@ -325,6 +326,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         want_true = hessian == "true" or (hessian == "auto" and (near or trust))
         t0 = time.perf_counter()
         h_psd = None
+        refreshed = rebuild
         if not want_true or rebuild:
             h_psd = pattern.fill(energy.bond_blocks(x, psd=True))
         h = pattern.fill(energy.bond_blocks(x, psd=False)) if want_true else h_psd
@@ -347,6 +349,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             prec.refresh(h_psd if h_psd is not None else h)
             tm["amg_refresh"] += time.perf_counter() - t0
             counters["refresh"] += 1
+            refreshed = True
         # --- forcing term (Eisenstat-Walker, choice 2), not below what the tolerance needs
         if gnorm_prev is None:
             eta = _ETA_MAX
@@ -411,7 +414,16 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                     continue
                 return finish(2, it, str(exc))
             resolvable = -alpha * descent > 1e3 * _noise(ev)
-        refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
+        if kind == "true" and trust and _TRUST_REFRESH_GROWTH > 0:
+            # the trust-region phase preconditions with the PSD matrix, which changes little
+            # from step to step: refresh (a PSD assembly plus the Galerkin products) only
+            # once CG needs clearly more iterations than just after the last refresh
+            if cg_after_refresh is None or want_true != last_true or refreshed:
+                cg_after_refresh = max(cg_its, 1)
+            refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
+        else:
+            refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
+            cg_after_refresh = None
         last_true = want_true
         counters[kind] += 1
         if cg_after_setup is None:
@@ -519,6 +531,10 @@ def _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta
 #: than this (-1: before every solve). Measured at R = 25.5 (homogeneous prestrain, loaded VM):
 #: refreshing every step 30.3 s / 69 CG, only after solves of > 4 iterations 37.7 s / 111 CG.
 _REFRESH_AFTER_CG = -1
+
+#: in the trust-region phase, refresh once a solve needs more than this factor (+4) times the
+#: CG iterations of the first solve after the last refresh (0: refresh every step)
+_TRUST_REFRESH_GROWTH = 2.0
 
 
 def _dot_flat(a: np.ndarray, b: np.ndarray) -> float:
