@@ -66,6 +66,8 @@ class IterationInfo:
     hessian: str            # "psd" or "true"
     cg_iterations: int
     elapsed_s: float
+    trust_radius: float = float("nan")     # after a trust-region step (preconditioner norm)
+    cg_status: str = ""                     # how the step's CG ended (Steihaug: boundary, ...)
 
 
 @dataclass(frozen=True, repr=False)
@@ -436,7 +438,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         gnorm_prev, eta_prev = gnorm, eta
         if callback is not None:
             callback(IterationInfo(it + 1, ev.energy, _row_norm_max(ev.gradient[free]), tol, alpha, kind,
-                                   cg_its, time.perf_counter() - t_start))
+                                   cg_its, time.perf_counter() - t_start,
+                                   radius if kind == "true" else float("nan"), cg_status))
     return finish(1, max_iter)
 
 
