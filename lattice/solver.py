@@ -41,7 +41,7 @@ from .energy import Evaluation, SpringEnergy
 from .linalg import AMGPreconditioner, pcg, steihaug
 
 __all__ = ["MinimizeResult", "IterationInfo", "ContinuationResult", "minimize", "continuation",
-           "STATUS_MESSAGES"]
+           "STATUS_MESSAGES", "peak_memory_mb"]
 
 #: status code -> message, in the manner of scipy.optimize
 STATUS_MESSAGES = {
@@ -95,6 +95,8 @@ class MinimizeResult:
     #: largest over free nodes of |force on the node| / largest |tension| of its own bonds
     max_local_residual: float = np.nan
     local_rtol: float = np.inf      # the local residual the run had to reach
+    #: the process's peak resident memory when the run ended (MB; None where unknown)
+    peak_memory_mb: float | None = None
 
     @property
     def relative_residual(self) -> float:
@@ -106,6 +108,7 @@ class MinimizeResult:
                 "energy": self.energy, "max_residual": self.max_residual,
                 "max_bond_force": self.max_bond_force, "relative_residual": self.relative_residual,
                 "max_local_residual": self.max_local_residual, "local_rtol": self.local_rtol,
+                "peak_memory_mb": self.peak_memory_mb,
                 "tolerance": self.tolerance, "iterations": self.iterations,
                 "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                 "true_hessian_steps": self.true_hessian_steps,
@@ -117,6 +120,18 @@ class MinimizeResult:
                 f"max_residual={self.max_residual:.3e}, max_bond_force={self.max_bond_force:.3e}, "
                 f"max_local_residual={self.max_local_residual:.3e}, "
                 f"iterations={self.iterations}, wall_s={self.wall_s:.2f})")
+
+
+def peak_memory_mb() -> float | None:
+    """Peak resident memory of this process so far, in MB (``resource.getrusage``; None where
+    the platform has no ``resource`` module)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    import sys
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return round(peak / (2 ** 20 if sys.platform == "darwin" else 2 ** 10), 1)    # bytes on macOS, KiB on Linux
 
 
 def _row_norm_max(g: np.ndarray) -> float:
@@ -279,7 +294,8 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             true_hessian_steps=counters["true"], psd_hessian_steps=counters["psd"],
             wall_s=time.perf_counter() - t_start, timings={k: round(v, 4) for k, v in tm.items()},
             residual_history=tuple(history), preconditioner=prec,
-            max_local_residual=local_of(ev) if np.isfinite(ev.energy) else np.inf, local_rtol=local_rtol)
+            max_local_residual=local_of(ev) if np.isfinite(ev.energy) else np.inf, local_rtol=local_rtol,
+            peak_memory_mb=peak_memory_mb())
 
     if not np.isfinite(ev.energy):
         return finish(4, 0)

@@ -34,8 +34,11 @@ def test_result_is_frozen_and_reports():
     with pytest.raises(ValueError):
         res.positions[0, 0] = 0.0
     s = res.summary()
-    for key in ("success", "status", "message", "iterations", "energy", "max_residual", "max_bond_force"):
+    for key in ("success", "status", "message", "iterations", "energy", "max_residual", "max_bond_force",
+                "max_local_residual", "peak_memory_mb"):
         assert key in s
+    import resource
+    assert 0 < s["peak_memory_mb"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 + 1
 
 
 def test_non_convergence_is_reported_not_raised():
