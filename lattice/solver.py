@@ -4,8 +4,8 @@ Strategy (each part answers a failure seen in prototypes):
 
 * Far from the solution the Newton matrix is the *PSD Hessian* (compressed springs'
   negative transverse stiffness dropped): always a descent direction.
-* Once the residual is small (``switch_rtol``) or PSD steps converge only linearly (from
-  then on), the *true Hessian* is used in a *trust-region* Newton method: Steihaug-CG
+* Once the residual is small (``switch_rtol``) or PSD steps converge only linearly (and from
+  then on, never back to the PSD matrix), the *true Hessian* is used in a *trust-region* Newton method: Steihaug-CG
   (preconditioned by the AMG hierarchy of the PSD Hessian, the region measured in its
   norm) follows directions of negative curvature to the region's boundary, so a network
   that buckles and snaps through (linear springs keep their full compressive force) gets
@@ -340,7 +340,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         gnorm = float(np.sqrt(np.multiply(gflat, gflat).sum()))
         # --- which Hessian
         near = res <= switch_rtol * max(fmax, atol)
-        trust = trust or (hessian == "auto" and slow >= 2)
+        # once in the true-Hessian phase, stay: alternating with PSD steps whenever the residual
+        # crossed switch_rtol again was how the R = 40 pinned sphere stalled at ~1.5e-3 (issue 14)
+        trust = trust or (hessian == "auto" and (slow >= 2 or near))
         want_true = hessian == "true" or (hessian == "auto" and (near or trust))
         t0 = time.perf_counter()
         h_psd = None
