@@ -41,6 +41,7 @@ def register_scene(subparsers) -> None:
     p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
                               description="Run a lattice scene end to end: build, minimise, probe.")
     sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
+    _register_sweep(sub)
     lst = sub.add_parser("list", help="list the scenes")
     lst.set_defaults(handler=_scene_list)
     run = sub.add_parser("run", help="run one scene")
@@ -89,7 +90,7 @@ def _common(p: argparse.ArgumentParser, probes: int = 20,
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--probes", type=int, default=probes, help=probes_help)
     p.add_argument("--rtol", type=float, default=1e-8, help="residual tolerance relative to the largest bond force")
-    p.add_argument("--out", type=Path, default=None, help="directory for scene.json and scene.npz")
+    p.add_argument("--out", type=Path, default=None, help="directory for scene.json, scene.npz and scene.vtu (ParaView)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--progress", action="store_true", help="show Newton progress on stderr")
 
@@ -131,6 +132,8 @@ def _scene_run(args) -> int:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result.arrays())
         _atomic_write(args.out / "scene.npz", buf.getvalue())
+        from .vtk import write_scene_vtk
+        write_scene_vtk(args.out / "scene.vtu", result)
     if args.json:
         from nsim_theory.cli import dump_json
         dump_json(summary)
@@ -152,8 +155,136 @@ def _scene_run(args) -> int:
             print(f"  {summary['probes']} probes: k_lin median {k['median']:.4g} [{k['min']:.4g}, {k['max']:.4g}], "
                   f"local stress median {s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]")
         if args.out is not None:
-            print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
+            print(f"  wrote {args.out / 'scene.json'}, {args.out / 'scene.npz'} and {args.out / 'scene.vtu'}")
     return 0 if result.success else 1
+
+
+# ----------------------------------------------------------------------------- scene sweep
+def _register_sweep(sub) -> None:
+    sw = sub.add_parser(
+        "sweep", help="run a scene over seeds and parameter sets (process pool or Dask), resumable",
+        usage="nsim scene sweep NAME [scene options] --seeds S [S ...] [--set KEY=V1,V2 ...] [--workers N] "
+              "[--scheduler processes|dask|ADDRESS] --out DIR [--json]",
+        description="One task per (seed, parameter set), each written to DIR as one JSON file named by its "
+                    "parameters and the library version; a rerun reuses finished tasks and recomputes the "
+                    "rest. NAME is a scene of `nsim scene list`; `nsim scene sweep NAME --help` lists its "
+                    "options.")
+    sw.add_argument("scene", nargs="?", metavar="NAME")
+    sw.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    sw.set_defaults(handler=_scene_sweep)
+
+
+def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"nsim scene sweep {scene}",
+                                description=f"Sweep {scene}: one task per seed and --set combination.")
+    g = p.add_argument_group("scene options (the same for every task; default: the scene's own)")
+    for spec in specs.values():
+        flag = "--" + spec.name.replace("_", "-")
+        if spec.kind is bool:
+            g.add_argument(flag, dest=spec.name, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                           help=f"default {spec.default}")
+        elif spec.length:
+            g.add_argument(flag, dest=spec.name, type=float, nargs=spec.length, default=argparse.SUPPRESS,
+                           metavar="V", help=f"default {' '.join(map(str, spec.default))}")
+        else:
+            def conv(text, spec=spec):
+                try:
+                    return spec.parse(text)
+                except NsimError as exc:
+                    raise argparse.ArgumentTypeError(str(exc)) from None
+            g.add_argument(flag, dest=spec.name, type=conv, default=argparse.SUPPRESS, metavar=spec.kind.__name__.upper(),
+                           help=f"default {spec.default}")
+    s = p.add_argument_group("sweep")
+    s.add_argument("--seeds", type=int, nargs="+", required=True, metavar="S", help="one task per seed (and set)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
+                   help="vary a scene option over comma-separated values (repeatable: every combination)")
+    s.add_argument("--workers", type=int, default=None,
+                   help="local processes or Dask LocalCluster workers (default: the CPU count)")
+    s.add_argument("--scheduler", default="processes", metavar="processes|dask|ADDRESS",
+                   help="a process pool, a Dask LocalCluster, or the address of a Dask scheduler")
+    s.add_argument("--threads-per-worker", type=int, default=None,
+                   help="BLAS/OpenMP threads per task (default: CPU count / workers, at least 1)")
+    s.add_argument("--out", type=Path, required=True, help="folder of the per-task result files")
+    s.add_argument("--json", action="store_true", help="print one JSON object (tasks and aggregate)")
+    return p
+
+
+def _parse_sets(items, specs: dict) -> dict:
+    grid = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        key = key.strip().lstrip("-").replace("-", "_")
+        if not sep or not key or not values.strip():
+            raise NsimError(f"--set expects KEY=V1,V2,..., got {item!r}")
+        if key not in specs:
+            raise NsimError(f"--set {key}: not an option of this scene (options: {', '.join(specs)})")
+        if specs[key].length:
+            raise NsimError(f"--set {key}: a {specs[key].length}-number option cannot be varied by --set")
+        if key in grid:
+            raise NsimError(f"--set {key} given twice")
+        grid[key] = [specs[key].parse(v) for v in values.split(",")]
+    return grid
+
+
+def _scene_sweep(args) -> int:
+    from tqdm import tqdm
+
+    from .scenes import SCENES
+    from .sweep import expand_tasks, run_sweep, scene_parameters
+    if args.scene is None:
+        raise NsimError(f"name a scene: {', '.join(SCENES)}")
+    if args.scene not in SCENES:
+        raise NsimError(f"unknown scene {args.scene!r}; known: {', '.join(SCENES)}")
+    specs = scene_parameters(args.scene)
+    ns = _sweep_parser(args.scene, specs).parse_args(args.rest)
+    params = {k: (list(v) if isinstance(v, list) else v) for k, v in vars(ns).items() if k in specs}
+    grid = _parse_sets(ns.set, specs)
+    for k in grid:
+        if k in params:
+            raise NsimError(f"{k} is given both as --{k.replace('_', '-')} and in --set; give it once")
+    if ns.workers is not None and ns.workers < 1:
+        raise NsimError(f"--workers must be >= 1, got {ns.workers}")
+    if ns.threads_per_worker is not None and ns.threads_per_worker < 1:
+        raise NsimError(f"--threads-per-worker must be >= 1, got {ns.threads_per_worker}")
+    if ns.scheduler not in ("processes", "dask") and ns.workers is not None:
+        raise NsimError("--workers sizes a local pool; a Dask scheduler address brings its own workers")
+    tasks = expand_tasks(args.scene, ns.seeds, params, grid)
+    bar = tqdm(total=len(tasks), desc=args.scene, unit="task", file=sys.stderr, disable=None)
+    seen = {"computed": 0, "reused": 0, "failed": 0}
+
+    def progress(report, done, total):
+        seen[report.status] += 1
+        bar.set_postfix(seen, refresh=False)
+        bar.update(1)
+
+    try:
+        result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
+                           threads_per_worker=ns.threads_per_worker, callback=progress)
+    finally:
+        bar.close()
+    summary = result.summary()
+    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    unconverged = sum(t.success is False for t in result.tasks)
+    if ns.json:
+        from nsim_theory.cli import dump_json
+        dump_json(summary)
+    else:
+        c = result.counts
+        print(f"sweep {args.scene}: {len(result.tasks)} tasks ({c['computed']} computed, {c['reused']} reused, "
+              f"{c['failed']} failed, {unconverged} not converged) in {result.wall_s:.1f} s on "
+              f"{result.scheduler} ({result.workers or '?'} workers x {result.threads_per_worker} threads); "
+              f"results in {ns.out}")
+        for t in result.tasks:
+            if t.status == "failed":
+                print(f"  FAILED seed {t.seed} {t.params}: {t.message}")
+        for g in result.aggregate:
+            varied = {k: g["params"][k] for k in grid}
+            print(f"  {varied or 'all'}: {g['n']} seeds")
+            for key, st in g["scalars"].items():
+                if "timings" in key or key.startswith("network.") or st["ci95"] is None:
+                    continue
+                print(f"    {key:28s} {st['mean']:.6g}  [{st['ci95'][0]:.6g}, {st['ci95'][1]:.6g}]")
+    return 0 if result.success and unconverged == 0 else 1
 
 
 # ----------------------------------------------------------------------------- bench
