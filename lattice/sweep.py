@@ -531,6 +531,7 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
                 solo = _process_pool(1, threads)
                 try:
                     if batch(solo, [i]):
+                        marker(i).unlink(missing_ok=True)
                         t = tasks[i]
                         record(i, TaskReport(t.seed, t.params, "failed", None, None, message=_DIED))
                 finally:
