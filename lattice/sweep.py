@@ -439,7 +439,11 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
         raise SweepError("workers sizes a local pool; a Dask scheduler address brings its own workers")
     cores = os.cpu_count() or 1
     n_workers = (workers or cores) if (executor is None and scheduler in ("processes", "dask")) else workers
-    threads = threads_per_worker or (max(1, cores // n_workers) if n_workers else 1)
+    if threads_per_worker is not None and threads_per_worker < 1:
+        raise SweepError(f"threads_per_worker must be >= 1, got {threads_per_worker}")
+    # an executor of the caller's (threads, say) is pinned only when asked: it may be this process
+    threads = threads_per_worker or (None if executor is not None else
+                                     max(1, cores // n_workers) if n_workers else 1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -456,6 +460,8 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
         doc = _load(out / names[i], t, version)
         if doc is None:
             todo.append(i)
+            for stale in out.glob(f".{names[i]}.*.tmp"):     # left by a write cut off by a kill
+                stale.unlink(missing_ok=True)
         else:
             record(i, TaskReport(t.seed, t.params, "reused", str(out / names[i]), doc.get("wall_s"),
                                  success=doc.get("success"), result=doc["result"]))
@@ -569,7 +575,8 @@ def sweep_benchmark(realisations: int = 20, workers: Sequence[int] = (1, 2), sce
 
     import numpy as np
     params = dict(params if params is not None else
-                  {"radius": 8.0, "contraction": 0.3, "fiber_length": 6, "probes": 5, "margin": 2.0})
+                  {"radius": 8.0, "contraction": 0.3, "cell_radius": 2.6, "fiber_length": 6, "probes": 5,
+                   "margin": 2.0})
     rows = []
     load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     for n in workers:
