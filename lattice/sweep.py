@@ -212,6 +212,12 @@ def expand_tasks(scene: str, seeds: Iterable[int], params: Mapping[str, Any] | N
     sets: list[dict] = [dict(params)]
     for k, values in grid.items():
         sets = [{**s, k: v} for s in sets for v in values]
+    try:        # one spelling per value: radius=5 and radius=5.0 are the same task (and file)
+        floats = {k for k, spec in scene_parameters(scene).items() if spec.kind is float and spec.length is None}
+    except SweepError:
+        floats = set()
+    sets = [{k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
+             for k, v in s.items()} for s in sets]
     return [Task(scene, seed, p) for p in sets for seed in seeds]
 
 

@@ -11,6 +11,8 @@ free nodes, NaN at fixed and body nodes), ``fixed``, ``shell`` and ``body`` (0/1
 
 Cell data: ``tension`` (NaN for bonds inside the rigid body: they are not springs),
 ``extension`` (length minus the rest length 1), ``length`` and ``body_bond`` (0/1).
+In a periodic network a bond that crosses the box is drawn between its two nodes (across
+the box); its ``length`` and ``tension`` are those of the periodic image.
 """
 
 from __future__ import annotations

@@ -96,6 +96,9 @@ def test_tasks_grid_and_names():
     assert "mu-20.0" in names[0] and "radius-5.0" in names[0] and names[0].endswith(".json")
     # another version or another fixed parameter is another file
     assert t.filename("9.9.9") != names[0]
+    # an int for a float option is the same task as the float
+    assert expand_tasks("pinned-sphere", [0], {"radius": 5})[0].filename() == \
+        expand_tasks("pinned-sphere", [0], {"radius": 5.0})[0].filename()
     assert Task("pinned-sphere", 0, {"radius": 6.0, "mu": 20.0, "probes": 1}).filename() != names[0]
     # characters that cannot go in a name are replaced, and the hash keeps names apart
     a, b = Task("s", 0, {"law": "a/b"}).filename(), Task("s", 0, {"law": "a_b"}).filename()
