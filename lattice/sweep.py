@@ -51,7 +51,8 @@ from nsim_theory.atomic import write_atomic
 from nsim_theory.errors import NsimError
 
 __all__ = ["SweepError", "Task", "TaskReport", "SweepResult", "ParamSpec", "resolve_scene", "scene_parameters",
-           "expand_tasks", "run_sweep", "aggregate", "scalars", "sweep_benchmark", "BLAS_VARIABLES"]
+           "expand_tasks", "run_sweep", "aggregate", "scalars", "sweep_benchmark", "bench_run", "bench_render",
+           "BLAS_VARIABLES"]
 
 #: environment variables that size the BLAS / OpenMP thread pools
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
@@ -584,7 +585,10 @@ def sweep_benchmark(realisations: int = 20, workers: Sequence[int] = (1, 2), sce
                   {"radius": 8.0, "contraction": 0.3, "cell_radius": 2.6, "fiber_length": 6, "probes": 5,
                    "margin": 2.0})
     rows = []
-    load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    def load():
+        return [round(v, 2) for v in os.getloadavg()] if hasattr(os, "getloadavg") else None
+
+    load_start = load()
     for n in workers:
         with tempfile.TemporaryDirectory(prefix="nsim-sweep-bench-") as tmp:
             res = run_sweep(scene, seeds=range(realisations), params=params, out=tmp, workers=n)
@@ -598,4 +602,28 @@ def sweep_benchmark(realisations: int = 20, workers: Sequence[int] = (1, 2), sce
         r["speedup"] = round(base / r["wall_s"], 2) if r["wall_s"] else None
     return {"suite": "sweep", "scene": scene, "params": params, "realisations": realisations, "rows": rows,
             "cpu_count": os.cpu_count(), "python": platform.python_version(), "load_average_at_start": load_start,
-            "load_average_at_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
+            "load_average_at_end": load()}
+
+
+def bench_run(quick: bool = False) -> dict:
+    """The ``sweep`` suite of ``nsim bench`` (its ``run``): :func:`sweep_benchmark` with 20
+    realisations of a pinned sphere R = 8 (quick: 4 of R = 6)."""
+    if quick:
+        return sweep_benchmark(4, params={"radius": 6.0, "contraction": 0.3, "cell_radius": 1.6, "fiber_length": 4,
+                                          "probes": 3, "margin": 1.0})
+    return sweep_benchmark()
+
+
+def bench_render(results: Mapping[str, Any], out: os.PathLike | None = None) -> str:
+    """Markdown of :func:`sweep_benchmark`'s results (the suite's ``render``; writes no files)."""
+    p = results["params"]
+    lines = [f"{results['realisations']} realisations of {results['scene']} "
+             f"({', '.join(f'{k}={v}' for k, v in p.items())}), fresh output folders, pool start-up included, "
+             f"worker counts run one after the other; {results['cpu_count']} CPUs, load average "
+             f"{results['load_average_at_start']} at the start, {results['load_average_at_end']} at the end.", "",
+             "| workers | threads each | wall s | task median s | sum of task times s | speed-up |",
+             "|---|---|---|---|---|---|"]
+    for r in results["rows"]:
+        lines.append(f"| {r['workers']} | {r['threads_per_worker']} | {r['wall_s']:.1f} | {r['task_median_s']} | "
+                     f"{r['task_sum_s']:.1f} | {r['speedup']} |")
+    return "\n".join(lines) + "\n"
