@@ -199,9 +199,9 @@ def test_killed_sweep_resumes_to_identical_files(tmp_path, reference):
     while time.monotonic() < deadline and len(list(out.glob("*.json"))) < 2 and proc.poll() is None:
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)        # the sweep and its worker, at once
-    proc.communicate()
+    _, stderr = proc.communicate()
     done = {p.name: p.read_bytes() for p in out.glob("*.json")}
-    assert 2 <= len(done) < 4, f"the kill did not land part-way ({len(done)} of 4 files)"
+    assert 2 <= len(done) < 4, f"the kill did not land part-way ({len(done)} of 4 files): {stderr[-2000:]}"
     # a partial file of one missing task (as a non-atomic writer would leave it) is recomputed
     missing = sorted(set(p.name for p in ref_dir.glob("*.json")) - set(done))
     (out / missing[0]).write_text('{"task": {"scene": "pinned-sphere", "se')
