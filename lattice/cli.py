@@ -36,129 +36,6 @@ def _positive(kind):
     return conv
 
 
-# ----------------------------------------------------------------------------- scene
-def register_scene(subparsers) -> None:
-    p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
-                              description="Run a lattice scene end to end: build, minimise, probe.")
-    sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
-    _register_sweep(sub)
-    lst = sub.add_parser("list", help="list the scenes")
-    lst.set_defaults(handler=_scene_list)
-    run = sub.add_parser("run", help="run one scene")
-    run_sub = run.add_subparsers(dest="scene", metavar="SCENE")
-    h = run_sub.add_parser("homogeneous-prestrain", help="SI §3.1: shell at strain diag(g,-g/2,-g/2) along (111)")
-    h.add_argument("--radius", type=float, default=15.5)
-    h.add_argument("--strain", type=float, default=0.1)
-    h.add_argument("--mu", type=float, default=100.0)
-    h.add_argument("--fiber-length", type=int, default=12)
-    _common(h)
-    ps = run_sub.add_parser("pinned-sphere", help="SI §3.2: nodes within 5.1 of the centre shrunk, shell fixed")
-    ps.add_argument("--radius", type=float, default=25.5)
-    ps.add_argument("--contraction", type=float, default=0.55)
-    ps.add_argument("--cell-radius", type=float, default=5.1)
-    ps.add_argument("--mu", type=float, default=50.0)
-    ps.add_argument("--fiber-length", type=int, default=22)
-    ps.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
-    _common(ps)
-    ec = run_sub.add_parser(
-        "ellipsoid-cell", help="Fig. 3: rigid ellipsoidal cell contracted along (111), force and torque balanced",
-        description="A rigid ellipsoidal cell (the paper's 14.2 x 2.8 x 2.8, long axis along (111)) contracted "
-                    "along its long axis; its six rigid degrees of freedom are minimised with the network, so "
-                    "the net force and torque on it vanish. Default --radius 15.5 (about 40 s on a 2-core VM); the "
-                    "paper's system is --radius 25.5 (several times longer).")
-    ec.add_argument("--radius", type=float, default=15.5, help="system radius (paper: 25.5; default scaled down)")
-    ec.add_argument("--contraction", type=float, default=0.5, help="fractional contraction along the long axis")
-    ec.add_argument("--semi-axes", type=float, nargs=3, default=[7.1, 1.4, 1.4], metavar=("A", "B", "C"),
-                    help="ellipsoid semi-axes, the first along --axis (default the paper's 7.1 1.4 1.4)")
-    ec.add_argument("--axis", type=float, nargs=3, default=[1.0, 1.0, 1.0], metavar=("X", "Y", "Z"))
-    ec.add_argument("--mu", type=float, default=50.0)
-    ec.add_argument("--fiber-length", type=int, default=10)
-    ec.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
-    ec.add_argument("--baseline", action="store_true",
-                    help="also measure k_lin at the same probes with a non-contracting cell")
-    _common(ec, probes=4, probes_help="probe nodes per class (along / perpendicular to the axis, in the plane "
-                                      "containing it); -1 for all")
-    for q in (p, run):
-        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
-    h.set_defaults(handler=_scene_run)
-    ps.set_defaults(handler=_scene_run)
-    ec.set_defaults(handler=_scene_run)
-
-
-def _common(p: argparse.ArgumentParser, probes: int = 20,
-            probes_help: str = "interior nodes to probe (k_lin, local stress)") -> None:
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--probes", type=int, default=probes, help=probes_help)
-    p.add_argument("--rtol", type=float, default=1e-8, help="residual tolerance relative to the largest bond force")
-    p.add_argument("--out", type=Path, default=None, help="directory for scene.json, scene.npz and scene.vtu (ParaView)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--progress", action="store_true", help="show Newton progress on stderr")
-
-
-def _scene_list(args) -> int:
-    from .scenes import SCENES
-    for name, fn in SCENES.items():
-        print(f"{name:24s} {fn.__doc__.strip().splitlines()[0]}")
-    return 0
-
-
-def _scene_run(args) -> int:
-    from .scenes import ellipsoid_cell, homogeneous_prestrain, pinned_sphere
-    if args.scene is None:
-        raise NsimError("name a scene: homogeneous-prestrain, pinned-sphere or ellipsoid-cell")
-    if not args.radius >= 2:
-        raise NsimError(f"--radius must be >= 2, got {args.radius}")
-    progress = None
-    if args.progress:
-        def progress(*a):
-            info = a[-1]
-            print(f"  {info!r}", file=sys.stderr, flush=True)
-    if args.scene == "homogeneous-prestrain":
-        result = homogeneous_prestrain(args.radius, args.strain, mu=args.mu, fiber_length=args.fiber_length,
-                                       seed=args.seed, probes=args.probes, rtol=args.rtol, callback=progress)
-    elif args.scene == "ellipsoid-cell":
-        result = ellipsoid_cell(args.radius, args.contraction, semi_axes=tuple(args.semi_axes), axis=tuple(args.axis),
-                                mu=args.mu, fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
-                                probes=args.probes, rtol=args.rtol, baseline=args.baseline, callback=progress)
-    else:
-        result = pinned_sphere(args.radius, args.contraction, cell_radius=args.cell_radius, mu=args.mu,
-                               fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
-                               probes=args.probes, rtol=args.rtol, callback=progress)
-    summary = result.summary()
-    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    if args.out is not None:
-        _atomic_write(args.out / "scene.json", json.dumps(summary, indent=2, default=str).encode())
-        import io
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **result.arrays())
-        _atomic_write(args.out / "scene.npz", buf.getvalue())
-        from .vtk import write_scene_vtk
-        write_scene_vtk(args.out / "scene.vtu", result)
-    if args.json:
-        from nsim_theory.cli import dump_json
-        dump_json(summary)
-    else:
-        print(f"{summary['scene']}: {summary['message']}")
-        print(f"  nodes {summary['nodes']}, bonds {summary['bonds']}, iterations {summary['iterations']}, "
-              f"wall {summary['wall_s']:.2f} s")
-        print(f"  max residual {summary['max_residual']:.3e} (relative {summary['relative_residual']:.2e}), "
-              f"max bond force {summary['max_bond_force']:.4g}, energy {summary['energy']:.10g}")
-        if "net_force" in summary:
-            print(f"  body {summary['body_nodes']} nodes: |net force| / sum|f| {summary['relative_force']:.2e}, "
-                  f"|net torque| / sum|r||f| {summary['relative_torque']:.2e}, "
-                  f"rotation {summary['body_rotation_rad']:.4g} rad")
-        for name, g in summary.get("k_lin_by_direction", {}).items():
-            base = f", non-contracting {g['baseline_median']:.4g}" if "baseline_median" in g else ""
-            print(f"  k_lin {name}: median {g['median']:.4g} [{g['min']:.4g}, {g['max']:.4g}] ({g['n']} probes){base}")
-        if "k_lin" in summary:
-            k, s = summary["k_lin"], summary["stress"]
-            print(f"  {summary['probes']} probes: k_lin median {k['median']:.4g} [{k['min']:.4g}, {k['max']:.4g}], "
-                  f"local stress median {s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]")
-        if args.out is not None:
-            print(f"  wrote {args.out / 'scene.json'}, {args.out / 'scene.npz'} and {args.out / 'scene.vtu'}")
-    return 0 if result.success else 1
-
-
 # ----------------------------------------------------------------------------- scene sweep
 def _register_sweep(sub) -> None:
     sw = sub.add_parser(
@@ -285,6 +162,127 @@ def _scene_sweep(args) -> int:
                     continue
                 print(f"    {key:28s} {st['mean']:.6g}  [{st['ci95'][0]:.6g}, {st['ci95'][1]:.6g}]")
     return 0 if result.success and unconverged == 0 else 1
+
+
+# ----------------------------------------------------------------------------- scene
+def register_scene(subparsers) -> None:
+    p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
+                              description="Run a lattice scene end to end: build, minimise, probe.")
+    sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
+    _register_sweep(sub)
+    lst = sub.add_parser("list", help="list the scenes")
+    lst.set_defaults(handler=_scene_list)
+    run = sub.add_parser("run", help="run one scene")
+    run_sub = run.add_subparsers(dest="scene", metavar="SCENE")
+    h = run_sub.add_parser("homogeneous-prestrain", help="SI §3.1: shell at strain diag(g,-g/2,-g/2) along (111)")
+    h.add_argument("--radius", type=float, default=15.5)
+    h.add_argument("--strain", type=float, default=0.1)
+    h.add_argument("--mu", type=float, default=100.0)
+    h.add_argument("--fiber-length", type=int, default=12)
+    _common(h)
+    ps = run_sub.add_parser("pinned-sphere", help="SI §3.2: nodes within 5.1 of the centre shrunk, shell fixed")
+    ps.add_argument("--radius", type=float, default=25.5)
+    ps.add_argument("--contraction", type=float, default=0.55)
+    ps.add_argument("--cell-radius", type=float, default=5.1)
+    ps.add_argument("--mu", type=float, default=50.0)
+    ps.add_argument("--fiber-length", type=int, default=22)
+    ps.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
+    _common(ps)
+    ec = run_sub.add_parser(
+        "ellipsoid-cell", help="Fig. 3: rigid ellipsoidal cell contracted along (111), force and torque balanced",
+        description="A rigid ellipsoidal cell (the paper's 14.2 x 2.8 x 2.8, long axis along (111)) contracted "
+                    "along its long axis; its six rigid degrees of freedom are minimised with the network, so "
+                    "the net force and torque on it vanish. Default --radius 15.5 (about 40 s on a 2-core VM); the "
+                    "paper's system is --radius 25.5 (several times longer).")
+    ec.add_argument("--radius", type=float, default=15.5, help="system radius (paper: 25.5; default scaled down)")
+    ec.add_argument("--contraction", type=float, default=0.5, help="fractional contraction along the long axis")
+    ec.add_argument("--semi-axes", type=float, nargs=3, default=[7.1, 1.4, 1.4], metavar=("A", "B", "C"),
+                    help="ellipsoid semi-axes, the first along --axis (default the paper's 7.1 1.4 1.4)")
+    ec.add_argument("--axis", type=float, nargs=3, default=[1.0, 1.0, 1.0], metavar=("X", "Y", "Z"))
+    ec.add_argument("--mu", type=float, default=50.0)
+    ec.add_argument("--fiber-length", type=int, default=10)
+    ec.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
+    ec.add_argument("--baseline", action="store_true",
+                    help="also measure k_lin at the same probes with a non-contracting cell")
+    _common(ec, probes=4, probes_help="probe nodes per class (along / perpendicular to the axis, in the plane "
+                                      "containing it); -1 for all")
+    for q in (p, run):
+        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
+    h.set_defaults(handler=_scene_run)
+    ps.set_defaults(handler=_scene_run)
+    ec.set_defaults(handler=_scene_run)
+
+
+def _common(p: argparse.ArgumentParser, probes: int = 20,
+            probes_help: str = "interior nodes to probe (k_lin, local stress)") -> None:
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--probes", type=int, default=probes, help=probes_help)
+    p.add_argument("--rtol", type=float, default=1e-8, help="residual tolerance relative to the largest bond force")
+    p.add_argument("--out", type=Path, default=None, help="directory for scene.json and scene.npz")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--progress", action="store_true", help="show Newton progress on stderr")
+
+
+def _scene_list(args) -> int:
+    from .scenes import SCENES
+    for name, fn in SCENES.items():
+        print(f"{name:24s} {fn.__doc__.strip().splitlines()[0]}")
+    return 0
+
+
+def _scene_run(args) -> int:
+    from .scenes import ellipsoid_cell, homogeneous_prestrain, pinned_sphere
+    if args.scene is None:
+        raise NsimError("name a scene: homogeneous-prestrain, pinned-sphere or ellipsoid-cell")
+    if not args.radius >= 2:
+        raise NsimError(f"--radius must be >= 2, got {args.radius}")
+    progress = None
+    if args.progress:
+        def progress(*a):
+            info = a[-1]
+            print(f"  {info!r}", file=sys.stderr, flush=True)
+    if args.scene == "homogeneous-prestrain":
+        result = homogeneous_prestrain(args.radius, args.strain, mu=args.mu, fiber_length=args.fiber_length,
+                                       seed=args.seed, probes=args.probes, rtol=args.rtol, callback=progress)
+    elif args.scene == "ellipsoid-cell":
+        result = ellipsoid_cell(args.radius, args.contraction, semi_axes=tuple(args.semi_axes), axis=tuple(args.axis),
+                                mu=args.mu, fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
+                                probes=args.probes, rtol=args.rtol, baseline=args.baseline, callback=progress)
+    else:
+        result = pinned_sphere(args.radius, args.contraction, cell_radius=args.cell_radius, mu=args.mu,
+                               fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
+                               probes=args.probes, rtol=args.rtol, callback=progress)
+    summary = result.summary()
+    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if args.out is not None:
+        _atomic_write(args.out / "scene.json", json.dumps(summary, indent=2, default=str).encode())
+        import io
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **result.arrays())
+        _atomic_write(args.out / "scene.npz", buf.getvalue())
+    if args.json:
+        from nsim_theory.cli import dump_json
+        dump_json(summary)
+    else:
+        print(f"{summary['scene']}: {summary['message']}")
+        print(f"  nodes {summary['nodes']}, bonds {summary['bonds']}, iterations {summary['iterations']}, "
+              f"wall {summary['wall_s']:.2f} s")
+        print(f"  max residual {summary['max_residual']:.3e} (relative {summary['relative_residual']:.2e}), "
+              f"max bond force {summary['max_bond_force']:.4g}, energy {summary['energy']:.10g}")
+        if "net_force" in summary:
+            print(f"  body {summary['body_nodes']} nodes: |net force| / sum|f| {summary['relative_force']:.2e}, "
+                  f"|net torque| / sum|r||f| {summary['relative_torque']:.2e}, "
+                  f"rotation {summary['body_rotation_rad']:.4g} rad")
+        for name, g in summary.get("k_lin_by_direction", {}).items():
+            base = f", non-contracting {g['baseline_median']:.4g}" if "baseline_median" in g else ""
+            print(f"  k_lin {name}: median {g['median']:.4g} [{g['min']:.4g}, {g['max']:.4g}] ({g['n']} probes){base}")
+        if "k_lin" in summary:
+            k, s = summary["k_lin"], summary["stress"]
+            print(f"  {summary['probes']} probes: k_lin median {k['median']:.4g} [{k['min']:.4g}, {k['max']:.4g}], "
+                  f"local stress median {s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]")
+        if args.out is not None:
+            print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
+    return 0 if result.success else 1
 
 
 # ----------------------------------------------------------------------------- bench

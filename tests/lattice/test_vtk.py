@@ -3,8 +3,6 @@ each field matches an independent computation from the points and cells read bac
 
 from __future__ import annotations
 
-import contextlib
-import io
 import math
 
 import meshio
@@ -132,13 +130,13 @@ def test_bad_input_is_refused(tmp_path, sphere):
     assert not list(tmp_path.iterdir())
 
 
-def test_scene_run_out_writes_vtu(tmp_path):
-    from nsim_theory.cli import main
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["scene", "run", "pinned-sphere", "--radius", "4", "--contraction", "0.3", "--cell-radius", "1.6",
-                   "--fiber-length", "4", "--probes", "2", "--out", str(tmp_path)])
-    assert rc == 0
-    mesh = meshio.read(tmp_path / "scene.vtu")
-    data = np.load(tmp_path / "scene.npz")
-    assert mesh.points.shape == data["positions"].shape and POINT_FIELDS <= set(mesh.point_data)
+def test_explicit_law_and_fixed_mask(tmp_path, sphere):
+    """How a scene runner that knows its law and boundary calls it (``nsim scene run --out``)."""
+    from nsim_theory import as_law
+    net = sphere.network
+    fixed = net.shell.copy()                     # deliberately not the scene's own boundary
+    mesh = meshio.read(write_scene_vtk(tmp_path / "s.vtu", sphere, energy=as_law("exponential", mu=MU), fixed=fixed))
+    np.testing.assert_array_equal(mesh.point_data["fixed"].astype(bool), fixed)
+    assert np.isnan(mesh.point_data["residual"][fixed]).all()
+    ball = np.linalg.norm(net.positions, axis=1) <= 1.6     # held by the scene: a large reaction, not free
+    assert np.nanmax(mesh.point_data["residual"][ball]) > 1e3 * sphere.summary()["max_residual"]
