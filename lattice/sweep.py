@@ -411,6 +411,117 @@ def _load(path: Path, task: Task, version: str) -> dict | None:
     return doc
 
 
+class _Runner:
+    """The bookkeeping of one sweep: which tasks are done, their files and markers, the reports."""
+
+    def __init__(self, scene: str, tasks: list[Task], out: Path, version: str, threads: int | None,
+                 markers: bool, callback) -> None:
+        self.scene, self.tasks, self.out, self.version = scene, tasks, out, version
+        self.names = [t.filename(version) for t in tasks]
+        self.threads, self.markers, self.callback = threads, markers, callback
+        self.reports: dict[int, TaskReport] = {}
+
+    def record(self, i: int, report: TaskReport) -> None:
+        self.reports[i] = report
+        if self.callback is not None:
+            self.callback(report, len(self.reports), len(self.tasks))
+
+    def fail(self, i: int, message: str) -> None:
+        t = self.tasks[i]
+        self.record(i, TaskReport(t.seed, t.params, "failed", None, None, message=message))
+
+    def marker(self, i: int) -> Path:
+        return self.out / f".{self.names[i]}.running"
+
+    def reuse(self) -> list[int]:
+        """Record the tasks whose file is already there; return the others."""
+        todo = []
+        for i, t in enumerate(self.tasks):
+            path = self.out / self.names[i]
+            doc = _load(path, t, self.version)
+            if doc is None:
+                todo.append(i)
+                self.marker(i).unlink(missing_ok=True)
+                for stale in self.out.glob(f".{self.names[i]}.*.tmp"):     # a write cut off by a kill
+                    stale.unlink(missing_ok=True)
+            else:
+                self.record(i, TaskReport(t.seed, t.params, "reused", str(path), doc.get("wall_s"),
+                                          success=doc.get("success"), result=doc["result"]))
+        return todo
+
+    def finish(self, i: int, fut: cf.Future) -> bool:
+        """Record a finished future (written atomically if it ran); False if the executor broke under it."""
+        t = self.tasks[i]
+        try:
+            value = fut.result()
+        except cf.BrokenExecutor:
+            return False        # its marker tells whether it had started
+        except Exception as exc:   # the task's own failure: report it, go on
+            self.marker(i).unlink(missing_ok=True)
+            self.fail(i, f"{type(exc).__name__}: {exc}")
+            return True
+        self.marker(i).unlink(missing_ok=True)
+        doc = {"task": t.spec(self.version), "result": value["result"], "success": value["success"],
+               "wall_s": value["wall_s"]}
+        path = self.out / self.names[i]
+        write_atomic(path, json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n")
+        self.record(i, TaskReport(t.seed, t.params, "computed", str(path), value["wall_s"],
+                                  success=value["success"], result=value["result"]))
+        return True
+
+    def batch(self, ex: cf.Executor, indices: list[int]) -> list[int]:
+        """Submit ``indices``; record what finishes; return those lost to a broken executor."""
+        futures: dict[cf.Future, int] = {}
+        lost = []
+        try:
+            for i in indices:
+                t = self.tasks[i]
+                marker = str(self.marker(i)) if self.markers else None
+                try:
+                    futures[ex.submit(_execute, self.scene, t.seed, t.params, self.threads, marker)] = i
+                except cf.BrokenExecutor:
+                    lost.append(i)
+            for fut in cf.as_completed(futures):
+                if not self.finish(futures[fut], fut):
+                    lost.append(futures[fut])
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+        return lost
+
+    def on_processes(self, todo: list[int], workers: int) -> None:
+        """Process pools: when a worker dies, the tasks that had started rerun one at a time
+        in a fresh one-worker pool (the one that kills it again fails); the rest resubmit."""
+        pending, rounds = todo, 0
+        while pending:
+            rounds += 1
+            lost = self._in_pool(min(workers, len(pending)), pending)
+            started = [i for i in lost if self.marker(i).exists()]
+            for i in lost:
+                self.marker(i).unlink(missing_ok=True)
+            for i in started:
+                if self._in_pool(1, [i]):
+                    self.marker(i).unlink(missing_ok=True)
+                    self.fail(i, _DIED)
+            pending = [i for i in lost if i not in started]
+            if pending and rounds > len(self.tasks):
+                for i in pending:
+                    self.fail(i, "the process pool kept breaking")
+                return
+
+    def _in_pool(self, workers: int, indices: list[int]) -> list[int]:
+        pool = _process_pool(workers, self.threads)
+        try:
+            return self.batch(pool, indices)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def on_executor(self, ex: cf.Executor, todo: list[int], message: str) -> None:
+        for i in self.batch(ex, todo):
+            self.fail(i, message)
+
+
 def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.PathLike,
               seeds: Iterable[int] | None = None, params: Mapping[str, Any] | None = None,
               grid: Mapping[str, Sequence[Any]] | None = None, workers: int | None = None,
@@ -433,8 +544,7 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
             raise SweepError("give tasks or seeds")
         tasks = expand_tasks(scene, seeds, params, grid)
     tasks = list(tasks)
-    names = [t.filename(version) for t in tasks]
-    if len(set(names)) != len(names):
+    if len({t.filename(version) for t in tasks}) != len(tasks):
         raise SweepError("two tasks of the sweep are the same (same seed and parameters)")
     for t in tasks:
         if t.scene != scene:
@@ -442,133 +552,34 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     resolve_scene(scene)        # fail early on an unknown scene
     if workers is not None and workers < 1:
         raise SweepError(f"workers must be >= 1, got {workers}")
-    if executor is None and scheduler not in ("processes", "dask") and workers is not None:
-        raise SweepError("workers sizes a local pool; a Dask scheduler address brings its own workers")
-    cores = os.cpu_count() or 1
-    n_workers = (workers or cores) if (executor is None and scheduler in ("processes", "dask")) else workers
     if threads_per_worker is not None and threads_per_worker < 1:
         raise SweepError(f"threads_per_worker must be >= 1, got {threads_per_worker}")
-    # an executor of the caller's (threads, say) is pinned only when asked: it may be this process
-    threads = threads_per_worker or (None if executor is not None else
-                                     max(1, cores // n_workers) if n_workers else 1)
+    local = executor is None and scheduler in ("processes", "dask")
+    if executor is None and not local and workers is not None:
+        raise SweepError("workers sizes a local pool; a Dask scheduler address brings its own workers")
+    cores = os.cpu_count() or 1
+    n_workers = (workers or cores) if local else workers
+    # a caller's executor (threads, say) is pinned only when asked: it may run in this process
+    threads = threads_per_worker or (None if executor is not None else max(1, cores // n_workers) if n_workers else 1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-
-    reports: dict[int, TaskReport] = {}
-    total = len(tasks)
-
-    def record(i: int, report: TaskReport) -> None:
-        reports[i] = report
-        if callback is not None:
-            callback(report, len(reports), total)
-
-    todo: list[int] = []
-    for i, t in enumerate(tasks):
-        doc = _load(out / names[i], t, version)
-        if doc is None:
-            todo.append(i)
-            for stale in out.glob(f".{names[i]}.*.tmp"):     # left by a write cut off by a kill
-                stale.unlink(missing_ok=True)
-        else:
-            record(i, TaskReport(t.seed, t.params, "reused", str(out / names[i]), doc.get("wall_s"),
-                                 success=doc.get("success"), result=doc["result"]))
-
-    def marker(i: int) -> Path:
-        return out / f".{names[i]}.running"
-
-    use_markers = executor is None and scheduler == "processes"
-
-    def finish(i: int, fut: cf.Future) -> bool:
-        """Record a finished future; False if the executor broke under it."""
-        t = tasks[i]
-        try:
-            value = fut.result()
-        except cf.BrokenExecutor:
-            return False        # its marker tells whether it had started
-        except Exception as exc:   # the task's own failure: report it, go on
-            marker(i).unlink(missing_ok=True)
-            record(i, TaskReport(t.seed, t.params, "failed", None, None, message=f"{type(exc).__name__}: {exc}"))
-            return True
-        marker(i).unlink(missing_ok=True)
-        doc = {"task": t.spec(version), "result": value["result"], "success": value["success"],
-               "wall_s": value["wall_s"]}
-        path = out / names[i]
-        write_atomic(path, json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n")
-        record(i, TaskReport(t.seed, t.params, "computed", str(path), value["wall_s"],
-                             success=value["success"], result=value["result"]))
-        return True
-
-    def batch(ex: cf.Executor, indices: list[int]) -> list[int]:
-        """Submit ``indices``; record what finishes; return those lost to a broken executor."""
-        futures = {}
-        lost = []
-        try:
-            for i in indices:
-                t = tasks[i]
-                try:
-                    futures[ex.submit(_execute, scene, t.seed, t.params, threads,
-                                      str(marker(i)) if use_markers else None)] = i
-                except cf.BrokenExecutor:
-                    lost.append(i)
-            for fut in cf.as_completed(futures):
-                if not finish(futures[fut], fut):
-                    lost.append(futures[fut])
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-        return lost
-
+    run = _Runner(scene, tasks, out, version, threads, executor is None and scheduler == "processes", callback)
+    todo = run.reuse()
     if executor is not None:
         label = type(executor).__name__
-        for i in batch(executor, todo):
-            t = tasks[i]
-            record(i, TaskReport(t.seed, t.params, "failed", None, None, message="the executor broke: " + _DIED))
+        run.on_executor(executor, todo, "the executor broke: " + _DIED)
     elif scheduler == "processes":
         label = "processes"
-        for i in todo:
-            marker(i).unlink(missing_ok=True)
-        pending = todo
-        rounds = 0
-        while pending:
-            rounds += 1
-            pool = _process_pool(min(n_workers, len(pending)), threads)
-            try:
-                lost = batch(pool, pending)
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
-            started = [i for i in lost if marker(i).exists()]
-            for i in lost:
-                marker(i).unlink(missing_ok=True)
-            for i in started:       # alone in a fresh pool, so a task that kills its worker is found
-                solo = _process_pool(1, threads)
-                try:
-                    if batch(solo, [i]):
-                        marker(i).unlink(missing_ok=True)
-                        t = tasks[i]
-                        record(i, TaskReport(t.seed, t.params, "failed", None, None, message=_DIED))
-                finally:
-                    solo.shutdown(wait=True, cancel_futures=True)
-            pending = [i for i in lost if i not in started]
-            if pending and rounds > total:
-                for i in pending:
-                    t = tasks[i]
-                    record(i, TaskReport(t.seed, t.params, "failed", None, None,
-                                         message="the process pool kept breaking"))
-                break
+        run.on_processes(todo, n_workers)
     else:
         label = "dask" if scheduler == "dask" else f"dask {scheduler}"
-        dask = _Dask(scheduler, n_workers or 1) if todo else None
-        try:
-            if dask is not None:
-                for i in batch(dask.executor, todo):
-                    t = tasks[i]
-                    record(i, TaskReport(t.seed, t.params, "failed", None, None, message=_DIED))
-        finally:
-            if dask is not None:
+        if todo:
+            dask = _Dask(scheduler, n_workers or 1)
+            try:
+                run.on_executor(dask.executor, todo, _DIED)
+            finally:
                 dask.close()
-
-    ordered = tuple(reports[i] for i in range(total))
+    ordered = tuple(run.reports[i] for i in range(len(tasks)))
     return SweepResult(scene, out, version, label, n_workers, threads, ordered, tuple(aggregate(ordered)),
                        time.perf_counter() - t_start)
 
