@@ -161,6 +161,23 @@ def test_a_failed_task_does_not_stop_the_others(tmp_path):
     json.dumps(summary, allow_nan=False)
 
 
+def test_only_a_file_of_the_same_task_and_version_is_reused(tmp_path):
+    scene = _scene(flaky)
+    first = run_sweep(scene, seeds=[0, 2], out=tmp_path, executor=ThreadPoolExecutor(1))
+    a, b = (Path(t.file) for t in first.tasks)
+    doc = json.loads(a.read_text())
+    doc["task"]["params"] = {"scale": 2.0}          # a file under this name that holds another task
+    a.write_text(json.dumps(doc))
+    stale = tmp_path / f".{a.name}.x1y2.tmp"         # what a write cut off by a kill leaves
+    stale.write_text("{")
+    again = run_sweep(scene, seeds=[0, 2], out=tmp_path, executor=ThreadPoolExecutor(1))
+    assert [t.status for t in again.tasks] == ["computed", "reused"]
+    assert json.loads(a.read_text())["task"]["params"] == {} and not stale.exists()
+    other = run_sweep(scene, seeds=[0, 2], out=tmp_path, executor=ThreadPoolExecutor(1), version="0.0.0")
+    assert [t.status for t in other.tasks] == ["computed", "computed"]
+    assert len(list(tmp_path.glob("*.json"))) == 4 and b.exists()
+
+
 def test_a_killed_worker_fails_its_task_only(tmp_path):
     res = run_sweep(_scene(killer), seeds=[0, 1, 2], grid={"kill": [1]}, out=tmp_path, workers=2)
     status = {t.seed: t.status for t in res.tasks}
