@@ -12,6 +12,13 @@ from pathlib import Path
 __all__ = ["write_atomic"]
 
 
+def _default_mode() -> int:
+    """The mode an ordinary ``open(path, "w")`` would give: 0o666 less the process umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     """Write ``data`` (text as UTF-8, or bytes) to ``path`` atomically; create parent folders."""
     path = Path(path)
@@ -24,6 +31,7 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
         else:
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
                 fh.write(data)
+        os.chmod(tmp, _default_mode())       # mkstemp makes 0600; readers of results need more
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
