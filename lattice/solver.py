@@ -5,9 +5,9 @@ Strategy (each part answers a failure seen in prototypes):
 * Far from the solution the Newton matrix is the *PSD Hessian* (compressed springs'
   negative transverse stiffness dropped): always a descent direction.
 * Once the residual is small (``switch_rtol``) or PSD steps converge only linearly (and from
-  then on, never back to the PSD matrix), the *true Hessian* is used in a *trust-region* Newton method: Steihaug-CG
-  (preconditioned by the AMG hierarchy of the PSD Hessian, the region measured in its
-  norm) follows directions of negative curvature to the region's boundary, so a network
+  then on, never back to the PSD matrix), the *true Hessian* is used in a *trust-region*
+  Newton method: Steihaug-CG (preconditioned by the AMG hierarchy of the PSD Hessian, the
+  region measured in its norm) follows directions of negative curvature to the region's boundary, so a network
   that buckles and snaps through (linear springs keep their full compressive force) gets
   past the saddle instead of creeping along PSD directions; steps are accepted by the
   ratio of actual to predicted energy decrease. Quadratic convergence near the solution.
@@ -313,7 +313,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     refresh_due = True              # a hierarchy handed in was built for another matrix
     cg_after_refresh = None
     last_true = False
-    trust = False                   # sticky: once the true Hessian is needed far away, stay
+    trust = False                   # sticky: the trust-region phase on the true Hessian (auto)
     radius = np.inf                 # trust radius (preconditioner norm); inf: Newton until a step fails
     resolvable = True               # whether the last step's energy change was above float64 noise
 
@@ -397,6 +397,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 prec.refresh(_psd_for_refresh(energy, pattern, x, tm))
                 tm["amg_refresh"] += time.perf_counter() - t1
                 counters["refresh"] += 1
+                t0 += time.perf_counter() - t1          # the refresh is not CG time
                 out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget,
                                          max_step)
             cg_its, cg_status = out.cg_iterations, out.cg_status
