@@ -678,7 +678,7 @@ class ContinuationResult:
 
 def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fixed: np.ndarray, *,
                  steps: int = 1, rtol: float = 1e-8, atol: float = 1e-12, path_rtol: float = 1e-5,
-                 max_iter_step: int = 40, min_step: float = 1e-3, grow: float = 1.5,
+                 max_iter_step: int = 60, min_step: float = 1e-3, grow: float = 1.5,
                  external: Callable[[float], np.ndarray] | None = None,
                  callback: Callable[[float, MinimizeResult], None] | None = None,
                  **minimize_options) -> ContinuationResult:
@@ -694,6 +694,9 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
         Boolean mask of prescribed nodes.
     steps
         Initial number of equal load steps; a failed step is halved, an easy one grown.
+    max_iter_step
+        Newton iterations allowed per load step (a snap-through at full load took 34-37 at
+        R = 40, so 40 left no margin: a step cut off while it still progresses is work lost).
     path_rtol
         Tolerance of the intermediate steps (the last step uses ``rtol`` and the
         ``local_rtol`` of ``minimize_options``; intermediate steps skip the local test).
