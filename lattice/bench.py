@@ -1,6 +1,12 @@
-"""Benchmark: this Newton-Krylov minimiser against scipy's L-BFGS-B on the same network and energy.
+"""The lattice package's benchmark suites of ``nsim bench``: ``lattice``, ``scenes``, ``probes``.
 
-Used by ``nsim bench``; returns plain dicts (the face writes JSON and Markdown).
+* ``lattice`` — this Newton-Krylov minimiser against scipy's L-BFGS-B on the same network
+  and energy (:func:`run_case`), both scenes over radii;
+* ``scenes`` — the paper's three scenes end to end (build, minimise, probe);
+* ``probes`` — k_lin by one sparse LU (direct) against AMG-preconditioned CG at several
+  tolerances, on one prestrained equilibrium.
+
+Registered in the ``nsim.bench_suites`` entry-point group; results are plain dicts.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from .energy import SpringEnergy
 from .geometry import fcc_sphere
 from .scenes import homogeneous_prestrain, pinned_sphere
 
-__all__ = ["lbfgs_baseline", "run_case", "machine_info", "TARGETS"]
+__all__ = ["lbfgs_baseline", "run_case", "machine_info", "TARGETS", "LATTICE", "SCENES", "PROBES"]
 
 #: (scene, radius) -> wall-time target in seconds from issue 5 (None: only scaling / ratio)
 TARGETS = {("homogeneous-prestrain", 25.5): 20.0, ("pinned-sphere", 16.0): 30.0, ("pinned-sphere", 25.5): 300.0}
@@ -124,3 +130,152 @@ def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: fl
         row["target_met"] = bool(s["success"] and t <= target and s["relative_residual"] <= 1e-8 * 1.0001)
         row["target_excess"] = round(t / target, 2)
     return row
+
+
+# ----------------------------------------------------------------------------- suites
+def _suite_tools():
+    from nsim_theory.bench import Suite, speed_accuracy_chart, table
+    return Suite, speed_accuracy_chart, table
+
+
+def run_lattice(quick: bool = False) -> dict:
+    """Both scenes over radii, Newton and L-BFGS-B (quick: R = 6, 8 / 8, 10, L-BFGS-B capped at 60 s)."""
+    radii = {"homogeneous-prestrain": [6.0, 8.0], "pinned-sphere": [8.0, 10.0]} if quick else \
+        {s: [8.0, 12.0, 16.0, 25.5] for s in ("homogeneous-prestrain", "pinned-sphere")}
+    cases = [run_case(scene, r, baseline=True, baseline_max_seconds=60.0 if quick else 300.0)
+             for scene, rs in radii.items() for r in rs]
+    scaling = {}
+    for scene in sorted({c["scene"] for c in cases}):
+        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"]]
+        if len(rows) >= 2:
+            n = np.log([c["free_nodes"] for c in rows])
+            t = np.log([c["newton"]["minimize_s"] for c in rows])
+            scaling[scene] = round(float(np.polyfit(n, t, 1)[0]), 2)
+    return {"radii": radii, "cases": cases, "scaling": scaling}
+
+
+def render_lattice(res: dict, out) -> str:
+    _, chart, table = _suite_tools()
+    pts = []
+    for c in res["cases"]:
+        g = f"{c['scene']} R={c['radius']:g}"
+        pts.append({"method": "Newton-Krylov (AMG-CG)", "group": g, "seconds": c["newton"]["minimize_s"],
+                    "error": c["newton"]["relative_residual"]})
+        if "lbfgs" in c:
+            pts.append({"method": "scipy L-BFGS-B", "group": g, "seconds": c["lbfgs"]["wall_s"],
+                        "error": c["lbfgs"]["relative_residual"]})
+    chart(pts, out / "lattice_speed_accuracy.png", title="lattice minimisers: time vs residual reached",
+          xlabel="seconds (minimisation)", ylabel="relative residual (max free-node force / max bond force)",
+          target=1e-8)
+    rows = []
+    for c in res["cases"]:
+        nw, lb = c["newton"], c.get("lbfgs")
+        tgt = ""
+        if "target_s" in c:
+            tgt = f"< {c['target_s']:g} s: {'met' if c['target_met'] else 'MISSED x' + str(c['target_excess'])}"
+        rows.append([c["scene"], f"{c['radius']:g}", c["free_nodes"], f"{nw['minimize_s']:.1f}",
+                     f"{nw['iterations']} ({nw['cg_iterations']})",
+                     f"{nw['relative_residual']:.1e}{'' if nw['success'] else ' FAILED'}",
+                     f"{lb['wall_s']:.1f}" if lb else "-", lb["iterations"] if lb else "-",
+                     (f"{lb['relative_residual']:.1e}" + (" (time cap)" if lb.get("stopped_by_time") else ""))
+                     if lb else "-", c.get("ratio_lbfgs_over_newton", "-"), tgt])
+    lines = ["Residual = largest force norm on a free node, relative = residual / largest bond force. Newton time "
+             "is the minimisation alone (network built once, shared by both methods); L-BFGS-B runs with "
+             "ftol = gtol = 0 until it stalls or hits its time cap.", "",
+             table(rows, ["scene", "R", "free nodes", "Newton s", "its (CG)", "rel. residual", "L-BFGS-B s", "its",
+                          "rel. residual", "ratio", "target"])]
+    if res["scaling"]:
+        lines += ["", "Fitted exponent of Newton wall time against free nodes (target <= 1.3): "
+                  + ", ".join(f"{k}: N^{v}" for k, v in res["scaling"].items())]
+    lines += ["", "![speed vs accuracy](lattice_speed_accuracy.png)"]
+    return "\n".join(lines)
+
+
+def run_scenes(quick: bool = False) -> dict:
+    """The three scenes end to end (quick: small radii, few probes)."""
+    from .scenes import ellipsoid_cell, homogeneous_prestrain, pinned_sphere
+    if quick:
+        jobs = [("homogeneous-prestrain", lambda: homogeneous_prestrain(8.0, probes=4, margin=2.0)),
+                ("pinned-sphere", lambda: pinned_sphere(9.0, probes=4, margin=1.5)),
+                ("ellipsoid-cell", lambda: ellipsoid_cell(10.0, probes=2, margin=1.5))]
+    else:
+        jobs = [("homogeneous-prestrain", lambda: homogeneous_prestrain()),
+                ("pinned-sphere", lambda: pinned_sphere()),
+                ("ellipsoid-cell", lambda: ellipsoid_cell())]
+    rows = []
+    for name, job in jobs:
+        s = job().summary()
+        rows.append({"scene": name, "nodes": s["nodes"], "bonds": s["bonds"], "wall_s": s["wall_s"],
+                     "success": s["success"], "iterations": s["iterations"],
+                     "relative_residual": s["relative_residual"], "probes": s["probes"],
+                     "k_lin_median": (s.get("k_lin") or {}).get("median"), "params": s["params"],
+                     "timings": s["timings"]})
+    return {"scenes": rows}
+
+
+def render_scenes(res: dict, out) -> str:
+    _, chart, table = _suite_tools()
+    chart([{"method": r["scene"], "group": f"{r['nodes']} nodes", "seconds": r["wall_s"],
+            "error": r["relative_residual"]} for r in res["scenes"]], out / "scenes_speed_accuracy.png",
+          title="scenes end to end: time vs residual", xlabel="seconds (build + minimise + probe)",
+          ylabel="relative residual", target=1e-8)
+    rows = [[r["scene"], r["nodes"], r["bonds"], f"{r['wall_s']:.1f}", r["iterations"],
+             f"{r['relative_residual']:.1e}", "yes" if r["success"] else "NO", r["probes"],
+             "-" if r["k_lin_median"] is None else f"{r['k_lin_median']:.4g}"] for r in res["scenes"]]
+    return "\n".join([table(rows, ["scene", "nodes", "bonds", "wall s", "iterations", "rel. residual", "success",
+                                   "probes", "k_lin median"]), "", "![speed vs accuracy](scenes_speed_accuracy.png)"])
+
+
+def run_probes(quick: bool = False) -> dict:
+    """k_lin at the same nodes: direct LU (the reference) and AMG-CG at rtol 1e-6 / 1e-8 / 1e-10."""
+    from .probes import directions_to_center, linear_stiffness
+    from .solver import minimize
+    radius = 8.0 if quick else 16.0
+    net = fcc_sphere(radius, fiber_length=10, seed=0)
+    energy = SpringEnergy(net, "exponential", mu=50.0)
+    bnd = fixed_shell(net, prestrain_111(0.05))
+    eq = minimize(energy, bnd.positions, bnd.fixed)
+    free = np.flatnonzero(~bnd.fixed)
+    rng = np.random.default_rng(0)
+    nodes = np.sort(rng.choice(free, 8 if quick else 16, replace=False))
+    dirs = directions_to_center(eq.positions, nodes)
+    t0 = time.perf_counter()
+    direct = linear_stiffness(energy, eq.positions, bnd.fixed, nodes, dirs, method="direct")
+    rows = [{"method": "direct (sparse LU)", "seconds_per_probe": (time.perf_counter() - t0) / len(nodes),
+             "max_rel_error": 0.0, "cg_iterations": 0}]
+    for rtol in (1e-6, 1e-8, 1e-10):
+        t0 = time.perf_counter()
+        amg = linear_stiffness(energy, eq.positions, bnd.fixed, nodes, dirs, method="amg", rtol=rtol)
+        rows.append({"method": f"AMG-CG rtol {rtol:g}", "seconds_per_probe": (time.perf_counter() - t0) / len(nodes),
+                     "max_rel_error": float(np.max(np.abs(amg.k - direct.k) / direct.k)),
+                     "cg_iterations": amg.cg_iterations})
+    return {"radius": radius, "free_nodes": int(len(free)), "probes": int(len(nodes)),
+            "equilibrium_relative_residual": eq.relative_residual, "rows": rows}
+
+
+def render_probes(res: dict, out) -> str:
+    _, chart, table = _suite_tools()
+    chart([{"method": r["method"], "group": f"R={res['radius']:g}", "seconds": r["seconds_per_probe"],
+            "error": r["max_rel_error"]} for r in res["rows"]], out / "probes_speed_accuracy.png",
+          title="k_lin probes: time vs agreement with the direct solve", xlabel="seconds per probe",
+          ylabel="max relative difference from direct LU (direct: clipped)")
+    rows = [[r["method"], f"{r['seconds_per_probe']:.3g}", f"{r['max_rel_error']:.1e}", r["cg_iterations"]]
+            for r in res["rows"]]
+    return "\n".join([f"{res['probes']} probes on a prestrained sphere (R = {res['radius']:g}, "
+                      f"{res['free_nodes']} free nodes, exp(50x) - 1, equilibrium relative residual "
+                      f"{res['equilibrium_relative_residual']:.1e}); direct is the reference.", "",
+                      table(rows, ["method", "s per probe", "max rel. difference", "CG iterations (total)"]),
+                      "", "![speed vs accuracy](probes_speed_accuracy.png)"])
+
+
+def _make_suites():
+    Suite = _suite_tools()[0]
+    return (Suite("lattice", "Lattice minimiser benchmark", run_lattice, render_lattice,
+                  "Newton-Krylov vs scipy L-BFGS-B on both scenes over radii"),
+            Suite("scenes", "Scenes end to end", run_scenes, render_scenes,
+                  "homogeneous prestrain, pinned sphere, ellipsoid cell: build, minimise, probe"),
+            Suite("probes", "k_lin probes: direct vs AMG-CG", run_probes, render_probes,
+                  "one LU for all probes against AMG-CG at several tolerances"))
+
+
+LATTICE, SCENES, PROBES = _make_suites()

@@ -1,4 +1,6 @@
-"""``nsim scene ...`` and ``nsim bench``: the lattice package's faces (they print; the library does not)."""
+"""``nsim scene ...``: the lattice package's face (it prints; the library does not).
+
+The benchmarks are suites of ``nsim bench`` (:mod:`lattice.bench`)."""
 
 from __future__ import annotations
 
@@ -8,14 +10,13 @@ import os
 import shlex
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from nsim_theory.errors import NsimError
 
-__all__ = ["register_scene", "register_bench"]
+__all__ = ["register_scene"]
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -154,101 +155,3 @@ def _scene_run(args) -> int:
         if args.out is not None:
             print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
     return 0 if result.success else 1
-
-
-# ----------------------------------------------------------------------------- bench
-def register_bench(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="time the lattice minimiser against scipy L-BFGS-B",
-                              description="Benchmark both lattice scenes at several radii; writes "
-                                          "lattice.json and lattice.md to --out.")
-    p.add_argument("--radii", type=float, nargs="+", default=[8.0, 12.0, 16.0, 25.5])
-    p.add_argument("--scenes", nargs="+", default=["homogeneous-prestrain", "pinned-sphere"],
-                   choices=["homogeneous-prestrain", "pinned-sphere"])
-    p.add_argument("--contraction", type=float, default=0.55)
-    p.add_argument("--strain", type=float, default=0.1)
-    p.add_argument("--mu", type=float, default=50.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-baseline", action="store_true", help="skip scipy L-BFGS-B")
-    p.add_argument("--baseline-max-seconds", type=float, default=300.0)
-    p.add_argument("--out", type=Path, default=Path("docs/benchmarks"))
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_bench)
-
-
-def _bench(args) -> int:
-    from .bench import machine_info, run_case
-    command = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    report = {"command": command, "machine": machine_info(),
-              "started": time.strftime("%Y-%m-%d %H:%M:%S"), "cases": []}
-    log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if not args.json else None
-    for scene in args.scenes:
-        for radius in args.radii:
-            row = run_case(scene, radius, contraction=args.contraction, strain=args.strain, mu=args.mu,
-                           seed=args.seed, baseline=not args.no_baseline,
-                           baseline_max_seconds=args.baseline_max_seconds, progress=log)
-            report["cases"].append(row)
-            _write_report(args.out, report)
-    report["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-    report["scaling"] = _scaling(report["cases"])
-    _write_report(args.out, report)
-    if args.json:
-        from nsim_theory.cli import dump_json
-        dump_json(report)
-    else:
-        print(_markdown(report))
-    return 0
-
-
-def _scaling(cases) -> dict:
-    out = {}
-    for scene in sorted({c["scene"] for c in cases}):
-        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"]]
-        if len(rows) >= 2:
-            n = np.log([c["free_nodes"] for c in rows])
-            t = np.log([c["newton"]["minimize_s"] for c in rows])
-            out[scene] = round(float(np.polyfit(n, t, 1)[0]), 2)
-    return out
-
-
-def _write_report(out: Path, report: dict) -> None:
-    _atomic_write(out / "lattice.json", json.dumps(report, indent=2, default=str).encode())
-    _atomic_write(out / "lattice.md", _markdown(report).encode())
-
-
-def _markdown(report: dict) -> str:
-    m = report["machine"]
-    lines = ["# Lattice minimiser benchmark", "",
-             f"Command: `{report['command']}`  ", f"Started: {report['started']}"
-             + (f", finished: {report['finished']}" if "finished" in report else " (running or interrupted)") + "  ",
-             f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}, numpy {m['numpy']}, "
-             f"scipy {m['scipy']}, pyamg {m['pyamg']}; BLAS env {m.get('blas_threads_env')}; "
-             f"load average at start {m['load_average_at_start']}", "",
-             "Residual = largest force norm on a free node, relative = residual / largest bond force. "
-             "Newton time is the minimisation alone (network built once, shared by both methods). "
-             "L-BFGS-B runs with ftol = gtol = 0 until it stalls (or its time cap).", "",
-             "| scene | R | free nodes | Newton s | its (CG) | rel. residual | L-BFGS-B s | its | rel. residual | ratio | target |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in report["cases"]:
-        nw = c["newton"]
-        lb = c.get("lbfgs")
-        tgt = ""
-        if "target_s" in c:
-            tgt = f"< {c['target_s']:g} s: {'met' if c['target_met'] else 'MISSED x' + str(c['target_excess'])}"
-        elif c["scene"] == "homogeneous-prestrain" and float(c["radius"]) == 16.0 and lb:
-            ok = nw["minimize_s"] <= 0.5 * lb["wall_s"]
-            tgt = f"<= L-BFGS-B/2: {'met' if ok else 'MISSED x' + str(round(nw['minimize_s'] / (0.5 * lb['wall_s']), 2))}"
-        lb_cells = (f"{lb['wall_s']:.1f} | {lb['iterations']} | {lb['relative_residual']:.1e}"
-                    + (" (time cap)" if lb.get("stopped_by_time") else "")) if lb else "- | - | -"
-        lines.append(f"| {c['scene']} ({_param_text(c['params'])}) | {c['radius']:g} | {c['free_nodes']} | "
-                     f"{nw['minimize_s']:.1f} | {nw['iterations']} ({nw['cg_iterations']}) | "
-                     f"{nw['relative_residual']:.1e}{'' if nw['success'] else ' FAILED'} | {lb_cells} | "
-                     f"{c.get('ratio_lbfgs_over_newton', '-')} | {tgt} |")
-    if report.get("scaling"):
-        lines += ["", "Fitted exponent of Newton wall time against free nodes (target <= 1.3): "
-                  + ", ".join(f"{k}: N^{v}" for k, v in report["scaling"].items())]
-    return "\n".join(lines) + "\n"
-
-
-def _param_text(p: dict) -> str:
-    keys = [k for k in ("strain", "contraction", "mu", "fiber_length") if k in p]
-    return ", ".join(f"{k}={p[k]}" for k in keys)

@@ -1,19 +1,14 @@
-"""Faces of the numeric side: ``nsim stability`` and ``nsim bench-feff``.
+"""Face of the numeric side: ``nsim stability``, and the F_eff charts.
 
-``nsim bench-feff`` is the one command that regenerates ``docs/benchmarks/feff.md``
-(+ ``.json``), the stability map ``docs/feff_stability.png`` and the speed-vs-accuracy
-chart ``docs/feff_speed_accuracy.png``.
+The benchmark moved to the ``feff`` suite of ``nsim bench`` (:mod:`nsim_theory.bench.feff`),
+which draws its stability map and speed-vs-accuracy chart with :func:`plot_stability` and
+:func:`plot_speed_accuracy` below.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import platform
-import shlex
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,11 +17,9 @@ from .atomic import write_atomic
 from .catalog import CATALOG
 from .errors import NsimError
 
-__all__ = ["register_stability", "register_bench", "TARGETS"]
+__all__ = ["register_stability", "plot_stability", "plot_speed_accuracy", "TARGET_ERROR"]
 
-# issue 3: stresses/s on one core at max relative error <= 1e-12 over sigma in [1e-12, 1e6]
-TARGETS = {"quintic": 2e6, "exponential": 2e7}
-TARGET_ERROR = 1e-12
+TARGET_ERROR = 1e-12     # issue 3: the accuracy target drawn on the charts
 SERIES_RANGE = 1e-4      # the speed chart judges truncated series on sigma <= this
 _DEFAULT_LAWS = [n for n in CATALOG if n != "linear"]
 
@@ -185,171 +178,3 @@ def _stability(args) -> int:
             extra = f"  ({r.note})" if r.note else ""
             print(f"  {name:22s} max err {r.max_error:9.2e}  {r.seconds_per_point:9.2e} s/pt  trusted {trusted}{extra}")
     return 0
-
-
-# ---------------------------------------------------------------------------- benchmark
-def register_bench(subparsers) -> None:
-    p = subparsers.add_parser("bench-feff", help="F_eff throughput and accuracy; writes docs/benchmarks/feff.md "
-                                                 "and the stability / speed-accuracy figures",
-                              description="Throughput (stresses/s on one core, median of repeats) and max "
-                                          "relative error vs 50-digit mpmath over sigma in [1e-12, 1e6] for "
-                                          "each catalog law; regenerates the docs figures.")
-    p.add_argument("--law", action="append", help="catalog name or expression (repeatable; default: catalog)")
-    p.add_argument("--n", type=int, default=1_000_000, help="stresses per timed call (default 1e6)")
-    p.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported)")
-    p.add_argument("--accuracy-points", type=int, default=300, help="points checked against mpmath")
-    p.add_argument("--out", type=Path, default=Path("docs/benchmarks"), help="where feff.md/.json go")
-    p.add_argument("--figures", type=Path, default=Path("docs"), help="where the PNGs go ('' to skip)")
-    p.add_argument("--map-points", type=int, default=41, help="grid points of the stability map")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.set_defaults(handler=_bench)
-
-
-def _machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    threads = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                                              "OPENBLAS_CORETYPE") if os.environ.get(k)}
-    try:
-        from threadpoolctl import threadpool_info
-        pools = [{"api": p.get("internal_api"), "threads": p.get("num_threads")} for p in threadpool_info()]
-    except Exception:
-        pools = []
-    load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
-    return {"cpu": cpu, "cores_visible": os.cpu_count(), "load_average_1_5_15min": load,
-            "python": platform.python_version(),
-            "numpy": np.__version__, "platform": platform.platform(), "thread_env": threads,
-            "threadpools": pools, "pinned_to_one_core": hasattr(os, "sched_setaffinity")}
-
-
-def _bench(args) -> int:
-    from tqdm import tqdm
-    from .cli import dump_json
-    from .numeric import evaluate, prepare
-    from .stability import reference
-    if args.n < 1000 or args.repeats < 1 or args.accuracy_points < 10:
-        raise NsimError("--n must be >= 1000, --repeats >= 1, --accuracy-points >= 10")
-    laws = _laws(args.law)
-    command = " ".join(["nsim bench-feff", *(shlex.quote(a) for a in sys.argv[2:])])
-    old_affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    if old_affinity:
-        os.sched_setaffinity(0, {min(old_affinity)})     # one core
-    rng = np.random.default_rng(20261213)
-    rows = []
-    try:
-        for law in tqdm(laws, desc="bench-feff", file=sys.stderr, leave=False):
-            top = min(1e6, law.sigma_max * (1 - 1e-9))
-            s = 10 ** rng.uniform(-12, math.log10(top), args.n)
-            t0 = time.perf_counter()
-            prepare(law)
-            prep = time.perf_counter() - t0
-            row = {"law": law.name, "expression": str(law.f), "prepare_s": prep}
-            for method in ("auto", "root"):
-                evaluate(law, s[:1000], errors="flag", method=method)
-                times = []
-                for _ in range(args.repeats):
-                    t0 = time.perf_counter()
-                    res = evaluate(law, s, errors="flag", method=method)
-                    times.append(time.perf_counter() - t0)
-                row[f"{method}_stresses_per_s"] = args.n / float(np.median(times))
-                if method == "auto":
-                    routes, counts = np.unique(res.route, return_counts=True)
-                    from .numeric import ROUTE_NAMES
-                    row["routes"] = {ROUTE_NAMES[int(r)]: int(c) for r, c in zip(routes, counts)}
-                    row["all_ok"] = bool(res.success)
-            # accuracy: a log grid over the whole range plus random points of the timed array
-            k = args.accuracy_points
-            check = np.unique(np.concatenate([np.logspace(-12, math.log10(top), k // 2),
-                                              rng.choice(s, k - k // 2, replace=False)]))
-            ref = reference(law, check, 50)
-            res = evaluate(law, check, errors="flag", estimate_error=True)
-            err = np.abs(res.feff - ref) / ref
-            row["max_rel_error"] = float(np.nanmax(err))
-            row["worst_sigma"] = float(check[int(np.nanargmax(err))])
-            row["max_error_estimate"] = float(np.max(res.error_estimate))
-            row["estimate_bounds_error"] = bool(np.all(err <= res.error_estimate))
-            rows.append(row)
-    finally:
-        if old_affinity:
-            os.sched_setaffinity(0, old_affinity)
-    verdicts = []
-    for name, target in TARGETS.items():
-        row = next((r for r in rows if r["law"] == name), None)
-        if row is None:
-            continue
-        speed, err = row["auto_stresses_per_s"], row["max_rel_error"]
-        verdicts.append({"law": name, "target_per_s": target, "measured_per_s": speed,
-                         "speed_ratio": speed / target, "max_rel_error": err,
-                         "met": bool(speed >= target and err <= TARGET_ERROR)})
-    report = {"command": command, "machine": _machine(), "n": args.n, "repeats": args.repeats,
-              "sigma_range": [1e-12, 1e6], "rows": rows, "targets": verdicts,
-              "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
-    figures = {}
-    if str(args.figures):
-        maps = _compute_maps(laws, args.map_points, 50, TARGET_ERROR, "stability map")
-        figures = {"stability": str(args.figures / "feff_stability.png"),
-                   "speed_accuracy": str(args.figures / "feff_speed_accuracy.png")}
-        plot_stability(maps, Path(figures["stability"]))
-        plot_speed_accuracy(maps, Path(figures["speed_accuracy"]))
-        report["stability"] = {m.law_name: {k: {"max_error": v.max_error, "seconds_per_point": v.seconds_per_point,
-                                                "trusted": v.trusted, "note": v.note}
-                                            for k, v in m.methods.items()} for m in maps}
-    report["figures"] = figures
-    write_atomic(args.out / "feff.json", json.dumps(report, indent=2, default=str) + "\n")
-    write_atomic(args.out / "feff.md", _markdown(report))
-    if args.json:
-        dump_json(report)
-    else:
-        sys.stdout.write(_markdown(report))
-    return 0
-
-
-def _markdown(rep: dict) -> str:
-    m = rep["machine"]
-    lines = [
-        "# F_eff benchmark (vectorised float64 evaluator)", "",
-        f"Command: `{rep['command']}`  ",
-        f"Date: {rep['date']}  ",
-        f"Machine: {m['cpu']}, {m['cores_visible']} cores visible, pinned to one core: {m['pinned_to_one_core']}, "
-        f"load average at the end {m['load_average_1_5_15min']} (other processes share the cores: "
-        "throughput varies about 2x between runs); "
-        f"Python {m['python']}, numpy {m['numpy']}; thread env {m['thread_env'] or '{}'}; "
-        f"thread pools {m['threadpools'] or 'n/a'}  ",
-        f"Throughput: {rep['n']:,} log-uniform stresses in [1e-12, 1e6] (∩ the law's range) per call, "
-        f"median of {rep['repeats']} calls, `evaluate(law, sigma, errors='flag')`. Accuracy: max relative error "
-        "of F_eff against 50-digit mpmath (`feff_exact`) on a log grid plus random points of the timed array.", "",
-        "| law | auto (stresses/s) | root only (stresses/s) | max rel. error | at sigma | max error estimate "
-        "| estimate bounds error | routes (auto) | prepare (s) |",
-        "|---|---:|---:|---:|---:|---:|:---:|---|---:|",
-    ]
-    for r in rep["rows"]:
-        routes = ", ".join(f"{k}: {v:,}" for k, v in r["routes"].items())
-        lines.append(f"| {r['law']} | {r['auto_stresses_per_s']:.3g} | {r['root_stresses_per_s']:.3g} | "
-                     f"{r['max_rel_error']:.2e} | {r['worst_sigma']:.3g} | {r['max_error_estimate']:.1e} | "
-                     f"{'yes' if r['estimate_bounds_error'] else 'NO'} | {routes} | {r['prepare_s']:.2f} |")
-    lines += ["", "## Targets (issue 3)", "",
-              "| law | target (stresses/s) | measured | ratio | max rel. error (target 1e-12) | met |",
-              "|---|---:|---:|---:|---:|:---:|"]
-    for v in rep["targets"]:
-        lines.append(f"| {v['law']} | {v['target_per_s']:.0e} | {v['measured_per_s']:.3g} | "
-                     f"{v['speed_ratio']:.2f}× | {v['max_rel_error']:.2e} | {'yes' if v['met'] else 'NO'} |")
-    if rep.get("figures"):
-        lines += ["", "## Figures", "",
-                  f"![stability map](../{Path(rep['figures']['stability']).name})", "",
-                  f"![speed vs accuracy](../{Path(rep['figures']['speed_accuracy']).name})", "",
-                  "Seconds per point in the figures are measured on 20,000 stresses per call (the stability "
-                  "map's own timing), so they include more per-call overhead than the 1e6-point throughput above."]
-        lines += ["", "## Where each method is trusted (relative error <= 1e-12 on the map's grid)", ""]
-        for law, methods in rep["stability"].items():
-            lines.append(f"**{law}**: " + "; ".join(
-                f"{k}: " + (", ".join(f"[{a:.2g}, {b:.2g}]" for a, b in v["trusted"]) or
-                            ("n/a" if v["note"] else "nowhere"))
-                for k, v in methods.items()))
-            lines.append("")
-    return "\n".join(lines) + "\n"
