@@ -191,8 +191,11 @@ def ellipsoid_body(network: Network, semi_axes, *, center=None, axis=(1.0, 1.0, 
         Fractional contraction along the first body axis (``A = diag(1 - C, 1, 1)``), unless
         ``deformation`` gives ``A`` (body frame) directly.
 
-    Raises :class:`DomainError` for an empty or degenerate body, an ellipsoid reaching the
-    shell (or beyond the system), a periodic network or bad parameters.
+    Raises
+    ------
+    DomainError
+        For an empty or degenerate body, an ellipsoid reaching the shell (or beyond the
+        system), a periodic network or bad parameters.
     """
     if network.periodic:
         raise DomainError("a rigid body needs an open (spherical) network; periodic boxes are not supported")
@@ -260,6 +263,8 @@ class BodyEnergy:
     body
         The :class:`RigidBody`; springs with both ends in it are dropped (rigid).
 
+    Notes
+    -----
     The state ``y`` is ``(N + 2, 3)`` (see the module docstring); build it with :meth:`state`,
     map it to node positions with :meth:`positions`. ``external`` forces in :meth:`evaluate`
     act on the rows of ``y`` (row ``N``: a force on the body; row ``N+1``: a torque / ``ell``

@@ -245,8 +245,11 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
     n_bins
         The spline model smooths bin means of the trace (fast; noise averages out).
 
-    Returns a :class:`TraceResult`; a trace that cannot be used is data
-    (``success=False`` with a status of :data:`TRACE_STATUS`), not an exception.
+    Returns
+    -------
+    TraceResult
+        A trace that cannot be used is data (``success=False`` with a status of
+        :data:`TRACE_STATUS`), not an exception.
     """
     if model not in ("spline", "odd", "quadratic", "polynomial"):
         raise DataError(f"model must be 'spline', 'odd', 'quadratic' or 'polynomial', got {model!r}")

@@ -1,0 +1,88 @@
+"""The docs site: generated pages are fresh, every SI §4 equation has a page, the strict build passes."""
+
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from nsim_theory.cli import main
+from nsim_theory.docs import build, generated_pages, stale_pages
+from nsim_theory.docs.derivation import claim_slug
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def verdicts():
+    from nsim_theory.claims import verify
+    return verify()
+
+
+@pytest.fixture(scope="module")
+def pages(verdicts):
+    return generated_pages(verdicts=verdicts)
+
+
+def test_the_committed_generated_pages_are_not_stale(pages):
+    stale = stale_pages(DOCS, pages)
+    assert not stale, f"stale generated pages {stale}: run `nsim docs --update`"
+
+
+def test_a_changed_page_is_reported_stale(pages, tmp_path):
+    docs = tmp_path / "docs"
+    shutil.copytree(DOCS, docs)
+    assert stale_pages(docs, pages) == []
+    page = docs / "derivation" / "si-eq23.md"
+    page.write_text(page.read_text().replace("Verdict: corrected", "Verdict: holds"))
+    (docs / "derivation" / "si-eq99.md").write_text("# gone\n")
+    assert stale_pages(docs, pages) == ["derivation/si-eq23.md", "derivation/si-eq99.md"]
+
+
+def test_every_si4_equation_has_a_page_with_its_verdict(pages, verdicts):
+    by_id = {v.id: v for v in verdicts}
+    for n in range(3, 39):
+        v = by_id[f"si.eq{n}"]
+        page = pages[f"derivation/{claim_slug(v.id)}.md"]
+        assert page.startswith(f"# SI §4") and f"**Verdict: {v.verdict}**" in page
+        if v.verdict == "corrected":     # the paper's printed form beside ours
+            assert "| printed in the paper | ours |" in page
+    index = pages["derivation/index.md"]
+    assert all(f"({claim_slug(v.id)}.md)" in index for v in verdicts)
+
+
+def test_step_pages_render_the_computed_objects(pages):
+    import sympy as sp
+
+    from nsim_theory.symbolic import series_expression, weak_series
+    weak = pages["derivation/step-weak.md"]
+    assert sp.latex(series_expression(weak_series(None, sp.Rational(5, 2)))) in weak
+    maps = pages["derivation/step-maps.md"]
+    assert r"\sqrt{\sigma \left(\sigma + 2\right)}" in maps or r"\sqrt{\sigma^{2} + 2 \sigma}" in maps
+    for step in ("model", "maps", "weak", "strong", "consequences"):
+        assert "## Verdicts of this step" in pages[f"derivation/step-{step}.md"]
+
+
+def test_the_strict_build_passes_and_converts_the_math(pages, tmp_path):
+    summary = build(tmp_path / "site", source=DOCS, pages=pages, figures=False)
+    assert summary["warnings"] == []
+    site = tmp_path / "site"
+    eq23 = (site / "derivation" / "si-eq23.html").read_text()
+    assert "<math" in eq23 and "NSIMMATH" not in eq23 and "Verdict: corrected" in eq23
+    api = (site / "api" / "nsim_theory.html").read_text()
+    assert "effective_force" in api and "F_eff(sigma)" in api      # from the docstring
+    for page in ("lattice", "inference", "numeric", "reference-data", "catalog", "claims-table"):
+        assert (site / f"{page}.html").exists()
+    assert (site / "benchmarks" / "index.html").exists()
+    assert not re.search(r"NSIMMATH\d+X", (site / "catalog.html").read_text())
+
+
+def test_flags_are_checked_before_any_work(capsys, tmp_path):
+    for argv, msg in [(["docs", "--update", "--no-figures"], "--no-figures applies to --out only"),
+                      (["docs", "--out", str(tmp_path), "--series-order", "x"], "--series-order expects"),
+                      (["docs", "--check", "--source", str(tmp_path / "none")], "is not a folder")]:
+        assert main(argv) == 2
+        assert msg in capsys.readouterr().err
+    with pytest.raises(SystemExit):      # the three modes exclude each other (argparse)
+        main(["docs", "--update", "--check"])
