@@ -47,7 +47,8 @@ def catalog_page() -> str:
             lines.append(f"- strong regime: $c = {sp.latex(st.c)},\\ q = {sp.latex(st.q)},\\ \\alpha = "
                          f"{sp.latex(st.alpha)},\\ F_{{eff}}/\\sigma \\to b = {sp.latex(st.b)}$")
         else:
-            lines.append("- strong regime: none (" + "; ".join(st.notes) + ")")
+            notes = [n for n in st.notes if "time limit" not in n]   # keep what does not depend on speed
+            lines.append("- strong regime: none (" + "; ".join(notes) + ")")
         if name != "linear":
             lines += ["", f"![{name}: F_eff/σ and stability map]({FIGURE.format(name=name)})"]
         lines.append("")

@@ -23,6 +23,9 @@ STEPS = {
     "conditions": ("Conditions for NSIM (SI §4.3) and main-text claims", None),
 }
 _LAWS = [n for n in CATALOG if n != "linear"]
+#: time limit of sympy's closed forms here: generous, so that what a page shows does not depend on
+#: the machine's speed (wlc takes ~25 s on a loaded 2-core machine to conclude there is none)
+_SYMPY_SECONDS = 300.0
 
 
 def step_of(source: str) -> str:
@@ -142,7 +145,7 @@ def _maps() -> list[str]:
              "the branch that is real, positive and solves the equation (`nsim_theory.symbolic.closed_chain`).", ""]
     for name in _LAWS:
         law = Law(name)
-        cf = closed_chain(law)
+        cf = closed_chain(law, seconds=_SYMPY_SECONDS)
         lines += [f"### `{name}`", "", f"$$f(x) = {_lx(law.f)}, \\qquad \\tilde f(x) = {_lx(sp.simplify(law.odd))}, "
                   f"\\qquad \\tilde f'(x) = {_lx(sp.simplify(law.dodd))}$$", ""]
         if cf.gamma is not None:
@@ -188,14 +191,13 @@ def _weak(order: str) -> list[str]:
 def _strong() -> list[str]:
     from ..symbolic import strong_regime
     lines = ["For each law, by limits (`nsim_theory.symbolic.strong_regime`): c from lim f(−x)/f(x) = −c (the "
-             "corrected Eq. 25), q = (1 + c)/2, α = lim f'²/(f f''), and b = lim F_eff/σ = q^(1−α); S(k) = f(f'⁻¹(k)) "
-             "and S̃(k) = f̃(f̃'⁻¹(k)) where sympy finds them in closed form.", "",
-             "| law | f' → ∞ (Eq. 24) | c | q | α | b | S(k) | S̃(k) |", "|---|---|---|---|---|---|---|---|"]
+             "corrected Eq. 25), q = (1 + c)/2, α = lim f'²/(f f''), and b = lim F_eff/σ = q^(1−α).", "",
+             "| law | f' → ∞ (Eq. 24) | c | q | α | b |", "|---|---|---|---|---|---|"]
     for name in _LAWS:
         st = strong_regime(Law(name))
         cell = lambda e: "—" if e is None else f"${_lx(e)}$"  # noqa: E731
         lines.append(f"| `{name}` | {'yes' if st.stiffness_diverges else 'no'} | {cell(st.c)} | {cell(st.q)} | "
-                     f"{cell(st.alpha)} | {cell(st.b)} | {cell(st.S)} | {cell(st.S_odd)} |")
+                     f"{cell(st.alpha)} | {cell(st.b)} |")
     return lines + [""]
 
 
