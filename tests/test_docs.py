@@ -58,8 +58,10 @@ def test_step_pages_render_the_computed_objects(pages):
     from nsim_theory.symbolic import series_expression, weak_series
     weak = pages["derivation/step-weak.md"]
     assert sp.latex(series_expression(weak_series(None, sp.Rational(5, 2)))) in weak
-    maps = pages["derivation/step-maps.md"]
-    assert r"\sqrt{\sigma \left(\sigma + 2\right)}" in maps or r"\sqrt{\sigma^{2} + 2 \sigma}" in maps
+    from nsim_theory.symbolic import SIGMA, closed_chain
+    feff = closed_chain("exponential", seconds=300).feff      # the hand-derived sqrt(sigma (sigma + 2))
+    assert sp.simplify(feff - sp.sqrt(SIGMA * (SIGMA + 2))) == 0
+    assert sp.latex(feff) in pages["derivation/step-maps.md"]
     for step in ("model", "maps", "weak", "strong", "consequences"):
         assert "## Verdicts of this step" in pages[f"derivation/step-{step}.md"]
 

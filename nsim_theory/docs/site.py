@@ -40,7 +40,7 @@ def config(docs_dir: Path, site_dir: Path) -> dict:
         "validation": {"nav": {"omitted_files": "info"},
                        "links": {"not_found": "warn", "absolute_links": "info", "unrecognized_links": "warn"}},
         # claims.md is `nsim verify --markdown`'s plain document; the site shows claims-table.md instead
-        "exclude_docs": "benchmarks/quick/\nclaims.md\n",
+        "exclude_docs": "claims.md\n",
     }
 
 
