@@ -45,7 +45,7 @@ def test_every_si4_equation_has_a_page_with_its_verdict(pages, verdicts):
     for n in range(3, 39):
         v = by_id[f"si.eq{n}"]
         page = pages[f"derivation/{claim_slug(v.id)}.md"]
-        assert page.startswith(f"# SI §4") and f"**Verdict: {v.verdict}**" in page
+        assert page.startswith("# SI §4") and f"**Verdict: {v.verdict}**" in page
         if v.verdict == "corrected":     # the paper's printed form beside ours
             assert "| printed in the paper | ours |" in page
     index = pages["derivation/index.md"]
