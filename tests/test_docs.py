@@ -55,9 +55,11 @@ def test_every_si4_equation_has_a_page_with_its_verdict(pages, verdicts):
 def test_step_pages_render_the_computed_objects(pages):
     import sympy as sp
 
-    from nsim_theory.symbolic import series_expression, weak_series
+    from nsim_theory.docs.derivation import ascending
+    from nsim_theory.symbolic import SIGMA, series_expression, weak_series
     weak = pages["derivation/step-weak.md"]
-    assert sp.latex(series_expression(weak_series(None, sp.Rational(5, 2)))) in weak
+    assert ascending(series_expression(weak_series(None, sp.Rational(5, 2))), SIGMA) in weak
+    assert r"\sqrt{2} \sqrt{\sigma} + \frac{\sqrt{2} \sigma^{\frac{3}{2}}}{4} - \frac{\sqrt{2} \sigma^{\frac{5}{2}}}{32}" in weak
     from nsim_theory.symbolic import SIGMA, closed_chain
     feff = closed_chain("exponential", seconds=300).feff      # the hand-derived sqrt(sigma (sigma + 2))
     assert sp.simplify(feff - sp.sqrt(SIGMA * (SIGMA + 2))) == 0

@@ -60,6 +60,16 @@ def _lx(expr) -> str:
     return sp.latex(expr)
 
 
+def ascending(expr, var) -> str:
+    """LaTeX of a sum with its terms in ascending powers of ``var`` (series read low order first)."""
+    terms = sorted(sp.Add.make_args(sp.expand(expr)), key=lambda t: sp.Rational(t.as_coeff_exponent(var)[1]))
+    out = ""
+    for t in terms:
+        lt = sp.latex(t)
+        out += lt if not out else (f" {lt}" if lt.startswith("-") else f" + {lt}")
+    return out
+
+
 def _checks_markdown(verdict) -> list[str]:
     """Per-claim checks, when the registry provides them (``checks``: a list of dicts or objects)."""
     checks = getattr(verdict, "checks", None)
@@ -166,20 +176,21 @@ def _weak(order: str) -> list[str]:
     gen = general_law_expression(n)
     odd = sp.expand((gen - gen.subs(X, -X)) / 2)
     poly = lambda cs: sum(c * X**i for i, c in enumerate(cs))  # noqa: E731
+    from ..symbolic import SIGMA
     terms = weak_series(None, sp.Rational(order))
     lines = [f"The general law of SI Eq. 17 (k0 = 1, coefficients a_n symbolic, a2, a3 > 0), its Taylor "
              f"expansions, and F_eff's weak-regime (Puiseux) series through σ^({order}), all computed by "
              "`nsim_theory.symbolic` (`nsim docs --series-order` sets the order).", "",
-             f"$$f(x) = {_lx(gen)} + \\dots$$", "",
-             f"$$f'(x) = {_lx(poly(taylor_coefficients(sp.diff(gen, X), 2)))} + \\dots$$", "",
-             f"$$\\tilde f(x) = {_lx(poly(taylor_coefficients(odd, 4)))} + \\dots$$", "",
-             f"$$\\tilde f'(x) = {_lx(poly(taylor_coefficients(sp.diff(odd, X), 3)))} + \\dots$$", "",
-             f"$$F_{{eff}}(\\sigma) = {_lx(series_expression(terms))} + \\dots$$", "",
+             f"$$f(x) = {ascending(gen, X)} + \\dots$$", "",
+             f"$$f'(x) = {ascending(poly(taylor_coefficients(sp.diff(gen, X), 2)), X)} + \\dots$$", "",
+             f"$$\\tilde f(x) = {ascending(poly(taylor_coefficients(odd, 4)), X)} + \\dots$$", "",
+             f"$$\\tilde f'(x) = {ascending(poly(taylor_coefficients(sp.diff(odd, X), 3)), X)} + \\dots$$", "",
+             f"$$F_{{eff}}(\\sigma) = {ascending(series_expression(terms), SIGMA)} + \\dots$$", "",
              "Per catalog law (its own coefficients; the leading power is computed, not assumed):", "",
              "| law | series |", "|---|---|"]
     for name in _LAWS:
         try:
-            s = _lx(series_expression(weak_series(Law(name), sp.Rational(order))))
+            s = ascending(series_expression(weak_series(Law(name), sp.Rational(order))), SIGMA)
         except Exception as exc:  # a law without a weak regime says why
             s = None
             lines.append(f"| `{name}` | {type(exc).__name__}: {exc} |")

@@ -17,6 +17,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import NsimError
+from .derivation import STEPS
 
 __all__ = ["build", "config"]
 
@@ -30,6 +31,12 @@ def config(docs_dir: Path, site_dir: Path) -> dict:
         "site_description": "Nonlinear Stress Inference Microscopy, checked symbolically, numerically and in 3D",
         "docs_dir": str(docs_dir), "site_dir": str(site_dir), "use_directory_urls": False,
         "theme": {"name": "mkdocs"},
+        "nav": [{"Home": "index.md"},
+                {"Derivation of SI §4": ["derivation/index.md"] + [f"derivation/step-{k}.md" for k in STEPS]},
+                {"Claims": "claims-table.md"}, {"Catalog": "catalog.md"},
+                {"Lattice (3D)": "lattice.md"}, {"Inference": "inference.md"}, {"Numeric F_eff": "numeric.md"},
+                {"Reference data": "reference-data.md"}, {"Benchmarks": "benchmarks/index.md"},
+                {"API": "api/index.md"}],
         "hooks": [str(_HERE / "mathml_hook.py")],
         "markdown_extensions": ["tables", "toc", "admonition", "pymdownx.superfences"],
         "plugins": [{"mkdocstrings": {"handlers": {"python": {
