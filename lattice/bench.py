@@ -4,7 +4,8 @@
   and energy (:func:`run_case`), both scenes over radii;
 * ``scenes`` — the paper's three scenes end to end (build, minimise, probe);
 * ``probes`` — k_lin by one sparse LU (direct) against AMG-preconditioned CG at several
-  tolerances, on one prestrained equilibrium.
+  tolerances, on one prestrained equilibrium;
+* ``sweep`` — realisations through the process pool, 1 worker against 2 (:mod:`lattice.sweep`).
 
 Registered in the ``nsim.bench_suites`` entry-point group; results are plain dicts.
 """
@@ -25,7 +26,7 @@ from .energy import SpringEnergy
 from .geometry import fcc_sphere
 from .scenes import homogeneous_prestrain, pinned_sphere
 
-__all__ = ["lbfgs_baseline", "run_case", "machine_info", "TARGETS", "LATTICE", "SCENES", "PROBES"]
+__all__ = ["lbfgs_baseline", "run_case", "machine_info", "TARGETS", "LATTICE", "SCENES", "PROBES", "SWEEP"]
 
 #: (scene, radius) -> wall-time target in seconds from issue 5 (None: only scaling / ratio)
 TARGETS = {("homogeneous-prestrain", 25.5): 20.0, ("pinned-sphere", 16.0): 30.0, ("pinned-sphere", 25.5): 300.0}
@@ -268,9 +269,22 @@ def render_probes(res: dict, out) -> str:
                       "", "![speed vs accuracy](probes_speed_accuracy.png)"])
 
 
+def run_sweep(quick: bool = False) -> dict:
+    """The ``sweep`` suite: :func:`lattice.sweep.bench_run` (1 worker against 2)."""
+    from .sweep import bench_run
+    return bench_run(quick)
+
+
+def render_sweep(res: dict, out) -> str:
+    from .sweep import bench_render
+    return bench_render(res, out)
+
+
 def _make_suites():
     Suite = _suite_tools()[0]
-    return (Suite("lattice", "Lattice minimiser benchmark", run_lattice, render_lattice,
+    return (Suite("sweep", "Scene sweeps: 1 worker against 2", run_sweep, render_sweep,
+                  "realisations of a pinned sphere through the process pool, by worker count"),
+            Suite("lattice", "Lattice minimiser benchmark", run_lattice, render_lattice,
                   "Newton-Krylov vs scipy L-BFGS-B on both scenes over radii"),
             Suite("scenes", "Scenes end to end", run_scenes, render_scenes,
                   "homogeneous prestrain, pinned sphere, ellipsoid cell: build, minimise, probe"),
@@ -278,4 +292,4 @@ def _make_suites():
                   "one LU for all probes against AMG-CG at several tolerances"))
 
 
-LATTICE, SCENES, PROBES = _make_suites()
+SWEEP, LATTICE, SCENES, PROBES = _make_suites()
