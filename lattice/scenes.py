@@ -61,6 +61,7 @@ class SceneResult:
                "success": s["success"], "status": s["status"], "message": s["message"],
                "iterations": s["iterations"], "energy": s["energy"], "max_residual": res.max_residual,
                "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
+               "max_local_residual": res.max_local_residual, "peak_memory_mb": res.peak_memory_mb,
                "cg_iterations": s.get("cg_iterations"), "network": self.network.summary(),
                "timings": dict(self.timings), "solver_timings": res.timings,
                "probes": int(len(self.probe_nodes))}
