@@ -61,9 +61,9 @@ class SceneResult:
                "success": s["success"], "status": s["status"], "message": s["message"],
                "iterations": s["iterations"], "energy": s["energy"], "max_residual": res.max_residual,
                "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
-               "max_local_residual": res.max_local_residual, "peak_memory_mb": res.peak_memory_mb,
+               "max_local_residual": res.max_local_residual,
                "cg_iterations": s.get("cg_iterations"), "network": self.network.summary(),
-               "timings": dict(self.timings), "solver_timings": res.timings,
+               "timings": {**self.timings, "peak_memory_mb": res.peak_memory_mb}, "solver_timings": res.timings,
                "probes": int(len(self.probe_nodes))}
         if isinstance(self.solve, ContinuationResult):
             out["load_steps"] = list(self.solve.loads)

@@ -108,12 +108,12 @@ class MinimizeResult:
                 "energy": self.energy, "max_residual": self.max_residual,
                 "max_bond_force": self.max_bond_force, "relative_residual": self.relative_residual,
                 "max_local_residual": self.max_local_residual, "local_rtol": self.local_rtol,
-                "peak_memory_mb": self.peak_memory_mb,
                 "tolerance": self.tolerance, "iterations": self.iterations,
                 "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                 "true_hessian_steps": self.true_hessian_steps,
                 "psd_hessian_steps": self.psd_hessian_steps, "wall_s": self.wall_s,
-                "timings": dict(self.timings)}
+                # measurements of this run that vary run to run: timings and the peak memory
+                "timings": {**self.timings, "peak_memory_mb": self.peak_memory_mb}}
 
     def __repr__(self) -> str:
         return (f"MinimizeResult(message={self.message!r}, success={self.success}, status={self.status}, "
@@ -206,7 +206,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
              preconditioner: AMGPreconditioner | None = None,
              rigid_modes: bool = False, max_extrapolation: float = 8.0,
              amg_refresh: bool = True, tension_growth: float = 4.0,
-             local_rtol: float = 1e-6) -> MinimizeResult:
+             local_rtol: float | None = None) -> MinimizeResult:
     """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
 
     Parameters
@@ -255,14 +255,19 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     local_rtol
         Converged also needs every free node in equilibrium against its own force scale:
         ``|force on node i| <= local_rtol * max(largest |tension| of i's bonds, atol / local_rtol)``
-        (the floor: no node is asked for less than ``atol``)
-        (``max_local_residual`` of the result; ``inf`` disables the test). Far-field forces
-        are orders of magnitude below the cell's, so ``rtol`` alone can leave them wrong.
+        (the floor: no node is asked for less than ``atol``; ``max_local_residual`` of the
+        result). Default ``100 * rtol`` (1e-6 at the default ``rtol``, so a loose ``rtol`` stays
+        loose), ``inf`` for ``rtol = 0``; ``inf`` disables the test. Far-field forces are orders
+        of magnitude below the cell's, so ``rtol`` alone can leave them wrong.
     """
     if hessian not in ("auto", "psd", "true"):
         raise DomainError(f"hessian must be 'auto', 'psd' or 'true', got {hessian!r}")
     if not (rtol >= 0 and atol >= 0 and rtol + atol > 0):
         raise DomainError(f"rtol and atol must be >= 0 and not both 0, got {rtol}, {atol}")
+    if local_rtol is None:
+        local_rtol = 100.0 * rtol if rtol > 0 else np.inf
+    if not local_rtol > 0:
+        raise DomainError(f"local_rtol must be > 0 (inf disables the test), got {local_rtol}")
     x, fixed = _check_inputs(energy, x0, fixed, external)
     free = ~fixed
     t_start = time.perf_counter()

@@ -35,10 +35,10 @@ def test_result_is_frozen_and_reports():
         res.positions[0, 0] = 0.0
     s = res.summary()
     for key in ("success", "status", "message", "iterations", "energy", "max_residual", "max_bond_force",
-                "max_local_residual", "peak_memory_mb"):
+                "max_local_residual"):
         assert key in s
     import resource
-    assert 0 < s["peak_memory_mb"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 + 1
+    assert 0 < s["timings"]["peak_memory_mb"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 + 1
 
 
 def test_non_convergence_is_reported_not_raised():
@@ -133,10 +133,15 @@ def test_max_local_residual_is_reported_and_reached():
                                                       rel=1e-12)
     # the global test alone leaves some node far from its own equilibrium ...
     assert loose.max_local_residual > 1e-5
-    tight = minimize(energy, loose.positions, bnd.fixed, rtol=1e-6)
+    tight = minimize(energy, loose.positions, bnd.fixed, rtol=1e-6, local_rtol=1e-6)
     assert tight.success and tight.local_rtol == 1e-6
-    # ... the default local test drives every node there (checked node by node)
+    # ... the local test drives every node there (checked node by node)
     assert _local_residual_by_loops(energy, tight.positions, ~bnd.fixed) <= 1e-6
+    # the default: 100 rtol, i.e. 1e-6 at the default rtol = 1e-8 (a loose rtol stays loose)
+    default = minimize(energy, loose.positions, bnd.fixed)
+    assert default.success and default.local_rtol == pytest.approx(1e-6)
+    assert _local_residual_by_loops(energy, default.positions, ~bnd.fixed) <= 1e-6
+    assert minimize(energy, loose.positions, bnd.fixed, rtol=1e-3).local_rtol == pytest.approx(0.1)
     assert tight.summary()["max_local_residual"] == tight.max_local_residual
     strict = minimize(energy, loose.positions, bnd.fixed, rtol=1e-6, local_rtol=1e-300, max_iter=3)
     assert not strict.success and "local residual" in strict.message
