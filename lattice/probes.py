@@ -20,10 +20,12 @@ from nsim_theory.errors import ConvergenceError, DomainError
 
 from .energy import SpringEnergy
 from .linalg import AMGPreconditioner, pcg
+from .paths import robust_step
 from .solver import MinimizeResult, minimize
 
 __all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displacement_stiffness",
-           "ForceDisplacementCurve", "force_displacement_curve", "directions_to_center"]
+           "ForceDisplacementCurve", "force_displacement_curve", "directions_to_center", "Coverage",
+           "ReferenceCurve", "reference_curve"]
 
 _DIRECT_MAX_DOF = 6000
 
@@ -164,19 +166,75 @@ def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np
     return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res)
 
 
+@dataclass(frozen=True)
+class Coverage:
+    """How much of a set of probe stiffnesses a reference curve's ``k_nl`` range covers.
+
+    NSIM can only answer for a probe whose ``k_lin`` lies inside ``[k_min, k_max]`` of the
+    reference curve: ``below`` counts probes softer than it (k_lin < k0 territory), ``above``
+    those stiffer than its largest force reaches.
+    """
+
+    k_min: float
+    k_max: float
+    probes: int
+    inside: int
+    below: int
+    above: int
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of probes inside the range (1.0 for no probes)."""
+        return self.inside / self.probes if self.probes else 1.0
+
+    def summary(self) -> dict:
+        return {"k_min": self.k_min, "k_max": self.k_max, "probes": self.probes, "inside": self.inside,
+                "below": self.below, "above": self.above, "fraction": self.fraction}
+
+
 @dataclass(frozen=True, repr=False)
 class ForceDisplacementCurve:
     """Displacement of a probe node along ``direction`` under increasing point forces, and
-    ``k_nl(F) = dF/du`` from a cubic spline of log F against log u (SI §2)."""
+    ``k_nl(F) = dF/du`` from a cubic spline of log F against log u (SI §2).
+
+    Per force: whether it converged (``success``), how (``path``: ``"direct"`` from the previous
+    force's minimum, ``"substeps"`` with the increment halved, ``"rest"`` ramped from the rest
+    state, ``"failed"``), the minimum reached (``displacements``, ``energies``) and, where a retry
+    also let a second path converge (``cross_check``), that path's displacement
+    (``alternate_displacements``, NaN otherwise) and whether the two differ (``path_dependent``:
+    the landscape is non-convex, the curve keeps the quasi-static continuation's minimum).
+    """
 
     node: int
     direction: np.ndarray
     forces: np.ndarray
     displacements: np.ndarray
-    success: np.ndarray                 # per force: did the minimisation converge
+    success: np.ndarray                 # per force: did a minimisation converge
     k_nl: np.ndarray                    # dF/du at each force (NaN where not available, see flags)
-    k_nl_valid: np.ndarray
+    k_nl_valid: np.ndarray              # converged and u increasing: the spline's points
     wall_s: float
+    path: tuple = ()                    # per force, one of lattice.paths.PATHS
+    energies: np.ndarray | None = None
+    iterations: np.ndarray | None = None   # Newton iterations per force, all attempts
+    alternate_displacements: np.ndarray | None = None
+    path_dependent: np.ndarray | None = None
+    attempts: tuple = ()                # per force, the attempts of lattice.paths.robust_step
+
+    @property
+    def k_range(self) -> tuple[float, float]:
+        """Smallest and largest valid k_nl (NaN, NaN when the curve has too few points)."""
+        k = self.k_nl[self.k_nl_valid]
+        return (float(k.min()), float(k.max())) if k.size else (np.nan, np.nan)
+
+    def coverage(self, k_lin) -> Coverage:
+        """The fraction of probe stiffnesses ``k_lin`` inside this curve's k_nl range."""
+        k = np.asarray(k_lin, dtype=float).ravel()
+        k = k[np.isfinite(k)]
+        lo, hi = self.k_range
+        if not np.isfinite(lo):
+            return Coverage(lo, hi, len(k), 0, 0, len(k))
+        below, above = int((k < lo).sum()), int((k > hi).sum())
+        return Coverage(lo, hi, len(k), len(k) - below - above, below, above)
 
     def stiffness(self, force) -> np.ndarray:
         """k_nl at any force inside the measured range (log-log spline)."""
@@ -191,42 +249,216 @@ class ForceDisplacementCurve:
         lu_f = np.interp(np.log(f), lf, lu)
         return np.exp(spline(lu_f)) / np.exp(lu_f) * spline(lu_f, 1)
 
+    def summary(self) -> dict:
+        """Plain numbers for logs and JSON."""
+        lo, hi = self.k_range
+        return {"node": self.node, "direction": [float(v) for v in self.direction],
+                "forces": [float(v) for v in self.forces],
+                "displacements": [None if not np.isfinite(v) else float(v) for v in self.displacements],
+                "k_nl": [None if not np.isfinite(v) else float(v) for v in self.k_nl],
+                "success": [bool(v) for v in self.success], "path": list(self.path),
+                "path_dependent": [bool(v) for v in self.path_dependent] if self.path_dependent is not None
+                else None, "converged": int(self.success.sum()), "k_min": lo, "k_max": hi,
+                "wall_s": round(self.wall_s, 3)}
+
     def __repr__(self) -> str:
+        lo, hi = self.k_range
         return (f"ForceDisplacementCurve(node={self.node}, forces={len(self.forces)}, "
-                f"converged={int(self.success.sum())}, wall_s={self.wall_s:.2f})")
+                f"converged={int(self.success.sum())}, k_nl=[{lo:.4g} .. {hi:.4g}], wall_s={self.wall_s:.2f})")
+
+
+def _check_forces(forces) -> np.ndarray:
+    forces = np.logspace(-2, 5, 22) if forces is None else np.asarray(forces, dtype=float)
+    if forces.ndim != 1 or len(forces) < 4 or not np.all(np.diff(forces) > 0) or not forces[0] > 0 \
+            or not np.all(np.isfinite(forces)):
+        raise DomainError("forces must be at least 4 increasing positive finite values")
+    return forces
+
+
+class _Tracer:
+    """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
+    per force, what each step reached; :meth:`curve` assembles the result."""
+
+    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=100, path_tol=1e-5):
+        self.energy, self.x, self.fixed, self.node, self.e = energy, np.asarray(x, float), fixed, node, e
+        self.rtol, self.retry, self.cross_check, self.path_tol = rtol, retry, cross_check, path_tol
+        self.max_iter = max_iter
+        self.state, self.f_done = self.x, 0.0
+        self.rows: list[dict] = []
+        self.t0 = time.perf_counter()
+
+    def problem(self, f: float):
+        ext = np.zeros_like(self.x)
+        ext[self.node] = f * self.e
+        return self.x, ext
+
+    def displacement(self, positions) -> float:
+        return float((positions[self.node] - self.x[self.node]) @ self.e)
+
+    def run(self, forces) -> None:
+        for f in forces:
+            f = float(f)
+            if self.retry:
+                step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
+                                   load_from=self.f_done, rest=self.x, rest_load=0.0, rtol=self.rtol,
+                                   atol=lambda s: self.rtol * s, cross_check=self.cross_check,
+                                   max_iter=self.max_iter)
+                res, path, attempts, alt = step.result, step.path, step.attempts, step.alternate
+                iters = step.iterations
+            else:
+                res = minimize(self.energy, self.state, self.fixed, external=self.problem(f)[1],
+                               rtol=self.rtol, atol=self.rtol * f, max_iter=self.max_iter)
+                path = "direct" if res.success else "failed"
+                attempts = ({"path": "direct", "success": bool(res.success), "iterations": res.iterations,
+                             "wall_s": round(res.wall_s, 3), "message": res.message},)
+                alt, iters = None, res.iterations
+            row = {"force": f, "success": bool(res.success), "path": path, "iterations": int(iters),
+                   "attempts": attempts, "u": np.nan, "energy": np.nan, "u_alt": np.nan, "dependent": False}
+            if res.success:
+                row["u"], row["energy"] = self.displacement(res.positions), float(res.energy)
+                if alt is not None:
+                    row["u_alt"] = self.displacement(alt.positions)
+                    scale = max(abs(row["u"]), abs(row["u_alt"]), 1e-300)
+                    row["dependent"] = abs(row["u_alt"] - row["u"]) > self.path_tol * scale
+                self.state, self.f_done = np.array(res.positions), f
+            self.rows.append(row)
+
+    def curve(self) -> "ForceDisplacementCurve":
+        rows = self.rows
+        forces = np.array([r["force"] for r in rows])
+        disp = np.array([r["u"] for r in rows])
+        ok = np.array([r["success"] for r in rows], dtype=bool)
+        valid = np.zeros(len(rows), dtype=bool)
+        prev_u = None
+        for k in range(len(rows)):
+            if ok[k] and disp[k] > 0 and (prev_u is None or disp[k] > prev_u):
+                valid[k] = True
+                prev_u = disp[k]
+        k_nl = np.full(len(rows), np.nan)
+        if valid.sum() >= 4:
+            lu, lf = np.log(disp[valid]), np.log(forces[valid])
+            k_nl[valid] = forces[valid] / disp[valid] * CubicSpline(lu, lf)(lu, 1)
+        else:
+            valid[:] = False
+        return ForceDisplacementCurve(
+            int(self.node), self.e, forces, disp, ok, k_nl, valid, time.perf_counter() - self.t0,
+            tuple(r["path"] for r in rows), np.array([r["energy"] for r in rows]),
+            np.array([r["iterations"] for r in rows]), np.array([r["u_alt"] for r in rows]),
+            np.array([r["dependent"] for r in rows], dtype=bool), tuple(r["attempts"] for r in rows))
 
 
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
-                             direction=None, *, forces=None, rtol: float = 1e-8) -> ForceDisplacementCurve:
+                             direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
+                             cross_check: bool = True, max_iter: int = 100) -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
-    each step starting from the previous solution (continuation)."""
+    each step starting from the previous force's minimum (quasi-static continuation).
+
+    A failed step is retried (``retry``, see :func:`lattice.paths.robust_step`) with the force
+    increment halved from the last minimum, then ramped from rest; a force that still fails is
+    recorded (``success`` False, ``path`` "failed") and the next force continues from the last
+    minimum. ``cross_check``: where a retry was needed, the path not taken is run too and a
+    different displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
+    per attempt (and per sub-step).
+    """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes([node], fixed)
     e = _directions(x, nodes, direction)[0]
-    forces = np.logspace(-2, 5, 22) if forces is None else np.asarray(forces, dtype=float)
-    if forces.ndim != 1 or len(forces) < 4 or not np.all(np.diff(forces) > 0) or not forces[0] > 0:
-        raise DomainError("forces must be at least 4 increasing positive values")
-    disp = np.full(len(forces), np.nan)
-    ok = np.zeros(len(forces), dtype=bool)
-    guess = np.array(x, dtype=float)
-    prev_u = None
-    for k, fval in enumerate(forces):
-        ext = np.zeros_like(x)
-        ext[node] = fval * e
-        res = minimize(energy, guess, fixed, external=ext, rtol=rtol, atol=rtol * fval)
-        if not res.success:
+    forces = _check_forces(forces)
+    tracer = _Tracer(energy, x, fixed, int(node), e, rtol=rtol, retry=retry, cross_check=cross_check,
+                     max_iter=max_iter)
+    tracer.t0 = t0
+    tracer.run(forces)
+    return tracer.curve()
+
+
+@dataclass(frozen=True, repr=False)
+class ReferenceCurve:
+    """A reference force-displacement curve extended until it covers a requested stiffness.
+
+    ``target``: the stiffness asked for; ``reached``: whether the curve's largest k_nl is at
+    least ``target``; ``message`` says why not (largest force allowed reached, steps failing);
+    ``coverage``: the fraction of the probes' k_lin inside the curve's k_nl range (``None``
+    when no probe stiffnesses were given); ``extensions``: forces added beyond ``forces``.
+    """
+
+    curve: ForceDisplacementCurve
+    target: float | None
+    reached: bool
+    message: str
+    coverage: Coverage | None
+    extensions: int
+
+    def summary(self) -> dict:
+        return {"target": self.target, "reached": self.reached, "message": self.message,
+                "extensions": self.extensions, "max_force": float(self.curve.forces[-1]),
+                "coverage": None if self.coverage is None else self.coverage.summary(),
+                "curve": self.curve.summary()}
+
+    def __repr__(self) -> str:
+        cov = "" if self.coverage is None else f", coverage={self.coverage.fraction:.3f}"
+        return (f"ReferenceCurve(target={self.target}, reached={self.reached}, extensions={self.extensions}"
+                f"{cov}, curve={self.curve!r})")
+
+
+def reference_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int, direction=None, *,
+                    cover=None, forces=None, max_force: float = 1e9, rtol: float = 1e-8) -> ReferenceCurve:
+    """The reference curve NSIM inverts, extended until it covers the stiffness asked for.
+
+    Parameters
+    ----------
+    energy, x, fixed, node, direction
+        As for :func:`force_displacement_curve` (``x`` the unstressed equilibrium).
+    cover
+        The probes' ``k_lin`` (an array: the curve must reach their largest one, and the result
+        reports the fraction inside its k_nl range) or one stiffness to reach; ``None``: no
+        extension.
+    forces
+        The forces to start with (default ``logspace(-2, 5, 22)``).
+    max_force
+        The largest force the extension may use; beyond it the result says it cannot reach.
+    rtol
+        Relative residual of each minimisation.
+
+    Forces are added beyond the last one with the same log spacing while the largest valid
+    k_nl is below the target; the extension stops, with a message, when ``max_force`` is
+    reached or two added forces in a row fail to converge.
+    """
+    t0 = time.perf_counter()
+    fixed = np.asarray(fixed, dtype=bool)
+    nodes = _check_nodes([node], fixed)
+    e = _directions(x, nodes, direction)[0]
+    forces = _check_forces(forces)
+    k_cover = None if cover is None else np.asarray(cover, dtype=float).ravel()
+    if k_cover is not None and not np.any(np.isfinite(k_cover)):
+        raise DomainError("cover holds no finite stiffness")
+    target = None if k_cover is None else float(np.nanmax(k_cover))
+    if not max_force >= forces[-1]:
+        raise DomainError(f"max_force {max_force:g} is below the largest force {forces[-1]:g}")
+    tracer = _Tracer(energy, x, fixed, int(node), e, rtol=rtol, retry=True, cross_check=True)
+    tracer.t0 = t0
+    tracer.run(forces)
+    curve = tracer.curve()
+    ratio = float(forces[-1] / forces[-2])
+    added, fails = 0, 0
+    message = "no target: curve not extended" if target is None else ""
+    while target is not None and not curve.k_range[1] >= target:
+        nxt = tracer.rows[-1]["force"] * ratio
+        if nxt > max_force * (1 + 1e-12):
+            message = (f"cannot reach k = {target:.4g}: the largest force allowed ({max_force:g}) gives "
+                       f"k_nl up to {curve.k_range[1]:.4g}")
             break
-        u = float((res.positions[node] - x[node]) @ e)
-        disp[k], ok[k] = u, u > 0 and (prev_u is None or u > prev_u)
-        prev_u = u
-        guess = np.array(res.positions)
-    valid = ok.copy()
-    k_nl = np.full(len(forces), np.nan)
-    if valid.sum() >= 4:
-        lu, lf = np.log(disp[valid]), np.log(forces[valid])
-        spline = CubicSpline(lu, lf)
-        k_nl[valid] = forces[valid] / disp[valid] * spline(lu, 1)
-    else:
-        valid[:] = False
-    return ForceDisplacementCurve(int(node), e, forces, disp, ok, k_nl, valid, time.perf_counter() - t0)
+        tracer.run([nxt])
+        added += 1
+        fails = 0 if tracer.rows[-1]["success"] else fails + 1
+        curve = tracer.curve()
+        if fails >= 2:
+            message = (f"cannot reach k = {target:.4g}: two forces in a row failed to converge (last "
+                       f"{nxt:.4g}); k_nl reaches {curve.k_range[1]:.4g}")
+            break
+    reached = target is not None and bool(curve.k_range[1] >= target)
+    if reached:
+        message = f"k_nl reaches {curve.k_range[1]:.4g} >= target {target:.4g}" + \
+                  (f" after {added} added force(s)" if added else "")
+    cov = None if cover is None or np.ndim(cover) == 0 else curve.coverage(k_cover)
+    return ReferenceCurve(curve, target, reached, message, cov, added)

@@ -1,0 +1,82 @@
+"""Benchmarks of the probes (issues 9 and 13), self-contained so ``nsim bench`` can register them.
+
+* :func:`probes_suite`: ``linear_stiffness`` at many probes of the pinned sphere's equilibrium,
+  one AMG-CG solve per probe against one direct factorisation with all right-hand sides,
+  side by side in one run (same equilibrium, same probes).
+* :func:`curve_suite`: the unstressed reference curve (shell fixed, probe at the free node nearest
+  the centre, along (111), default forces) with retries: how many forces converge, by which path,
+  whether k_nl increases, the wall time.
+
+Both return plain dicts (machine and load included); library code, nothing printed.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from typing import Callable
+
+import numpy as np
+
+from .energy import SpringEnergy
+from .geometry import fcc_sphere
+
+__all__ = ["probes_suite", "curve_suite", "center_probe"]
+
+AXIS_111 = np.ones(3) / np.sqrt(3.0)
+
+
+def _machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "blas_threads_env": {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "MKL_NUM_THREADS") if k in os.environ}}
+
+
+def _load() -> list[float] | None:
+    return [round(v, 2) for v in os.getloadavg()] if hasattr(os, "getloadavg") else None
+
+
+def center_probe(network, direction=AXIS_111) -> int:
+    """The free node nearest the centre along ``direction``: the smallest distance from the
+    origin among free nodes, ties broken by the largest projection on ``direction``."""
+    free = ~network.shell
+    r = np.linalg.norm(network.positions, axis=1)
+    cand = np.nonzero(free & (r <= r[free].min() + 1e-9))[0]
+    return int(cand[np.argmax(network.positions[cand] @ np.asarray(direction, float))])
+
+
+def curve_suite(radii=(16.0, 25.5), *, mu: float = 50.0, fiber_length: int = 22, seed: int = 0,
+                forces=None, progress: Callable[[str], None] | None = None) -> dict:
+    """The unstressed reference curve at each radius (issue 13's check), with retries."""
+    from .probes import force_displacement_curve
+
+    rows = []
+    for radius in radii:
+        net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
+        energy = SpringEnergy(net, "exponential", mu=mu)
+        node = center_probe(net)
+        load0 = _load()
+        t0 = time.perf_counter()
+        curve = force_displacement_curve(energy, net.positions, net.shell, node, AXIS_111, forces=forces)
+        wall = time.perf_counter() - t0
+        k = curve.k_nl[curve.k_nl_valid]
+        row = {"radius": radius, "nodes": net.n_nodes, "free_dof": 3 * int((~net.shell).sum()), "node": node,
+               "forces": len(curve.forces), "converged": int(curve.success.sum()),
+               "valid": int(curve.k_nl_valid.sum()), "k_nl_increasing": bool(np.all(np.diff(k) > 0)),
+               "k_min": float(k.min()) if k.size else None, "k_max": float(k.max()) if k.size else None,
+               "paths": {p: curve.path.count(p) for p in sorted(set(curve.path))},
+               "path_dependent": int(np.sum(curve.path_dependent)), "wall_s": round(wall, 2),
+               "load_before": load0, "load_after": _load(), "curve": curve.summary(),
+               "iterations": [int(v) for v in curve.iterations]}
+        rows.append(row)
+        if progress:
+            progress(f"curve R={radius}: {row['converged']}/{row['forces']} converged, paths {row['paths']}, "
+                     f"k_nl {row['k_min']:.4g}..{row['k_max']:.4g}, {wall:.1f} s")
+    return {"suite": "probe-curves", "machine": _machine(), "rows": rows}
