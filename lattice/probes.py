@@ -3,21 +3,22 @@ and nonlinear force-displacement curves with their differential stiffness k_nl(F
 
 Linear response: a force ``F e`` on node ``i`` of a network in equilibrium displaces it by
 ``u = F e . H^-1 e`` (``H`` the true Hessian over the free nodes), so ``k = 1 / (e . H^-1 e)``:
-one linear solve per probe, the factorisation or AMG hierarchy built once for all probes.
+one sparse factorisation for all probes (:mod:`lattice.direct`), or one AMG hierarchy and one
+CG solve per probe. Nonlinear probes walk up a list of forces and retry a failed step
+(:mod:`lattice.paths`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sps
 from scipy.interpolate import CubicSpline
-from scipy.sparse.linalg import splu
 
 from nsim_theory.errors import ConvergenceError, DomainError
 
+from .direct import DirectSolveUnavailable, Factorization, backends, factorize
 from .energy import SpringEnergy
 from .linalg import AMGPreconditioner, pcg
 from .paths import robust_step
@@ -32,14 +33,23 @@ _DIRECT_MAX_DOF = 6000
 
 @dataclass(frozen=True, repr=False)
 class LinearStiffness:
-    """Linear stiffness ``k = 1/(e . H^-1 e)`` at each probed node."""
+    """Linear stiffness ``k = 1/(e . H^-1 e)`` at each probed node.
+
+    ``method``: ``"pardiso"`` or ``"splu"`` (one factorisation, all probes as right-hand sides
+    of one solve) or ``"amg-cg"`` (one AMG hierarchy, one CG solve per probe); ``note`` says
+    why a direct solve was not used where it was not asked against; ``factorization`` is kept
+    for reuse (:func:`finite_displacement_stiffness`), ``None`` for AMG-CG.
+    """
 
     nodes: np.ndarray
     directions: np.ndarray
     k: np.ndarray
-    method: str                 # "direct" (LU, reused) or "amg-cg"
+    method: str
     cg_iterations: int
     wall_s: float
+    note: str = ""
+    timings: dict = field(default_factory=dict)
+    factorization: Factorization | None = field(default=None, compare=False)
 
     def __repr__(self) -> str:
         return (f"LinearStiffness(probes={len(self.nodes)}, method={self.method!r}, "
@@ -82,59 +92,94 @@ def _check_nodes(nodes, fixed: np.ndarray) -> np.ndarray:
 
 
 def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nodes, directions=None, *,
-                     method: str = "auto", rtol: float = 1e-10, maxiter: int = 2000) -> LinearStiffness:
+                     method: str = "auto", rtol: float = 1e-10, maxiter: int = 2000,
+                     keep_factorization: bool = False) -> LinearStiffness:
     """Linear stiffness at ``nodes`` along ``directions`` (default: towards the centre).
 
-    ``x`` must be an equilibrium. ``method``: ``"direct"`` (one sparse LU, reused for
-    every probe), ``"amg"`` (one AMG hierarchy, one CG solve per probe) or ``"auto"``
-    (direct up to a few thousand unknowns). Raises :class:`ConvergenceError` if the true
-    Hessian is not positive definite there (not a stable minimum) or CG does not converge.
+    ``x`` must be an equilibrium; ``energy`` a :class:`SpringEnergy` or a
+    :class:`~lattice.bodies.BodyEnergy` (the body's six dofs are rows of the same matrix).
+    ``method``:
+
+    * ``"direct"``: one sparse factorisation of the true Hessian (:mod:`lattice.direct`: MKL
+      PARDISO if installed, else SuperLU), every probe a right-hand side of one solve;
+    * ``"amg"``: one AMG hierarchy, one CG solve per probe (``rtol``, ``maxiter``);
+    * ``"auto"``: PARDISO when installed and its factorisation fits in memory, SuperLU up to a
+      few thousand unknowns, AMG-CG otherwise (``note`` says why).
+
+    Raises :class:`ConvergenceError` if the true Hessian is not positive definite there (the
+    direct solvers read the inertia of ``LDL^T``; CG meets negative curvature or a
+    non-positive ``e.H^-1.e``) or CG does not converge. ``keep_factorization`` keeps the
+    factorisation in the result for reuse (it holds memory until dropped).
     """
     t0 = time.perf_counter()
+    if method not in ("auto", "direct", "amg"):
+        raise DomainError(f"method must be 'auto', 'direct' or 'amg', got {method!r}")
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes(nodes, fixed)
     dirs = _directions(x, nodes, directions)
-    free = ~fixed
-    pattern = energy.pattern(free)
+    pattern = energy.pattern(~fixed)
     h = pattern.fill(energy.bond_blocks(x))
     ndof = h.shape[0]
-    if method == "auto":
-        method = "direct" if ndof <= _DIRECT_MAX_DOF else "amg"
-    if method not in ("direct", "amg"):
-        raise DomainError(f"method must be 'auto', 'direct' or 'amg', got {method!r}")
+    timings = {"assemble_s": time.perf_counter() - t0}
     fidx = pattern.free_index[nodes]
+    note = ""
+    if method != "amg":
+        have = backends()
+        if method == "auto" and "pardiso" not in have and ndof > _DIRECT_MAX_DOF:
+            note = (f"AMG-CG: PARDISO (pypardiso) is not installed and SuperLU is kept to <= {_DIRECT_MAX_DOF} "
+                    "unknowns")
+        else:
+            try:
+                fac = factorize(h, probe_dofs=(3 * fidx[:, None] + np.arange(3)).ravel())
+            except DirectSolveUnavailable as exc:
+                if method == "direct":
+                    raise
+                note = f"AMG-CG: {exc}"
+            else:
+                comp = fac.compliance(3 * fidx, dirs)
+                if not np.all(comp > 0):       # cannot happen for a positive definite H: rounding guard
+                    bad = int(np.argmin(comp))
+                    raise ConvergenceError(f"e.H^-1.e = {comp[bad]:.3e} <= 0 at node {nodes[bad]}: the "
+                                           "configuration is not a stable minimum (minimise it first)")
+                timings.update({k: round(v, 4) for k, v in fac.timings.items()})
+                if not keep_factorization:
+                    fac.close()
+                return LinearStiffness(nodes, dirs, 1.0 / comp, fac.backend, 0, time.perf_counter() - t0, note,
+                                       timings, fac if keep_factorization else None)
     ks = np.empty(len(nodes))
     cg_total = 0
-    if method == "direct":
-        lu = splu(sps.csc_matrix(h), permc_spec="MMD_AT_PLUS_A")
-        for k, (f, e) in enumerate(zip(fidx, dirs)):
-            rhs = np.zeros(ndof)
-            rhs[3 * f:3 * f + 3] = e
-            comp = float(e @ lu.solve(rhs)[3 * f:3 * f + 3])
-            if not comp > 0:
-                raise ConvergenceError(f"e.H^-1.e = {comp:.3e} <= 0 at node {nodes[k]}: the configuration "
-                                       "is not a stable minimum (minimise it first)")
-            ks[k] = 1.0 / comp
-    else:
-        prec = AMGPreconditioner(pattern.fill(energy.bond_blocks(x, psd=True)))
-        for k, (f, e) in enumerate(zip(fidx, dirs)):
-            rhs = np.zeros(ndof)
-            rhs[3 * f:3 * f + 3] = e
-            sol, info = pcg(h, rhs, prec.apply, rtol=rtol, maxiter=maxiter)
-            cg_total += info.iterations
-            if info.status == "negative_curvature":
-                raise ConvergenceError(f"negative curvature at node {nodes[k]}: the configuration is not "
-                                       "a stable minimum (minimise it first)")
-            if info.status != "converged":
-                raise ConvergenceError(f"CG did not reach rtol={rtol:g} for the probe at node {nodes[k]} "
-                                       f"({info.iterations} iterations, residual {info.relative_residual:.2e})")
-            ks[k] = 1.0 / float(e @ sol[3 * f:3 * f + 3])
-    return LinearStiffness(nodes, dirs, ks, method, cg_total, time.perf_counter() - t0)
+    t1 = time.perf_counter()
+    prec = AMGPreconditioner(pattern.fill(energy.bond_blocks(x, psd=True)))
+    timings["amg_setup_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    for k, (f, e) in enumerate(zip(fidx, dirs)):
+        rhs = np.zeros(ndof)
+        rhs[3 * f:3 * f + 3] = e
+        sol, info = pcg(h, rhs, prec.apply, rtol=rtol, maxiter=maxiter)
+        cg_total += info.iterations
+        if info.status == "negative_curvature":
+            raise ConvergenceError(f"negative curvature at node {nodes[k]}: the configuration is not "
+                                   "a stable minimum (minimise it first)")
+        if info.status != "converged":
+            raise ConvergenceError(f"CG did not reach rtol={rtol:g} for the probe at node {nodes[k]} "
+                                   f"({info.iterations} iterations, residual {info.relative_residual:.2e})")
+        comp = float(e @ sol[3 * f:3 * f + 3])
+        if not comp > 0:
+            raise ConvergenceError(f"e.H^-1.e = {comp:.3e} <= 0 at node {nodes[k]}: the configuration is not "
+                                   "a stable minimum (minimise it first)")
+        ks[k] = 1.0 / comp
+    timings["solve_s"] = time.perf_counter() - t1
+    timings = {k: round(v, 4) for k, v in timings.items()}
+    return LinearStiffness(nodes, dirs, ks, "amg-cg", cg_total, time.perf_counter() - t0, note, timings)
 
 
 @dataclass(frozen=True, repr=False)
 class FiniteProbe:
-    """Stiffness from an actual minimisation under a point force: ``k = F / (u . e)``."""
+    """Stiffness from an actual minimisation under a point force: ``k = F / (u . e)``.
+
+    ``path``: how the minimum was reached (see :mod:`lattice.paths`); ``predicted``: whether
+    the minimisation started from the linear response ``x + F H^-1 e`` of a factorisation.
+    """
 
     node: int
     direction: np.ndarray
@@ -142,28 +187,64 @@ class FiniteProbe:
     displacement: float
     k: float
     result: MinimizeResult
+    path: str = "direct"
+    predicted: bool = False
+    attempts: tuple = ()
 
     def __repr__(self) -> str:
         return (f"FiniteProbe(node={self.node}, force={self.force:.4g}, displacement={self.displacement:.4g}, "
-                f"k={self.k:.6g}, success={self.result.success})")
+                f"k={self.k:.6g}, success={self.result.success}, path={self.path!r})")
 
 
 def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                                   direction=None, *, displacement: float = 1e-3,
-                                  k_guess: float | None = None, rtol: float = 1e-10) -> FiniteProbe:
+                                  k_guess: float | None = None, rtol: float = 1e-10,
+                                  factorization: Factorization | None = None) -> FiniteProbe:
     """SI §2's probe: push ``node`` with a force sized to move it by about ``displacement``,
-    re-minimise, and return ``F / u``. ``k_guess`` (default: linear response) sizes the force."""
+    re-minimise, and return ``F / u``.
+
+    ``k_guess`` sizes the force; by default the linear response does, through a factorisation
+    of the true Hessian at ``x`` (``factorization``, e.g. ``linear_stiffness(...,
+    keep_factorization=True).factorization``, else one made here when a direct solver runs).
+    With a factorisation the minimisation starts from the linear response ``x + F H^-1 e``
+    (one more solve) instead of ``x``. A minimisation that fails is retried with the force
+    ramped in halved increments (:func:`lattice.paths.robust_step`); ``path`` says which ran.
+    """
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes([node], fixed)
     e = _directions(x, nodes, direction)[0]
+    pattern = energy.pattern(~fixed)
+    fac = factorization
+    if fac is not None and fac.n != 3 * pattern.n_free:
+        raise DomainError(f"the factorisation has {fac.n} unknowns, this problem {3 * pattern.n_free}")
     if k_guess is None:
-        k_guess = float(linear_stiffness(energy, x, fixed, nodes, e[None]).k[0])
+        if fac is None:
+            lin = linear_stiffness(energy, x, fixed, nodes, e[None], keep_factorization=True)
+            fac = lin.factorization
+            k_guess = float(lin.k[0])
+        else:
+            k_guess = 1.0 / float(fac.compliance(3 * pattern.free_index[nodes], e[None])[0])
     force = k_guess * displacement
-    ext = np.zeros_like(x)
-    ext[node] = force * e
-    res = minimize(energy, x, fixed, external=ext, rtol=rtol, atol=1e-10 * force)
+    x = np.asarray(x, dtype=float)
+    step = None
+    if fac is not None:
+        rhs = np.zeros(fac.n)
+        f = int(pattern.free_index[node])
+        rhs[3 * f:3 * f + 3] = e
+        step = np.zeros_like(x)
+        step[pattern.free] = fac.solve(rhs).reshape(-1, 3)
+
+    def problem(s: float):
+        ext = np.zeros_like(x)
+        ext[node] = s * e
+        return x, ext
+
+    guess = None if step is None else (lambda state, s0, s1: state + (s1 - s0) * step)
+    res = robust_step(energy, fixed, problem, force, start=x, load_from=0.0, guess=guess, rtol=rtol,
+                      atol=1e-10 * force)
     u = float((res.positions[node] - x[node]) @ e)
-    return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res)
+    return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res.result, res.path,
+                       step is not None, res.attempts)
 
 
 @dataclass(frozen=True)

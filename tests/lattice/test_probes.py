@@ -1,9 +1,22 @@
 import numpy as np
 import pytest
+import scipy.sparse as sps
 
 from nsim_theory.errors import ConvergenceError, DomainError
-from lattice import (SpringEnergy, fcc_sphere, finite_displacement_stiffness, force_displacement_curve,
-                     linear_stiffness)
+from lattice import (BodyEnergy, SpringEnergy, ellipsoid_body, fcc_sphere, finite_displacement_stiffness,
+                     force_displacement_curve, linear_stiffness, relax_body)
+from lattice import direct
+from lattice.direct import DirectSolveUnavailable, factorize
+from lattice.probes import reference_curve
+
+HAVE_PARDISO = "pardiso" in direct.backends()
+BACKENDS = ["splu"] + (["pardiso"] if HAVE_PARDISO else [])
+
+
+@pytest.fixture(autouse=True)
+def _seed_amg():
+    # pyamg draws the start vector of its spectral-radius estimate from numpy's global RNG
+    np.random.seed(12345)
 
 
 def _interior(bnd, positions, rmax=2.5):
@@ -11,15 +24,23 @@ def _interior(bnd, positions, rmax=2.5):
     return np.nonzero((~bnd.fixed) & (r < rmax))[0][:4]
 
 
+def _dense_k(energy, x, fixed, nodes, dirs):
+    """k = 1/(e.H^-1.e) from numpy's dense inverse: a route that shares no code with lattice.direct."""
+    pattern = energy.pattern(~np.asarray(fixed))
+    hinv = np.linalg.inv(pattern.fill(energy.bond_blocks(x)).toarray())
+    f = pattern.free_index[nodes]
+    return np.array([1.0 / (e @ hinv[3 * i:3 * i + 3, 3 * i:3 * i + 3] @ e) for i, e in zip(f, dirs)])
+
+
 def test_linear_response_matches_finite_displacement_probe(prestrained):
     energy, bnd, res = prestrained
     nodes = _interior(bnd, res.positions)
     lin = linear_stiffness(energy, res.positions, bnd.fixed, nodes, [1, 1, 1])
-    assert lin.method == "direct"
+    assert lin.method in ("pardiso", "splu") and lin.note == ""
     for node, k in zip(nodes, lin.k):
         probe = finite_displacement_stiffness(energy, res.positions, bnd.fixed, int(node), [1, 1, 1],
                                               k_guess=k)
-        assert probe.result.success
+        assert probe.result.success and probe.path == "direct" and not probe.predicted
         assert probe.displacement == pytest.approx(1e-3, rel=0.05)
         # a 1e-3 displacement is linear to about mu * 1e-3 (here 2 %)
         assert probe.k == pytest.approx(k, rel=0.03)
@@ -29,30 +50,217 @@ def test_linear_response_matches_finite_displacement_probe(prestrained):
     assert np.all(lin.k > rest.k)
 
 
-def test_amg_and_direct_linear_response_agree(prestrained):
+def test_direct_and_amg_probes_agree_to_1e10(prestrained):
+    energy, bnd, res = prestrained
+    free = np.nonzero(~bnd.fixed)[0]
+    nodes = free[np.random.default_rng(0).choice(len(free), 25, replace=False)]
+    amg = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="amg", rtol=1e-14)
+    dense = _dense_k(energy, res.positions, bnd.fixed, nodes, amg.directions)
+    assert amg.method == "amg-cg" and amg.cg_iterations > 0 and amg.factorization is None
+    assert np.allclose(amg.k, dense, rtol=1e-10, atol=0)
+    for backend in BACKENDS:
+        fac = factorize(energy.hessian(res.positions, ~bnd.fixed), backend=backend)
+        f = energy.pattern(~bnd.fixed).free_index[nodes]
+        k = 1.0 / fac.compliance(3 * f, amg.directions)
+        assert np.allclose(k, amg.k, rtol=1e-10, atol=0), backend
+        assert fac.inertia.negative == 0 and fac.inertia.positive == fac.n
+    d = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
+    assert np.allclose(d.k, amg.k, rtol=1e-10, atol=0)
+    # default directions point at the centre
+    assert np.allclose(d.directions, -res.positions[nodes] / np.linalg.norm(res.positions[nodes], axis=1)[:, None])
+
+
+@pytest.mark.skipif(not HAVE_PARDISO, reason="pypardiso not installed")
+def test_pardiso_routes_agree(prestrained):
+    """Partial solve (the unknowns analysed for), forward + diagonal solves (any others) and full solves."""
+    energy, bnd, res = prestrained
+    h = energy.hessian(res.positions, ~bnd.fixed)
+    f = energy.pattern(~bnd.fixed).free_index[_interior(bnd, res.positions)]
+    dirs = np.random.default_rng(1).standard_normal((len(f), 3))
+    fac = factorize(h, backend="pardiso", probe_dofs=(3 * f[:, None] + np.arange(3)).ravel())
+    other = factorize(h, backend="pardiso")             # analysed for no particular unknowns
+    b = np.zeros((h.shape[0], len(f)))
+    for k, (i, e) in enumerate(zip(f, dirs)):
+        b[3 * i:3 * i + 3, k] = e
+    full = np.einsum("ij,ij->j", b, fac.solve(b))
+    assert np.allclose(fac.compliance(3 * f, dirs), full, rtol=1e-12)
+    assert np.allclose(other.compliance(3 * f, dirs), full, rtol=1e-12)
+    assert np.allclose(h @ fac.solve(b[:, 0]), b[:, 0], atol=1e-12)
+    assert fac.memory_bytes > 0 and fac.timings["factor_s"] >= 0
+
+
+def test_body_scene_direct_and_amg_agree():
+    net = fcc_sphere(6.5, fiber_length=4, seed=5)
+    energy = SpringEnergy(net, "exponential", mu=20)
+    body = ellipsoid_body(net, (2.6, 1.2, 1.2), center=(0.7, 0.0, -0.7), axis=(1.0, 1.0, 1.0), contraction=0.3)
+    res = relax_body(energy, body, net.shell, rtol=1e-10)
+    assert res.success
+    be = BodyEnergy(energy, body)
+    rfixed = be.fixed(net.shell)
+    free = np.nonzero(~rfixed[:net.n_nodes])[0]
+    nodes = free[np.random.default_rng(2).choice(len(free), 12, replace=False)]
+    amg = linear_stiffness(be, res.state, rfixed, nodes, method="amg", rtol=1e-14)
+    d = linear_stiffness(be, res.state, rfixed, nodes, method="direct")
+    dense = _dense_k(be, res.state, rfixed, nodes, amg.directions)
+    assert d.method in ("pardiso", "splu")
+    assert np.allclose(d.k, amg.k, rtol=1e-10, atol=0)
+    assert np.allclose(d.k, dense, rtol=1e-10, atol=0)
+    # the body's six dofs are in the matrix: freezing them (a clamped body) stiffens every probe
+    clamped = linear_stiffness(energy, res.positions, net.shell | body.mask, nodes, amg.directions,
+                               method="direct")
+    assert np.all(clamped.k >= d.k * (1 - 1e-12)) and np.any(clamped.k > d.k * (1 + 1e-6))
+
+
+def _buckled():
+    # a compressed lattice with the true Hessian: buckled, not a minimum
+    net = fcc_sphere(4.0)
+    energy = SpringEnergy(net, "exponential", mu=5)
+    x = net.positions * 0.6
+    nodes = np.nonzero(~net.shell)[0][:2]
+    return energy, x, net.shell, nodes
+
+
+@pytest.mark.parametrize("method", ["amg", "direct"] + [f"factorize-{b}" for b in BACKENDS])
+def test_unstable_configuration_is_refused(method):
+    energy, x, fixed, nodes = _buckled()
+    h = energy.hessian(x, ~fixed)
+    assert np.linalg.eigvalsh(h.toarray())[0] < 0           # the premise, by another route
+    with pytest.raises(ConvergenceError, match="stable minimum"):
+        if method.startswith("factorize-"):
+            factorize(h, backend=method.split("-")[1])
+        else:
+            linear_stiffness(energy, x, fixed, nodes, method=method)
+
+
+def test_indefinite_body_hessian_is_refused():
+    net = fcc_sphere(6.5, fiber_length=4, seed=5)
+    energy = SpringEnergy(net, "exponential", mu=5)
+    body = ellipsoid_body(net, (2.6, 1.2, 1.2), contraction=0.0)
+    be = BodyEnergy(energy, body)
+    rfixed = be.fixed(net.shell)
+    y = be.state(net.positions * 0.6)                  # compressed, unrelaxed: not a minimum
+    nodes = np.nonzero(~rfixed[:net.n_nodes])[0][:2]
+    assert np.linalg.eigvalsh(be.hessian(y, ~rfixed).toarray())[0] < 0
+    for method in ("direct", "amg"):
+        with pytest.raises(ConvergenceError):
+            linear_stiffness(be, y, rfixed, nodes, method=method)
+
+
+def test_direct_solver_falls_back_to_amg_when_it_would_not_fit(prestrained, monkeypatch):
     energy, bnd, res = prestrained
     nodes = _interior(bnd, res.positions)
-    a = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
-    b = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="amg")
-    assert np.allclose(a.k, b.k, rtol=1e-7)
-    assert b.cg_iterations > 0
-    # default directions point at the centre
-    assert np.allclose(a.directions, -res.positions[nodes] / np.linalg.norm(res.positions[nodes], axis=1)[:, None])
+    ref = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
+    monkeypatch.setattr(direct, "available_memory", lambda: 1000)
+    with pytest.raises(DirectSolveUnavailable, match="GiB"):
+        factorize(energy.hessian(res.positions, ~bnd.fixed))
+    with pytest.raises(DirectSolveUnavailable):
+        linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
+    auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="auto")
+    assert auto.method == "amg-cg" and auto.note.startswith("AMG-CG:") and "GiB" in auto.note
+    assert np.allclose(auto.k, ref.k, rtol=1e-8)
 
 
-def test_force_displacement_curve_stiffens_and_starts_linear():
+def test_direct_backend_not_installed(prestrained, monkeypatch):
+    energy, bnd, res = prestrained
+    monkeypatch.setattr(direct, "backends", lambda: ("splu",))
+    with pytest.raises(DirectSolveUnavailable, match="not installed"):
+        factorize(energy.hessian(res.positions, ~bnd.fixed), backend="pardiso")
+    with pytest.raises(DomainError):
+        factorize(energy.hessian(res.positions, ~bnd.fixed), backend="cholesky")
+
+
+def test_finite_displacement_reuses_the_factorisation(prestrained):
+    energy, bnd, res = prestrained
+    nodes = _interior(bnd, res.positions)
+    lin = linear_stiffness(energy, res.positions, bnd.fixed, nodes, [1, 1, 1], method="direct",
+                           keep_factorization=True)
+    assert lin.factorization is not None
+    for node, k in zip(nodes, lin.k):
+        plain = finite_displacement_stiffness(energy, res.positions, bnd.fixed, int(node), [1, 1, 1], k_guess=k)
+        fast = finite_displacement_stiffness(energy, res.positions, bnd.fixed, int(node), [1, 1, 1],
+                                             factorization=lin.factorization)
+        assert fast.predicted and fast.result.success
+        assert fast.force == pytest.approx(plain.force, rel=1e-12)
+        assert fast.k == pytest.approx(plain.k, rel=1e-7)
+        assert fast.result.iterations < plain.result.iterations
+    other = SpringEnergy(fcc_sphere(3.0), "exponential", mu=5)
+    with pytest.raises(DomainError, match="unknowns"):
+        finite_displacement_stiffness(energy, res.positions, bnd.fixed, int(nodes[0]),
+                                      factorization=factorize(other.hessian(other.network.positions,
+                                                                            ~other.network.shell)))
+
+
+@pytest.fixture(scope="module")
+def small_curve_setup():
     net = fcc_sphere(4.5, fiber_length=4, seed=3)
     energy = SpringEnergy(net, "exponential", mu=20)
-    fixed = net.shell
     node = int(np.argmin(np.linalg.norm(net.positions, axis=1)))
-    curve = force_displacement_curve(energy, net.positions, fixed, node, [1, 1, 1],
-                                     forces=np.logspace(-3, 1.5, 12))
-    assert curve.success.all()
+    return energy, net.positions, net.shell, node
+
+
+def test_force_displacement_curve_stiffens_and_starts_linear(small_curve_setup):
+    energy, x, fixed, node = small_curve_setup
+    curve = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=np.logspace(-3, 1.5, 12))
+    assert curve.success.all() and curve.path == ("direct",) * 12
     assert np.all(np.diff(curve.displacements) > 0)
-    k_lin = linear_stiffness(energy, net.positions, fixed, [node], [1, 1, 1]).k[0]
+    k_lin = linear_stiffness(energy, x, fixed, [node], [1, 1, 1]).k[0]
     assert curve.k_nl[0] == pytest.approx(k_lin, rel=0.02)
     assert curve.k_nl[-1] > 2 * curve.k_nl[0]           # exponential springs stiffen under load
     assert curve.stiffness(curve.forces[3]) == pytest.approx(curve.k_nl[3], rel=1e-2)
+    assert curve.energies.shape == (12,) and np.all(np.isfinite(curve.energies))
+
+
+def test_failed_step_is_retried_and_recovered(small_curve_setup):
+    """A large first increment with few Newton iterations allowed fails; halving recovers it."""
+    energy, x, fixed, node = small_curve_setup
+    forces = [1e-3, 1e-2, 0.1, 30.0, 40.0]
+    plain = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=6, retry=False)
+    assert list(plain.success) == [True, True, True, False, False]      # the premise: the step fails
+    assert plain.path[3] == "failed" and np.isnan(plain.displacements[3])
+    robust = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=6)
+    assert robust.success.all()
+    assert robust.path[3] == "substeps" and robust.path[4] == "direct"
+    first = robust.attempts[3]
+    assert first[0]["path"] == "direct" and not first[0]["success"] and first[1]["success"]
+    # the same minimum by another route: a curve with small force steps and the default budget
+    fine = force_displacement_curve(energy, x, fixed, node, [1, 1, 1],
+                                    forces=np.concatenate([[1e-3, 1e-2], np.linspace(0.1, 30.0, 25), [40.0]]))
+    assert robust.displacements[3] == pytest.approx(fine.displacements[-2], rel=1e-7)
+    assert robust.displacements[4] == pytest.approx(fine.displacements[-1], rel=1e-7)
+    # the cross-check ran the path from rest too: same minimum here (no path dependence)
+    assert robust.alternate_displacements[3] == pytest.approx(robust.displacements[3], rel=1e-6)
+    assert not robust.path_dependent.any()
+
+
+def test_a_force_that_cannot_converge_is_skipped_not_the_rest(small_curve_setup):
+    """With one Newton iteration no path converges at a large force; the next forces still run."""
+    energy, x, fixed, node = small_curve_setup
+    forces = [1e-3, 2e-3, 4e-3, 1e3, 8e-3 + 1e3]
+    curve = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=1)
+    assert curve.path[3] == "failed" and not curve.success[3]
+    assert [a["path"] for a in curve.attempts[3]] == ["direct", "substeps", "rest"]
+    assert len(curve.path) == 5                      # it went on to the last force
+
+
+def test_reference_curve_extends_to_cover_and_reports_coverage(small_curve_setup):
+    energy, x, fixed, node = small_curve_setup
+    probes = np.array([1.0, 40.0, 80.0, 150.0, 300.0])
+    ref = reference_curve(energy, x, fixed, node, [1, 1, 1], cover=probes, forces=np.logspace(-3, 0, 6))
+    assert ref.reached and ref.extensions > 0 and ref.curve.forces[-1] > 1.0
+    lo, hi = ref.curve.k_range
+    assert hi >= 300.0 and ref.target == 300.0
+    inside = np.sum((probes >= lo) & (probes <= hi))
+    assert ref.coverage.inside == inside and ref.coverage.below == np.sum(probes < lo)
+    assert ref.coverage.fraction == pytest.approx(inside / len(probes))
+    assert ref.coverage.fraction < 1.0                  # k = 1 is below k0: outside
+    # the log spacing of the forces continues
+    assert np.allclose(np.diff(np.log(ref.curve.forces)), np.log(10) * 3 / 5)
+    short = reference_curve(energy, x, fixed, node, [1, 1, 1], cover=300.0, forces=np.logspace(-3, 0, 6),
+                            max_force=10.0)
+    assert not short.reached and "cannot reach" in short.message and short.curve.forces[-1] <= 10.0
+    assert short.coverage is None
+    with pytest.raises(DomainError):
+        reference_curve(energy, x, fixed, node, cover=[np.nan])
 
 
 def test_probe_input_errors(prestrained):
@@ -65,15 +273,6 @@ def test_probe_input_errors(prestrained):
     with pytest.raises(DomainError):
         linear_stiffness(energy, res.positions, bnd.fixed, [0], [0, 0, 0])
     with pytest.raises(DomainError):
+        linear_stiffness(energy, res.positions, bnd.fixed, [0], method="cholesky")
+    with pytest.raises(DomainError):
         force_displacement_curve(energy, res.positions, bnd.fixed, 0, forces=[1.0, 0.5, 2.0, 3.0])
-
-
-def test_unstable_configuration_is_refused():
-    # a compressed lattice with the true Hessian: buckled, not a minimum
-    net = fcc_sphere(4.0)
-    energy = SpringEnergy(net, "exponential", mu=5)
-    x = net.positions * 0.6
-    x[net.shell] = net.positions[net.shell] * 0.6
-    nodes = np.nonzero(~net.shell)[0][:2]
-    with pytest.raises(ConvergenceError):
-        linear_stiffness(energy, x, net.shell, nodes, method="amg")
