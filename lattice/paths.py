@@ -29,7 +29,7 @@ from nsim_theory.errors import DomainError
 
 from .solver import MinimizeResult, continuation, minimize
 
-__all__ = ["PathStep", "robust_step", "PATHS"]
+__all__ = ["PathStep", "robust_step", "affine_step", "PATHS"]
 
 #: the paths in the order :func:`robust_step` tries them ("failed": none converged)
 PATHS = ("direct", "substeps", "rest", "failed")
@@ -69,7 +69,7 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
                 guess: Callable[[np.ndarray, float, float], np.ndarray] | None = None,
                 rtol: float = 1e-8, atol: float | Callable[[float], float] = 1e-12, max_iter: int = 100,
                 min_fraction: float = 1.0 / 64, cross_check: bool = False,
-                **minimize_options) -> PathStep:
+                paths: tuple = ("direct", "substeps", "rest"), **minimize_options) -> PathStep:
     """Minimise at ``load``, starting from ``start`` (converged at ``load_from``).
 
     Parameters
@@ -98,7 +98,12 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
     cross_check
         When the step needed a retry, also run the path not taken from ``rest`` so that
         :attr:`PathStep.alternate` holds a second minimum to compare.
+    paths
+        The attempts to make, in this order (a caller that already saw the direct attempt
+        fail passes ``("substeps", "rest")``).
     """
+    if not paths or any(p not in PATHS[:3] for p in paths):
+        raise DomainError(f"paths must be a non-empty tuple of {PATHS[:3]}, got {paths!r}")
     if not 0.0 < min_fraction <= 0.5:
         raise DomainError(f"min_fraction must lie in (0, 0.5], got {min_fraction!r}")
     t0 = time.perf_counter()
@@ -137,32 +142,61 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
                         tuple(attempts), time.perf_counter() - t0, alternate)
 
     rest_differs = rest is not None and not (load_from == rest_load and np.array_equal(start, rest))
+    last = None
     # 1. direct, from the previous state
-    t1 = time.perf_counter()
-    ext = problem(load)[1]
-    res = minimize(energy, mapped(start, load_from, load), fixed, external=ext, rtol=rtol, atol=tol(load),
-                   max_iter=max_iter, **minimize_options)
-    record("direct", res, time.perf_counter() - t1)
-    if res.success:
-        return done("direct", res)
-    last = res
+    if "direct" in paths:
+        t1 = time.perf_counter()
+        ext = problem(load)[1]
+        res = minimize(energy, mapped(start, load_from, load), fixed, external=ext, rtol=rtol, atol=tol(load),
+                       max_iter=max_iter, **minimize_options)
+        record("direct", res, time.perf_counter() - t1)
+        if res.success:
+            return done("direct", res)
+        last = res
     # 2. halved increments from the previous state
-    t1 = time.perf_counter()
-    cres = ramp(start, load_from, 2)
-    record("substeps", cres, time.perf_counter() - t1)
-    if cres.success:
-        alt = None
-        if cross_check and rest_differs:
-            rres = ramp(rest, rest_load, 1)
-            alt = rres.result if rres.success else None
-        return done("substeps", cres.result, alt)
-    last = cres.result
+    if "substeps" in paths:
+        t1 = time.perf_counter()
+        cres = ramp(start, load_from, 2)
+        record("substeps", cres, time.perf_counter() - t1)
+        if cres.success:
+            alt = None
+            if cross_check and rest_differs:
+                rres = ramp(rest, rest_load, 1)
+                alt = rres.result if rres.success else None
+            return done("substeps", cres.result, alt)
+        last = cres.result
     # 3. from rest (unless the previous state was the rest state)
-    if rest_differs:
+    if "rest" in paths and rest_differs:
         t1 = time.perf_counter()
         rres = ramp(rest, rest_load, 1)
         record("rest", rres, time.perf_counter() - t1)
         if rres.success:
             return done("rest", rres.result)
         last = rres.result
+    if last is None:
+        raise DomainError(f"none of the paths {paths!r} could run (the 'rest' path needs a rest state "
+                          "other than the start)")
     return done("failed", last)
+
+
+def affine_step(energy, fixed: np.ndarray, deformation: Callable[[float], np.ndarray], load: float, *,
+                start: np.ndarray | None = None, load_from: float = 0.0, rtol: float = 1e-8,
+                **options) -> PathStep:
+    """:func:`robust_step` for a boundary held at an affine map ``deformation(s)`` (3x3, the
+    identity at ``s = 0``) of the reference positions, as in the homogeneous-prestrain series.
+
+    First guesses map the previous equilibrium affinely to the new boundary; the rest state is
+    the reference at load 0. ``start`` defaults to the reference (``load_from`` 0).
+    """
+    ref = np.asarray(energy.network.positions, dtype=float)
+
+    def problem(s: float):
+        return ref @ np.asarray(deformation(s), dtype=float).T, None
+
+    def guess(state, s0, s1):
+        return np.asarray(state) @ np.linalg.inv(np.asarray(deformation(s0), float)).T @ \
+            np.asarray(deformation(s1), float).T
+
+    start = ref if start is None else start
+    return robust_step(energy, fixed, problem, load, start=start, load_from=load_from, rest=ref, rest_load=0.0,
+                       guess=guess, rtol=rtol, **options)

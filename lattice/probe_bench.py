@@ -80,3 +80,60 @@ def curve_suite(radii=(16.0, 25.5), *, mu: float = 50.0, fiber_length: int = 22,
             progress(f"curve R={radius}: {row['converged']}/{row['forces']} converged, paths {row['paths']}, "
                      f"k_nl {row['k_min']:.4g}..{row['k_max']:.4g}, {wall:.1f} s")
     return {"suite": "probe-curves", "machine": _machine(), "rows": rows}
+
+
+def probes_suite(radii=(16.0, 25.5), *, probes: int = 352, amg_probes: int | None = None,
+                 contraction: float = 0.55, mu: float = 50.0, fiber_length: int = 22, seed: int = 0,
+                 progress: Callable[[str], None] | None = None) -> dict:
+    """``linear_stiffness`` at ``probes`` nodes of the pinned sphere's equilibrium, direct vs AMG-CG.
+
+    Per radius: the scene (minimisation, then its probes through the default method), the same
+    probes again by ``method="direct"`` and by ``method="amg"`` (the first ``amg_probes`` of
+    them, default all: AMG-CG costs seconds per probe, so a subset gives its per-probe time and
+    the extrapolation to all probes is labelled as such), the largest relative difference of
+    their k, and the ratios. Timings in seconds, the load average before and after each part.
+    """
+    from .boundaries import contracted_ball
+    from .direct import backends
+    from .probes import linear_stiffness
+    from .scenes import pinned_sphere
+
+    rows = []
+    for radius in radii:
+        net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
+        row: dict = {"radius": radius, "nodes": net.n_nodes, "probes": probes, "load_start": _load()}
+        scene = pinned_sphere(radius, contraction, mu=mu, fiber_length=fiber_length, seed=seed, probes=probes,
+                              network=net)
+        row.update({"success": scene.success, "minimize_s": scene.timings.get("minimize_s"),
+                    "scene_probes_s": scene.timings.get("probes_s"),
+                    "relative_residual": scene.summary()["relative_residual"]})
+        energy = SpringEnergy(net, "exponential", mu=mu)
+        fixed = contracted_ball(net, 5.1, contraction).fixed
+        nodes, dirs = scene.probe_nodes, scene.probe_directions
+        row["free_dof"] = 3 * int((~fixed).sum())
+        if len(nodes) == 0 or not scene.success:
+            row["note"] = "no probe nodes between the cell and the shell" if scene.success else "not minimised"
+            rows.append(row)
+            continue
+        if progress:
+            progress(f"probes R={radius}: minimised in {row['minimize_s']} s, scene probes {row['scene_probes_s']} s")
+        if "pardiso" in backends() or row["free_dof"] <= 6000:
+            d = linear_stiffness(energy, scene.positions, fixed, nodes, dirs, method="direct")
+            row["direct"] = {"method": d.method, "wall_s": round(d.wall_s, 3), "timings": d.timings,
+                             "load_after": _load()}
+            if progress:
+                progress(f"probes R={radius}: direct ({d.method}) {d.wall_s:.1f} s {d.timings}")
+        m = len(nodes) if amg_probes is None else min(int(amg_probes), len(nodes))
+        a = linear_stiffness(energy, scene.positions, fixed, nodes[:m], dirs[:m], method="amg")
+        per = a.wall_s / max(m, 1)
+        row["amg"] = {"probes": m, "wall_s": round(a.wall_s, 3), "per_probe_s": round(per, 4),
+                      "all_probes_s": round(per * len(nodes), 2), "extrapolated": m < len(nodes),
+                      "cg_iterations": a.cg_iterations, "timings": a.timings, "load_after": _load()}
+        if progress:
+            progress(f"probes R={radius}: AMG-CG {m} probes {a.wall_s:.1f} s ({per:.2f} s per probe)")
+        if "direct" in row:
+            row["max_rel_diff"] = float(np.max(np.abs(d.k[:m] / a.k - 1)))
+            row["amg_over_direct"] = round(row["amg"]["all_probes_s"] / max(d.wall_s, 1e-9), 1)
+            row["direct_over_minimize"] = round(d.wall_s / max(row["minimize_s"] or 1e-9, 1e-9), 2)
+        rows.append(row)
+    return {"suite": "probes", "machine": _machine(), "rows": rows}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -21,6 +21,7 @@ from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
+from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
 from .solver import ContinuationResult, IterationInfo, MinimizeResult, continuation, minimize
 from .stress import local_stress, project
@@ -168,15 +169,29 @@ def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> lis
     seed = kwargs.get("seed", 0)
     net = kwargs.pop("network", None) or fcc_sphere(radius, fiber_length=kwargs.get("fiber_length", 12), seed=seed)
     out: list[SceneResult] = []
-    prev_x, prev_f = None, None
+    prev_x, prev_f, prev_s = None, None, 0.0
     for s in strains:
         f = prestrain_111(s)
         x0 = None if prev_x is None else (prev_x @ np.linalg.inv(prev_f).T) @ f.T
         res = homogeneous_prestrain(radius, s, network=net, x0=x0, **kwargs)
+        if not res.success:     # retry: halved strain increments from the last equilibrium, then from rest
+            step = affine_step(_scene_energy(net, kwargs), net.shell, prestrain_111, s, start=prev_x,
+                               load_from=0.0 if prev_x is None else prev_s, rtol=kwargs.get("rtol", 1e-8),
+                               paths=("substeps", "rest"))
+            if step.success:
+                res = homogeneous_prestrain(radius, s, network=net, x0=step.positions, **kwargs)
+                res = replace(res, params={**res.params, "path": step.path, "path_attempts": list(step.attempts)})
         out.append(res)
         if res.success:
-            prev_x, prev_f = np.asarray(res.positions), f
+            prev_x, prev_f, prev_s = np.asarray(res.positions), f, s
     return out
+
+
+def _scene_energy(net: Network, kwargs: dict) -> SpringEnergy:
+    """The spring energy a scene builds from its ``law``/``mu`` keywords (for a retry outside it)."""
+    law = kwargs.get("law")
+    return SpringEnergy(net, law if law is not None else "exponential",
+                        **({} if law is not None else {"mu": kwargs.get("mu", 100.0)}))
 
 
 def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radius: float = 5.1,

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+import lattice.scenes as scenes
+from lattice import SpringEnergy, fcc_sphere, minimize, prestrain_111
+from lattice.paths import affine_step, robust_step
+from lattice.solver import minimize as solver_minimize
+from nsim_theory.errors import DomainError
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    net = fcc_sphere(5.0, fiber_length=4, seed=11)
+    return net, SpringEnergy(net, "exponential", mu=20)
+
+
+def test_affine_step_recovers_a_failed_strain_increment(sphere):
+    net, energy = sphere
+    strain = 0.12
+    bnd_x = net.positions @ prestrain_111(strain).T
+    # the premise: with 3 Newton iterations the jump from rest to 12 % fails
+    assert not minimize(energy, bnd_x, net.shell, rtol=1e-9, max_iter=3).success
+    step = affine_step(energy, net.shell, prestrain_111, strain, rtol=1e-9, max_iter=3)
+    assert step.success and step.path == "substeps"
+    assert [a["path"] for a in step.attempts] == ["direct", "substeps"]
+    # the same minimum by another route: one minimisation with the default budget
+    ref = minimize(energy, bnd_x, net.shell, rtol=1e-11)
+    assert ref.success
+    assert np.max(np.abs(step.positions - ref.positions)) < 1e-7
+    # from a converged 6 % state, the increment to 12 % also goes
+    half = affine_step(energy, net.shell, prestrain_111, 0.06, rtol=1e-9)
+    assert half.path == "direct"
+    on = affine_step(energy, net.shell, prestrain_111, strain, start=half.positions, load_from=0.06, rtol=1e-9,
+                     max_iter=3)
+    assert on.success and np.max(np.abs(on.positions - ref.positions)) < 1e-7
+
+
+def test_robust_step_input_errors(sphere):
+    net, energy = sphere
+    with pytest.raises(DomainError):
+        robust_step(energy, net.shell, lambda s: (net.positions, None), 1.0, start=net.positions, load_from=0.0,
+                    paths=("sideways",))
+    with pytest.raises(DomainError):
+        robust_step(energy, net.shell, lambda s: (net.positions, None), 1.0, start=net.positions, load_from=0.0,
+                    min_fraction=0.0)
+
+
+def test_prestrain_series_retries_a_failed_strain(sphere, monkeypatch):
+    net, _ = sphere
+
+    def few_iterations(*args, **kwargs):        # the scene's own minimisation gets 3 iterations
+        return solver_minimize(*args, **{**kwargs, "max_iter": 3})
+
+    monkeypatch.setattr(scenes, "minimize", few_iterations)
+    out = scenes.homogeneous_prestrain_series([0.02, 0.12], radius=5.0, network=net, mu=20, probes=2,
+                                              fiber_length=4, rtol=1e-9, margin=1.0)
+    assert all(r.success for r in out)
+    assert out[1].params.get("path") in ("substeps", "rest")
+    assert np.all(np.isfinite(out[1].k_lin))
