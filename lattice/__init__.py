@@ -16,8 +16,11 @@ from .boundaries import (Boundary, affine, axis_frame, contracted_ball, deform_b
 from .energy import Evaluation, HessianPattern, SpringEnergy
 from .geometry import (DIRECTIONS, VOLUME_PER_NODE, GeometryError, Network, PruneReport, fcc_box,
                        fcc_sphere, prune, straight_runs)
-from .probes import (FiniteProbe, ForceDisplacementCurve, LinearStiffness, directions_to_center,
-                     finite_displacement_stiffness, force_displacement_curve, linear_stiffness)
+from .direct import DirectSolveUnavailable, Factorization, factorize
+from .paths import PathStep, affine_step, robust_step
+from .probes import (Coverage, FiniteProbe, ForceDisplacementCurve, LinearStiffness, ReferenceCurve,
+                     directions_to_center, finite_displacement_stiffness, force_displacement_curve,
+                     linear_stiffness, reference_curve)
 from .solver import (STATUS_MESSAGES, ContinuationResult, IterationInfo, MinimizeResult, continuation,
                      minimize)
 from .stress import (boundary_stress, fcc_affine_stress, fcc_elastic_constants, local_stress,
@@ -36,7 +39,8 @@ __all__ = [
     "minimize", "continuation", "MinimizeResult", "ContinuationResult", "IterationInfo", "STATUS_MESSAGES",
     # probes
     "linear_stiffness", "finite_displacement_stiffness", "force_displacement_curve", "LinearStiffness",
-    "FiniteProbe", "ForceDisplacementCurve", "directions_to_center",
+    "FiniteProbe", "ForceDisplacementCurve", "directions_to_center", "reference_curve", "ReferenceCurve",
+    "Coverage", "factorize", "Factorization", "DirectSolveUnavailable", "robust_step", "affine_step", "PathStep",
     # rigid bodies
     "RigidBody", "ellipsoid_body", "BodyEnergy", "BodyResult", "relax_body", "body_guess",
     "rotation_derivatives",

@@ -38,7 +38,8 @@ from scipy.sparse.linalg import splu
 
 from nsim_theory.errors import ConvergenceError, DomainError, NsimError
 
-__all__ = ["DirectSolveUnavailable", "Factorization", "factorize", "backends", "available_memory"]
+__all__ = ["DirectSolveUnavailable", "Factorization", "FactorizationPreconditioner", "factorize", "backends",
+           "available_memory"]
 
 #: right-hand sides of at most this many bytes (b and x together) go to one solve call
 _RHS_BYTES = 256 * 2 ** 20
@@ -165,6 +166,19 @@ class Factorization:
     def __repr__(self) -> str:
         return (f"Factorization(backend={self.backend!r}, n={self.n}, inertia={self.inertia}, "
                 f"memory={self.memory_bytes / 2 ** 20:.0f} MiB, timings={self.timings})")
+
+
+class FactorizationPreconditioner:
+    """A factorisation of a nearby Hessian as CG preconditioner for :func:`lattice.solver.minimize`
+    (``preconditioner=``): exact where the Hessian has not changed; the minimiser replaces it by
+    an AMG hierarchy when CG slows down."""
+
+    def __init__(self, factorization: Factorization) -> None:
+        self.factorization = factorization
+        self.shape = (factorization.n, factorization.n)
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        return self.factorization.solve(r)
 
 
 class _Pardiso:

@@ -18,7 +18,7 @@ from scipy.interpolate import CubicSpline
 
 from nsim_theory.errors import ConvergenceError, DomainError
 
-from .direct import DirectSolveUnavailable, Factorization, backends, factorize
+from .direct import DirectSolveUnavailable, Factorization, FactorizationPreconditioner, backends, factorize
 from .energy import SpringEnergy
 from .linalg import AMGPreconditioner, pcg
 from .paths import robust_step
@@ -360,10 +360,17 @@ class _Tracer:
     """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
     per force, what each step reached; :meth:`curve` assembles the result."""
 
-    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=100, path_tol=1e-5):
+    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=100, path_tol=1e-5,
+                 precondition="amg"):
         self.energy, self.x, self.fixed, self.node, self.e = energy, np.asarray(x, float), fixed, node, e
         self.rtol, self.retry, self.cross_check, self.path_tol = rtol, retry, cross_check, path_tol
         self.max_iter = max_iter
+        self.options = {}
+        if precondition == "factorization":
+            fac = factorize(energy.pattern(~fixed).fill(energy.bond_blocks(self.x)))
+            self.options["preconditioner"] = FactorizationPreconditioner(fac)
+        elif precondition != "amg":
+            raise DomainError(f"precondition must be 'amg' or 'factorization', got {precondition!r}")
         self.state, self.f_done = self.x, 0.0
         self.rows: list[dict] = []
         self.t0 = time.perf_counter()
@@ -383,12 +390,12 @@ class _Tracer:
                 step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
                                    load_from=self.f_done, rest=self.x, rest_load=0.0, rtol=self.rtol,
                                    atol=lambda s: self.rtol * s, cross_check=self.cross_check,
-                                   max_iter=self.max_iter)
+                                   max_iter=self.max_iter, **self.options)
                 res, path, attempts, alt = step.result, step.path, step.attempts, step.alternate
                 iters = step.iterations
             else:
                 res = minimize(self.energy, self.state, self.fixed, external=self.problem(f)[1],
-                               rtol=self.rtol, atol=self.rtol * f, max_iter=self.max_iter)
+                               rtol=self.rtol, atol=self.rtol * f, max_iter=self.max_iter, **self.options)
                 path = "direct" if res.success else "failed"
                 attempts = ({"path": "direct", "success": bool(res.success), "iterations": res.iterations,
                              "wall_s": round(res.wall_s, 3), "message": res.message},)
@@ -430,7 +437,8 @@ class _Tracer:
 
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                              direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
-                             cross_check: bool = True, max_iter: int = 100) -> ForceDisplacementCurve:
+                             cross_check: bool = True, max_iter: int = 100,
+                             precondition: str = "amg") -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
     each step starting from the previous force's minimum (quasi-static continuation).
 
@@ -439,7 +447,9 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     recorded (``success`` False, ``path`` "failed") and the next force continues from the last
     minimum. ``cross_check``: where a retry was needed, the path not taken is run too and a
     different displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
-    per attempt (and per sub-step).
+    per attempt (and per sub-step). ``precondition="factorization"`` factorises the Hessian at
+    rest once and preconditions every Newton step's CG with it (measured in docs/lattice.md:
+    it does not pay at the default forces); ``"amg"`` (default) builds AMG hierarchies.
     """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)
@@ -447,7 +457,7 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     e = _directions(x, nodes, direction)[0]
     forces = _check_forces(forces)
     tracer = _Tracer(energy, x, fixed, int(node), e, rtol=rtol, retry=retry, cross_check=cross_check,
-                     max_iter=max_iter)
+                     max_iter=max_iter, precondition=precondition)
     tracer.t0 = t0
     tracer.run(forces)
     return tracer.curve()

@@ -276,3 +276,14 @@ def test_probe_input_errors(prestrained):
         linear_stiffness(energy, res.positions, bnd.fixed, [0], method="cholesky")
     with pytest.raises(DomainError):
         force_displacement_curve(energy, res.positions, bnd.fixed, 0, forces=[1.0, 0.5, 2.0, 3.0])
+
+
+def test_curve_preconditioned_by_the_rest_factorisation_reaches_the_same_minima(small_curve_setup):
+    energy, x, fixed, node = small_curve_setup
+    forces = np.logspace(-3, 1.5, 6)
+    amg = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces)
+    fac = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, precondition="factorization")
+    assert fac.success.all()
+    assert np.allclose(fac.displacements, amg.displacements, rtol=1e-7)
+    with pytest.raises(DomainError):
+        force_displacement_curve(energy, x, fixed, node, forces=forces, precondition="ilu")
