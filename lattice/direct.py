@@ -151,6 +151,40 @@ class Factorization:
         self.timings["solve_s"] = self.timings.get("solve_s", 0.0) + time.perf_counter() - t0
         return out
 
+    def diagonal_blocks(self, dofs: np.ndarray) -> np.ndarray:
+        """The 3x3 blocks of ``H^-1`` on the unknowns ``dofs[k] .. dofs[k] + 2``: ``(m, 3, 3)``.
+
+        Three unit right-hand sides per block through the same (partial) solve; with these a
+        probe in any direction costs nothing more (``k = 1 / (e . B e)``). MKL offers no
+        selected inversion; this gives the same blocks.
+        """
+        dofs = np.asarray(dofs, dtype=np.int64)
+        out = np.empty((len(dofs), 3, 3))
+        for a in range(3):
+            e = np.zeros((len(dofs), 3))
+            e[:, a] = 1.0
+            out[:, :, a] = self._columns(dofs, e)
+        return out
+
+    def _columns(self, dofs: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``(H^-1 b_k)`` on the 3 unknowns of ``dofs[k]``, ``b_k = d_k`` on them: ``(m, 3)``."""
+        out = np.empty((len(dofs), 3))
+        chunk = max(1, min(len(dofs), _RHS_BYTES // (16 * self.n)))
+        mine = self._selected is not None and np.isin(
+            (dofs[:, None] + np.arange(3)).ravel(), self._selected).all()
+        for lo in range(0, len(dofs), chunk):
+            sl = slice(lo, lo + chunk)
+            cols = np.arange(len(dofs[sl]))
+            b = np.zeros((self.n, len(cols)), order="F")
+            for a in range(3):
+                b[dofs[sl] + a, cols] = d[sl, a]
+            if self.backend == "splu":
+                x = self._impl.solve(b)
+            else:
+                x = self._impl.call(33, b, partial=mine)
+            out[sl] = x[dofs[sl, None] + np.arange(3), cols[:, None]]
+        return out
+
     def close(self) -> None:
         """Release the backend's memory (PARDISO keeps its factors outside Python)."""
         if self._impl is not None and self.backend == "pardiso":

@@ -340,6 +340,8 @@ class ForceDisplacementCurve:
                 "success": [bool(v) for v in self.success], "path": list(self.path),
                 "path_dependent": [bool(v) for v in self.path_dependent] if self.path_dependent is not None
                 else None, "converged": int(self.success.sum()), "k_min": lo, "k_max": hi,
+                "retries": [{"force": float(self.forces[k]), "attempts": list(a)}
+                            for k, a in enumerate(self.attempts) if len(a) > 1],
                 "wall_s": round(self.wall_s, 3)}
 
     def __repr__(self) -> str:

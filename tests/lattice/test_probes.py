@@ -287,3 +287,18 @@ def test_curve_preconditioned_by_the_rest_factorisation_reaches_the_same_minima(
     assert np.allclose(fac.displacements, amg.displacements, rtol=1e-7)
     with pytest.raises(DomainError):
         force_displacement_curve(energy, x, fixed, node, forces=forces, precondition="ilu")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_diagonal_blocks_of_the_inverse(prestrained, backend):
+    energy, bnd, res = prestrained
+    h = energy.hessian(res.positions, ~bnd.fixed)
+    f = energy.pattern(~bnd.fixed).free_index[_interior(bnd, res.positions)]
+    fac = factorize(h, backend=backend, probe_dofs=(3 * f[:, None] + np.arange(3)).ravel())
+    hinv = np.linalg.inv(h.toarray())
+    blocks = fac.diagonal_blocks(3 * f)
+    want = np.array([hinv[3 * i:3 * i + 3, 3 * i:3 * i + 3] for i in f])
+    assert np.allclose(blocks, want, rtol=1e-10, atol=1e-14 * np.abs(want).max())
+    e = np.random.default_rng(3).standard_normal((len(f), 3))
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    assert np.allclose(np.einsum("ka,kab,kb->k", e, blocks, e), fac.compliance(3 * f, e), rtol=1e-10)
