@@ -18,9 +18,9 @@ from .geometry import (DIRECTIONS, VOLUME_PER_NODE, GeometryError, Network, Prun
                        fcc_sphere, prune, straight_runs)
 from .direct import DirectSolveUnavailable, Factorization, factorize
 from .paths import PathStep, affine_step, robust_step
-from .probes import (Coverage, FiniteProbe, ForceDisplacementCurve, LinearStiffness, ReferenceCurve,
+from .probes import (Coverage, CoveringCurve, FiniteProbe, ForceDisplacementCurve, LinearStiffness,
                      directions_to_center, finite_displacement_stiffness, force_displacement_curve,
-                     linear_stiffness, reference_curve)
+                     covering_curve, linear_stiffness)
 from .solver import (STATUS_MESSAGES, ContinuationResult, IterationInfo, MinimizeResult, continuation,
                      minimize)
 from .stress import (boundary_stress, fcc_affine_stress, fcc_elastic_constants, local_stress,
@@ -39,7 +39,7 @@ __all__ = [
     "minimize", "continuation", "MinimizeResult", "ContinuationResult", "IterationInfo", "STATUS_MESSAGES",
     # probes
     "linear_stiffness", "finite_displacement_stiffness", "force_displacement_curve", "LinearStiffness",
-    "FiniteProbe", "ForceDisplacementCurve", "directions_to_center", "reference_curve", "ReferenceCurve",
+    "FiniteProbe", "ForceDisplacementCurve", "directions_to_center", "covering_curve", "CoveringCurve",
     "Coverage", "factorize", "Factorization", "DirectSolveUnavailable", "robust_step", "affine_step", "PathStep",
     # rigid bodies
     "RigidBody", "ellipsoid_body", "BodyEnergy", "BodyResult", "relax_body", "body_guess",

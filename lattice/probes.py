@@ -26,7 +26,7 @@ from .solver import MinimizeResult, minimize
 
 __all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displacement_stiffness",
            "ForceDisplacementCurve", "force_displacement_curve", "directions_to_center", "Coverage",
-           "ReferenceCurve", "reference_curve"]
+           "CoveringCurve", "covering_curve", "coverage"]
 
 _DIRECT_MAX_DOF = 6000
 
@@ -273,6 +273,20 @@ class Coverage:
                 "below": self.below, "above": self.above, "fraction": self.fraction}
 
 
+def coverage(k_nl, k_lin) -> Coverage:
+    """How many probe stiffnesses ``k_lin`` lie inside ``[min, max]`` of a reference ``k_nl``
+    (any reference: one curve, or an average over realisations); NaNs are ignored."""
+    kn = np.asarray(k_nl, dtype=float).ravel()
+    kn = kn[np.isfinite(kn)]
+    k = np.asarray(k_lin, dtype=float).ravel()
+    k = k[np.isfinite(k)]
+    if not kn.size:
+        return Coverage(np.nan, np.nan, len(k), 0, 0, len(k))
+    lo, hi = float(kn.min()), float(kn.max())
+    below, above = int((k < lo).sum()), int((k > hi).sum())
+    return Coverage(lo, hi, len(k), len(k) - below - above, below, above)
+
+
 @dataclass(frozen=True, repr=False)
 class ForceDisplacementCurve:
     """Displacement of a probe node along ``direction`` under increasing point forces, and
@@ -309,13 +323,7 @@ class ForceDisplacementCurve:
 
     def coverage(self, k_lin) -> Coverage:
         """The fraction of probe stiffnesses ``k_lin`` inside this curve's k_nl range."""
-        k = np.asarray(k_lin, dtype=float).ravel()
-        k = k[np.isfinite(k)]
-        lo, hi = self.k_range
-        if not np.isfinite(lo):
-            return Coverage(lo, hi, len(k), 0, 0, len(k))
-        below, above = int((k < lo).sum()), int((k > hi).sum())
-        return Coverage(lo, hi, len(k), len(k) - below - above, below, above)
+        return coverage(self.k_nl[self.k_nl_valid], k_lin)
 
     def stiffness(self, force) -> np.ndarray:
         """k_nl at any force inside the measured range (log-log spline)."""
@@ -466,7 +474,7 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
 
 
 @dataclass(frozen=True, repr=False)
-class ReferenceCurve:
+class CoveringCurve:
     """A reference force-displacement curve extended until it covers a requested stiffness.
 
     ``target``: the stiffness asked for; ``reached``: whether the curve's largest k_nl is at
@@ -490,12 +498,12 @@ class ReferenceCurve:
 
     def __repr__(self) -> str:
         cov = "" if self.coverage is None else f", coverage={self.coverage.fraction:.3f}"
-        return (f"ReferenceCurve(target={self.target}, reached={self.reached}, extensions={self.extensions}"
+        return (f"CoveringCurve(target={self.target}, reached={self.reached}, extensions={self.extensions}"
                 f"{cov}, curve={self.curve!r})")
 
 
-def reference_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int, direction=None, *,
-                    cover=None, forces=None, max_force: float = 1e9, rtol: float = 1e-8) -> ReferenceCurve:
+def covering_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int, direction=None, *,
+                   cover=None, forces=None, max_force: float = 1e9, rtol: float = 1e-8) -> CoveringCurve:
     """The reference curve NSIM inverts, extended until it covers the stiffness asked for.
 
     Parameters
@@ -554,4 +562,4 @@ def reference_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node
         message = f"k_nl reaches {curve.k_range[1]:.4g} >= target {target:.4g}" + \
                   (f" after {added} added force(s)" if added else "")
     cov = None if cover is None or np.ndim(cover) == 0 else curve.coverage(k_cover)
-    return ReferenceCurve(curve, target, reached, message, cov, added)
+    return CoveringCurve(curve, target, reached, message, cov, added)

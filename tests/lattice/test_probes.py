@@ -7,7 +7,7 @@ from lattice import (BodyEnergy, SpringEnergy, ellipsoid_body, fcc_sphere, finit
                      force_displacement_curve, linear_stiffness, relax_body)
 from lattice import direct
 from lattice.direct import DirectSolveUnavailable, factorize
-from lattice.probes import reference_curve
+from lattice.probes import covering_curve
 
 HAVE_PARDISO = "pardiso" in direct.backends()
 BACKENDS = ["splu"] + (["pardiso"] if HAVE_PARDISO else [])
@@ -245,7 +245,7 @@ def test_a_force_that_cannot_converge_is_skipped_not_the_rest(small_curve_setup)
 def test_reference_curve_extends_to_cover_and_reports_coverage(small_curve_setup):
     energy, x, fixed, node = small_curve_setup
     probes = np.array([1.0, 40.0, 80.0, 150.0, 300.0])
-    ref = reference_curve(energy, x, fixed, node, [1, 1, 1], cover=probes, forces=np.logspace(-3, 0, 6))
+    ref = covering_curve(energy, x, fixed, node, [1, 1, 1], cover=probes, forces=np.logspace(-3, 0, 6))
     assert ref.reached and ref.extensions > 0 and ref.curve.forces[-1] > 1.0
     lo, hi = ref.curve.k_range
     assert hi >= 300.0 and ref.target == 300.0
@@ -255,12 +255,12 @@ def test_reference_curve_extends_to_cover_and_reports_coverage(small_curve_setup
     assert ref.coverage.fraction < 1.0                  # k = 1 is below k0: outside
     # the log spacing of the forces continues
     assert np.allclose(np.diff(np.log(ref.curve.forces)), np.log(10) * 3 / 5)
-    short = reference_curve(energy, x, fixed, node, [1, 1, 1], cover=300.0, forces=np.logspace(-3, 0, 6),
+    short = covering_curve(energy, x, fixed, node, [1, 1, 1], cover=300.0, forces=np.logspace(-3, 0, 6),
                             max_force=10.0)
     assert not short.reached and "cannot reach" in short.message and short.curve.forces[-1] <= 10.0
     assert short.coverage is None
     with pytest.raises(DomainError):
-        reference_curve(energy, x, fixed, node, cover=[np.nan])
+        covering_curve(energy, x, fixed, node, cover=[np.nan])
 
 
 def test_probe_input_errors(prestrained):
@@ -302,3 +302,12 @@ def test_diagonal_blocks_of_the_inverse(prestrained, backend):
     e = np.random.default_rng(3).standard_normal((len(f), 3))
     e /= np.linalg.norm(e, axis=1, keepdims=True)
     assert np.allclose(np.einsum("ka,kab,kb->k", e, blocks, e), fac.compliance(3 * f, e), rtol=1e-10)
+
+
+def test_coverage_counts():
+    from lattice.probes import coverage
+    c = coverage([3.0, np.nan, 1.0, 10.0], [0.5, 1.0, 5.0, 10.0, 11.0, np.nan])
+    assert (c.k_min, c.k_max, c.probes, c.inside, c.below, c.above) == (1.0, 10.0, 5, 3, 1, 1)
+    assert c.fraction == pytest.approx(0.6)
+    empty = coverage([np.nan], [1.0, 2.0])
+    assert empty.inside == 0 and empty.above == 2 and empty.fraction == 0.0
