@@ -138,10 +138,11 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
             else:
                 comp = fac.compliance(3 * fidx, dirs)
                 if not np.all(comp > 0):       # cannot happen for a positive definite H: rounding guard
+                    fac.close()
                     bad = int(np.argmin(comp))
                     raise ConvergenceError(f"e.H^-1.e = {comp[bad]:.3e} <= 0 at node {nodes[bad]}: the "
                                            "configuration is not a stable minimum (minimise it first)")
-                timings.update({k: round(v, 4) for k, v in fac.timings.items()})
+                timings = {k: round(v, 4) for k, v in {**timings, **fac.timings}.items()}
                 if not keep_factorization:
                     fac.close()
                 return LinearStiffness(nodes, dirs, 1.0 / comp, fac.backend, 0, time.perf_counter() - t0, note,
