@@ -28,6 +28,7 @@ probes catch to fall back to AMG-CG.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import dataclass
@@ -51,16 +52,19 @@ class DirectSolveUnavailable(NsimError, RuntimeError):
     """The direct solver cannot run here: backend not installed, or its fill would not fit."""
 
 
+@functools.lru_cache(maxsize=1)
+def _pardiso_loads() -> bool:
+    try:
+        import pypardiso
+        pypardiso.PyPardisoSolver()         # loads MKL's mkl_rt (ImportError/OSError if missing)
+    except Exception:
+        return False
+    return True
+
+
 def backends() -> tuple[str, ...]:
     """The direct backends installed here, best first."""
-    out = []
-    try:
-        import pypardiso  # noqa: F401
-        out.append("pardiso")
-    except Exception:       # ImportError, or mkl_rt missing (pypardiso raises ImportError/OSError)
-        pass
-    out.append("splu")
-    return tuple(out)
+    return ("pardiso", "splu") if _pardiso_loads() else ("splu",)
 
 
 def available_memory() -> int:

@@ -167,6 +167,13 @@ def test_direct_backend_not_installed(prestrained, monkeypatch):
         factorize(energy.hessian(res.positions, ~bnd.fixed), backend="pardiso")
     with pytest.raises(DomainError):
         factorize(energy.hessian(res.positions, ~bnd.fixed), backend="cholesky")
+    # without PARDISO, auto keeps SuperLU to small systems and says why it ran AMG-CG
+    import lattice.probes as probes
+    monkeypatch.setattr(probes, "backends", lambda: ("splu",))
+    monkeypatch.setattr(probes, "_DIRECT_MAX_DOF", 10)
+    nodes = _interior(bnd, res.positions)
+    auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes)
+    assert auto.method == "amg-cg" and "not installed" in auto.note
 
 
 def test_finite_displacement_reuses_the_factorisation(prestrained):
