@@ -91,7 +91,8 @@ def probes_suite(radii=(16.0, 25.5), *, probes: int = 352, amg_probes: int | Non
     probes again by ``method="direct"`` and by ``method="amg"`` (the first ``amg_probes`` of
     them, default all: AMG-CG costs seconds per probe, so a subset gives its per-probe time and
     the extrapolation to all probes is labelled as such), the largest relative difference of
-    their k, and the ratios. Timings in seconds, the load average before and after each part.
+    their k, and the ratios. Timings in seconds (wall, and the process's CPU time, which a shared
+    machine's load distorts less), the load average before and after each part.
     """
     from .boundaries import contracted_ball
     from .direct import backends
@@ -102,8 +103,10 @@ def probes_suite(radii=(16.0, 25.5), *, probes: int = 352, amg_probes: int | Non
     for radius in radii:
         net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
         row: dict = {"radius": radius, "nodes": net.n_nodes, "probes": probes, "load_start": _load()}
+        c0 = time.process_time()
         scene = pinned_sphere(radius, contraction, mu=mu, fiber_length=fiber_length, seed=seed, probes=probes,
                               network=net)
+        row["scene_cpu_s"] = round(time.process_time() - c0, 2)     # minimisation + the scene's probes
         row.update({"success": scene.success, "minimize_s": scene.timings.get("minimize_s"),
                     "scene_probes_s": scene.timings.get("probes_s"),
                     "relative_residual": scene.summary()["relative_residual"]})
@@ -118,17 +121,21 @@ def probes_suite(radii=(16.0, 25.5), *, probes: int = 352, amg_probes: int | Non
         if progress:
             progress(f"probes R={radius}: minimised in {row['minimize_s']} s, scene probes {row['scene_probes_s']} s")
         if "pardiso" in backends() or row["free_dof"] <= 6000:
+            c0 = time.process_time()
             d = linear_stiffness(energy, scene.positions, fixed, nodes, dirs, method="direct")
             row["direct"] = {"method": d.method, "wall_s": round(d.wall_s, 3), "timings": d.timings,
-                             "load_after": _load()}
+                             "cpu_s": round(time.process_time() - c0, 2), "load_after": _load()}
             if progress:
                 progress(f"probes R={radius}: direct ({d.method}) {d.wall_s:.1f} s {d.timings}")
         m = len(nodes) if amg_probes is None else min(int(amg_probes), len(nodes))
+        c0 = time.process_time()
         a = linear_stiffness(energy, scene.positions, fixed, nodes[:m], dirs[:m], method="amg")
+        cpu = time.process_time() - c0
         per = a.wall_s / max(m, 1)
         row["amg"] = {"probes": m, "wall_s": round(a.wall_s, 3), "per_probe_s": round(per, 4),
                       "all_probes_s": round(per * len(nodes), 2), "extrapolated": m < len(nodes),
-                      "cg_iterations": a.cg_iterations, "timings": a.timings, "load_after": _load()}
+                      "cg_iterations": a.cg_iterations, "timings": a.timings, "cpu_s": round(cpu, 2),
+                      "all_probes_cpu_s": round(cpu / max(m, 1) * len(nodes), 2), "load_after": _load()}
         if progress:
             progress(f"probes R={radius}: AMG-CG {m} probes {a.wall_s:.1f} s ({per:.2f} s per probe)")
         if "direct" in row:
