@@ -1,4 +1,6 @@
-"""``nsim scene ...`` and ``nsim bench``: the lattice package's faces (they print; the library does not)."""
+"""``nsim scene ...``: the lattice package's face (it prints; the library does not).
+
+The benchmarks are suites of ``nsim bench`` (:mod:`lattice.bench`)."""
 
 from __future__ import annotations
 
@@ -8,14 +10,13 @@ import os
 import shlex
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from nsim_theory.errors import NsimError
 
-__all__ = ["register_scene", "register_bench"]
+__all__ = ["register_scene"]
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -36,11 +37,140 @@ def _positive(kind):
     return conv
 
 
+# ----------------------------------------------------------------------------- scene sweep
+def _register_sweep(sub) -> None:
+    sw = sub.add_parser(
+        "sweep", help="run a scene over seeds and parameter sets (process pool or Dask), resumable",
+        usage="nsim scene sweep NAME [scene options] --seeds S [S ...] [--set KEY=V1,V2 ...] [--workers N] "
+              "[--scheduler processes|dask|ADDRESS] --out DIR [--json]",
+        description="One task per (seed, parameter set), each written to DIR as one JSON file named by its "
+                    "parameters and the library version; a rerun reuses finished tasks and recomputes the "
+                    "rest. NAME is a scene of `nsim scene list`; `nsim scene sweep NAME --help` lists its "
+                    "options.")
+    sw.add_argument("scene", nargs="?", metavar="NAME")
+    sw.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    sw.set_defaults(handler=_scene_sweep)
+
+
+def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"nsim scene sweep {scene}",
+                                description=f"Sweep {scene}: one task per seed and --set combination.")
+    g = p.add_argument_group("scene options (the same for every task; default: the scene's own)")
+    for spec in specs.values():
+        flag = "--" + spec.name.replace("_", "-")
+        if spec.kind is bool:
+            g.add_argument(flag, dest=spec.name, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                           help=f"default {spec.default}")
+        elif spec.length:
+            g.add_argument(flag, dest=spec.name, type=float, nargs=spec.length, default=argparse.SUPPRESS,
+                           metavar="V", help=f"default {' '.join(map(str, spec.default))}")
+        else:
+            def conv(text, spec=spec):
+                try:
+                    return spec.parse(text)
+                except NsimError as exc:
+                    raise argparse.ArgumentTypeError(str(exc)) from None
+            g.add_argument(flag, dest=spec.name, type=conv, default=argparse.SUPPRESS, metavar=spec.kind.__name__.upper(),
+                           help=f"default {spec.default}")
+    s = p.add_argument_group("sweep")
+    s.add_argument("--seeds", type=int, nargs="+", required=True, metavar="S", help="one task per seed (and set)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
+                   help="vary a scene option over comma-separated values (repeatable: every combination)")
+    s.add_argument("--workers", type=int, default=None,
+                   help="local processes or Dask LocalCluster workers (default: the CPU count)")
+    s.add_argument("--scheduler", default="processes", metavar="processes|dask|ADDRESS",
+                   help="a process pool, a Dask LocalCluster, or the address of a Dask scheduler")
+    s.add_argument("--threads-per-worker", type=int, default=None,
+                   help="BLAS/OpenMP threads per task (default: CPU count / workers, at least 1)")
+    s.add_argument("--out", type=Path, required=True, help="folder of the per-task result files")
+    s.add_argument("--json", action="store_true", help="print one JSON object (tasks and aggregate)")
+    return p
+
+
+def _parse_sets(items, specs: dict) -> dict:
+    grid = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        key = key.strip().lstrip("-").replace("-", "_")
+        if not sep or not key or not values.strip():
+            raise NsimError(f"--set expects KEY=V1,V2,..., got {item!r}")
+        if key not in specs:
+            raise NsimError(f"--set {key}: not an option of this scene (options: {', '.join(specs)})")
+        if specs[key].length:
+            raise NsimError(f"--set {key}: a {specs[key].length}-number option cannot be varied by --set")
+        if key in grid:
+            raise NsimError(f"--set {key} given twice")
+        grid[key] = [specs[key].parse(v) for v in values.split(",")]
+    return grid
+
+
+def _scene_sweep(args) -> int:
+    from tqdm import tqdm
+
+    from .scenes import SCENES
+    from .sweep import expand_tasks, run_sweep, scene_parameters
+    if args.scene is None:
+        raise NsimError(f"name a scene: {', '.join(SCENES)}")
+    if args.scene not in SCENES:
+        raise NsimError(f"unknown scene {args.scene!r}; known: {', '.join(SCENES)}")
+    specs = scene_parameters(args.scene)
+    ns = _sweep_parser(args.scene, specs).parse_args(args.rest)
+    params = {k: (list(v) if isinstance(v, list) else v) for k, v in vars(ns).items() if k in specs}
+    grid = _parse_sets(ns.set, specs)
+    for k in grid:
+        if k in params:
+            raise NsimError(f"{k} is given both as --{k.replace('_', '-')} and in --set; give it once")
+    if ns.workers is not None and ns.workers < 1:
+        raise NsimError(f"--workers must be >= 1, got {ns.workers}")
+    if ns.threads_per_worker is not None and ns.threads_per_worker < 1:
+        raise NsimError(f"--threads-per-worker must be >= 1, got {ns.threads_per_worker}")
+    if ns.scheduler not in ("processes", "dask") and ns.workers is not None:
+        raise NsimError("--workers sizes a local pool; a Dask scheduler address brings its own workers")
+    tasks = expand_tasks(args.scene, ns.seeds, params, grid)
+    bar = tqdm(total=len(tasks), desc=args.scene, unit="task", file=sys.stderr, disable=None)
+    seen = {"computed": 0, "reused": 0, "failed": 0}
+
+    def progress(report, done, total):
+        seen[report.status] += 1
+        bar.set_postfix(seen, refresh=False)
+        bar.update(1)
+
+    try:
+        result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
+                           threads_per_worker=ns.threads_per_worker, callback=progress)
+    finally:
+        bar.close()
+    summary = result.summary()
+    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    unconverged = sum(t.success is False for t in result.tasks)
+    if ns.json:
+        from nsim_theory.cli import dump_json
+        dump_json(summary)
+    else:
+        c = result.counts
+        print(f"sweep {args.scene}: {len(result.tasks)} tasks ({c['computed']} computed, {c['reused']} reused, "
+              f"{c['failed']} failed, {unconverged} not converged) in {result.wall_s:.1f} s on "
+              f"{result.scheduler} ({result.workers or '?'} workers x {result.threads_per_worker} threads); "
+              f"results in {ns.out}")
+        for t in result.tasks:
+            if t.status == "failed":
+                print(f"  FAILED seed {t.seed} {t.params}: {t.message}")
+        for g in result.aggregate:
+            varied = {k: g["params"][k] for k in grid}
+            print(f"  {varied or 'all'}: {g['n']} seeds")
+            for key, st in g["scalars"].items():
+                if "timings" in key or key.startswith("network.") or st["ci95"] is None:
+                    continue
+                print(f"    {key:28s} {st['mean']:.6g}  [{st['ci95'][0]:.6g}, {st['ci95'][1]:.6g}]")
+    return 0 if result.success and unconverged == 0 else 1
+
+
 # ----------------------------------------------------------------------------- scene
 def register_scene(subparsers) -> None:
     p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
                               description="Run a lattice scene end to end: build, minimise, probe.")
     sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
+    _register_sweep(sub)
     lst = sub.add_parser("list", help="list the scenes")
     lst.set_defaults(handler=_scene_list)
     run = sub.add_parser("run", help="run one scene")
@@ -154,101 +284,3 @@ def _scene_run(args) -> int:
         if args.out is not None:
             print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
     return 0 if result.success else 1
-
-
-# ----------------------------------------------------------------------------- bench
-def register_bench(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="time the lattice minimiser against scipy L-BFGS-B",
-                              description="Benchmark both lattice scenes at several radii; writes "
-                                          "lattice.json and lattice.md to --out.")
-    p.add_argument("--radii", type=float, nargs="+", default=[8.0, 12.0, 16.0, 25.5])
-    p.add_argument("--scenes", nargs="+", default=["homogeneous-prestrain", "pinned-sphere"],
-                   choices=["homogeneous-prestrain", "pinned-sphere"])
-    p.add_argument("--contraction", type=float, default=0.55)
-    p.add_argument("--strain", type=float, default=0.1)
-    p.add_argument("--mu", type=float, default=50.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-baseline", action="store_true", help="skip scipy L-BFGS-B")
-    p.add_argument("--baseline-max-seconds", type=float, default=300.0)
-    p.add_argument("--out", type=Path, default=Path("docs/benchmarks"))
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_bench)
-
-
-def _bench(args) -> int:
-    from .bench import machine_info, run_case
-    command = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    report = {"command": command, "machine": machine_info(),
-              "started": time.strftime("%Y-%m-%d %H:%M:%S"), "cases": []}
-    log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if not args.json else None
-    for scene in args.scenes:
-        for radius in args.radii:
-            row = run_case(scene, radius, contraction=args.contraction, strain=args.strain, mu=args.mu,
-                           seed=args.seed, baseline=not args.no_baseline,
-                           baseline_max_seconds=args.baseline_max_seconds, progress=log)
-            report["cases"].append(row)
-            _write_report(args.out, report)
-    report["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-    report["scaling"] = _scaling(report["cases"])
-    _write_report(args.out, report)
-    if args.json:
-        from nsim_theory.cli import dump_json
-        dump_json(report)
-    else:
-        print(_markdown(report))
-    return 0
-
-
-def _scaling(cases) -> dict:
-    out = {}
-    for scene in sorted({c["scene"] for c in cases}):
-        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"]]
-        if len(rows) >= 2:
-            n = np.log([c["free_nodes"] for c in rows])
-            t = np.log([c["newton"]["minimize_s"] for c in rows])
-            out[scene] = round(float(np.polyfit(n, t, 1)[0]), 2)
-    return out
-
-
-def _write_report(out: Path, report: dict) -> None:
-    _atomic_write(out / "lattice.json", json.dumps(report, indent=2, default=str).encode())
-    _atomic_write(out / "lattice.md", _markdown(report).encode())
-
-
-def _markdown(report: dict) -> str:
-    m = report["machine"]
-    lines = ["# Lattice minimiser benchmark", "",
-             f"Command: `{report['command']}`  ", f"Started: {report['started']}"
-             + (f", finished: {report['finished']}" if "finished" in report else " (running or interrupted)") + "  ",
-             f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}, numpy {m['numpy']}, "
-             f"scipy {m['scipy']}, pyamg {m['pyamg']}; BLAS env {m.get('blas_threads_env')}; "
-             f"load average at start {m['load_average_at_start']}", "",
-             "Residual = largest force norm on a free node, relative = residual / largest bond force. "
-             "Newton time is the minimisation alone (network built once, shared by both methods). "
-             "L-BFGS-B runs with ftol = gtol = 0 until it stalls (or its time cap).", "",
-             "| scene | R | free nodes | Newton s | its (CG) | rel. residual | L-BFGS-B s | its | rel. residual | ratio | target |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in report["cases"]:
-        nw = c["newton"]
-        lb = c.get("lbfgs")
-        tgt = ""
-        if "target_s" in c:
-            tgt = f"< {c['target_s']:g} s: {'met' if c['target_met'] else 'MISSED x' + str(c['target_excess'])}"
-        elif c["scene"] == "homogeneous-prestrain" and float(c["radius"]) == 16.0 and lb:
-            ok = nw["minimize_s"] <= 0.5 * lb["wall_s"]
-            tgt = f"<= L-BFGS-B/2: {'met' if ok else 'MISSED x' + str(round(nw['minimize_s'] / (0.5 * lb['wall_s']), 2))}"
-        lb_cells = (f"{lb['wall_s']:.1f} | {lb['iterations']} | {lb['relative_residual']:.1e}"
-                    + (" (time cap)" if lb.get("stopped_by_time") else "")) if lb else "- | - | -"
-        lines.append(f"| {c['scene']} ({_param_text(c['params'])}) | {c['radius']:g} | {c['free_nodes']} | "
-                     f"{nw['minimize_s']:.1f} | {nw['iterations']} ({nw['cg_iterations']}) | "
-                     f"{nw['relative_residual']:.1e}{'' if nw['success'] else ' FAILED'} | {lb_cells} | "
-                     f"{c.get('ratio_lbfgs_over_newton', '-')} | {tgt} |")
-    if report.get("scaling"):
-        lines += ["", "Fitted exponent of Newton wall time against free nodes (target <= 1.3): "
-                  + ", ".join(f"{k}: N^{v}" for k, v in report["scaling"].items())]
-    return "\n".join(lines) + "\n"
-
-
-def _param_text(p: dict) -> str:
-    keys = [k for k in ("strain", "contraction", "mu", "fiber_length") if k in p]
-    return ", ".join(f"{k}={p[k]}" for k in keys)
