@@ -52,8 +52,15 @@ class DirectSolveUnavailable(NsimError, RuntimeError):
     """The direct solver cannot run here: backend not installed, or its fill would not fit."""
 
 
+#: MKL's conditional numerical reproducibility: without it PARDISO's last bits depend on the MKL
+#: thread count (k_lin differed at 1e-16 between 1 and 2 threads, so a sweep's result files
+#: depended on its workers' thread pinning); read when MKL loads, a user's own setting wins
+_MKL_CBWR = "AUTO,STRICT"
+
+
 @functools.lru_cache(maxsize=1)
 def _pardiso_loads() -> bool:
+    os.environ.setdefault("MKL_CBWR", _MKL_CBWR)
     try:
         import pypardiso
         pypardiso.PyPardisoSolver()         # loads MKL's mkl_rt (ImportError/OSError if missing)
@@ -233,6 +240,7 @@ class _Pardiso:
     IPARM = {1: 1, 2: 2, 10: 8, 11: 0, 13: 0, 18: -1, 21: 1}
 
     def __init__(self, upper: sps.csr_matrix, selected: np.ndarray | None) -> None:
+        os.environ.setdefault("MKL_CBWR", _MKL_CBWR)
         import pypardiso
         self.solver = pypardiso.PyPardisoSolver(mtype=-2)
         self.a = upper
