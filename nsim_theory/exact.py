@@ -22,6 +22,7 @@ from .laws import Law, X, as_law
 __all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
 
 _GUARD = 12  # guard digits beyond the requested precision
+_MAX_DPS = 20000  # beyond this the cancellation k_lin - k0 is refused (ConvergenceError)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,24 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         a, b = b, grow(b)
     else:
         raise DomainError(f"{what}: the target {mpmath.nstr(target, 8)} is beyond the range of the map")
+    if a == 0 and b > 0:
+        # a root near 0 (tiny stresses): bracket it in log scale (b -> b^2) and bisect
+        # geometrically, so sigma = 1e-300 costs tens of steps, not a Newton crawl from 1
+        c = min(b, mpmath.mpf("0.5"))
+        for _ in range(24):      # down to 2^(-2^24): far below any root a precision can resolve
+            if g(c) < target:
+                break
+            b, c = c, c * c
+        else:
+            c = 0                # the target is not above g near 0 at this precision
+        if c > 0:
+            a = c
+            while b > 2 * a:
+                mid = mpmath.sqrt(a * b)
+                if g(mid) >= target:
+                    b = mid
+                else:
+                    a = mid
     eps = mpmath.mpf(2) ** (-mpmath.mp.prec + 4)
     x = b
     for _ in range(20 * mpmath.mp.prec):
@@ -124,16 +143,25 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
         s = abs(mpmath.mpmathify(sigma))
         small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mpmath.mpmathify(law._k0))))))
     dps = digits + _GUARD + small
-    for _ in range(4):
+    while True:
         with mpmath.workdps(dps):
             point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
-            k0 = mpmath.mpmathify(law._k0)
-            gap = abs(point.k_lin - k0)
-            lost = 0 if gap == 0 or point.sigma == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
-        if lost <= dps - digits - small - _GUARD // 2:
+            if point.sigma == 0:
+                return point
+            gap = abs(point.k_lin - mpmath.mpmathify(law._k0))
+            # k_lin - k0 can vanish faster than sigma (like sigma^2 when the quadratic
+            # coefficient is 0): a gap of 0 or at the rounding level means every digit of
+            # it was lost, so the precision is at least doubled and the gap measured again
+            lost = dps if gap == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
+        need = digits + _GUARD + small + lost
+        if dps >= need:
             return point
-        dps = digits + _GUARD + small + lost
-    return point
+        if dps >= _MAX_DPS:
+            raise ConvergenceError(
+                f"{law.name}: sigma = {mpmath.nstr(point.sigma, 8)}: k_lin - k0 cancels to more than "
+                f"{_MAX_DPS} digits (k_lin - k0 vanishes faster than any power of sigma?), so "
+                f"{digits} digits of F_eff cannot be delivered")
+        dps = min(_MAX_DPS, max(need, 2 * dps) if gap == 0 else need)
 
 
 def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
