@@ -230,7 +230,12 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
     p = _lead(g, 1, k0)
     if p is None or g[p] <= 0:
         return None
-    ns = M // p + 2
+    ell0 = _lead(d, 1, k0)      # f' - k0 ~ x^ell0: k_lin - k0 starts at sigma^ell0
+    if ell0 is None:
+        return None
+    ns = ell0 + M // p + 2
+    if len(aR) < ns + 1:
+        return None
     gam = _srevert(aR[:ns + 1], ns + 1)
     dk = _scompose(d, gam, ns + 1)
     ell = _lead(dk, 1, k0)
@@ -539,14 +544,25 @@ def _odd_plus(law: Law) -> sp.Expr:
 
 
 def _taylor(expr: sp.Expr, n: int) -> list | None:
-    """Taylor coefficients at 0 (mpmath, 40 digits), None where the expression is not smooth there."""
+    """Taylor coefficients at 0, None where the expression is not smooth there.
+
+    Exact for a polynomial; otherwise mpmath at 60 digits, with coefficients at the
+    rounding level of the differentiation (below 1e-48 of the largest) set to 0: such
+    noise in, say, the x^2 coefficient of f' - k0 would swamp a true x^24 term at tiny x.
+    """
+    if expr.is_polynomial(X):
+        coeffs = sp.Poly(expr, X).all_coeffs()[::-1]
+        with mpmath.workdps(60):
+            return [mpmath.mpf(sp.Rational(coeffs[i]).p) / sp.Rational(coeffs[i]).q
+                    if i < len(coeffs) else mpmath.mpf(0) for i in range(n + 1)]
     fn = sp.lambdify(X, expr, modules="mpmath")
     try:
-        with mpmath.workdps(40):
+        with mpmath.workdps(60):
             c = mpmath.taylor(fn, 0, n)
             if not all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c):
                 return None
-            return [mpmath.mpf(v) for v in c]
+            tiny = max(abs(v) for v in c) * mpmath.mpf(10) ** -48
+            return [mpmath.mpf(v) if abs(v) > tiny else mpmath.mpf(0) for v in c]
     except (ZeroDivisionError, ValueError, TypeError, OverflowError):
         return None
 
@@ -1044,7 +1060,7 @@ def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
     route.fill(SERIES)
     if est is not None:
         nz = np.flatnonzero(ws.feff)
-        tail = nz[-2:]
+        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
         tau = s ** (1.0 / ws.p)
         trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
         est[:] = trunc / np.abs(feff) + 8 * EPS
@@ -1119,6 +1135,10 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
             d2[i] = k["d2f_e"](y.astype(_WIDE))
         route[i] = EDGE
     k_lin = plan.k0 + dk
+    # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
+    # not a softened spring, an unresolved one; _root retries it in long double
+    under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny)
+    status[under] = NOT_CONVERGED
     soft = (status == OK) & ~(dk > 0)
     status[soft] = SOFTENED
     beyond = (status == OK) & np.isfinite(dk) & (dk >= plan.dk_max)   # inf: overflow, retried
