@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
-from types import SimpleNamespace
+from functools import cached_property, lru_cache
 from typing import Callable
 
 import mpmath
@@ -20,11 +19,12 @@ import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
 from .errors import LawError, NotMonotonicError, ParseError
+from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
 
 __all__ = ["Law", "X", "as_law"]
 
-_T = sp.Symbol("t", real=True)
+_parse = lru_cache(maxsize=1024)(parse_law_expression)   # parsing is pure: once per string
 _CALLABLES = ("f", "df", "d2f", "odd", "dodd", "d2odd", "energy")
 
 
@@ -37,6 +37,41 @@ def _exact(value: float | int | str | sp.Expr) -> sp.Expr:
     if isinstance(value, float) and not math.isfinite(value):
         raise LawError(f"parameter values must be finite, got {value!r}")
     return sp.Rational(str(value)) if not isinstance(value, int) else sp.Integer(value)
+
+
+def _mp_number(value: sp.Expr):
+    """A number expression (no x) as an mpmath number at the working precision, or None."""
+    try:
+        v = mpmath.mpmathify(sp.N(value, mpmath.mp.dps + 5))
+    except (TypeError, ValueError):
+        return None
+    return v if isinstance(v, mpmath.mpf) else None
+
+
+def _is_zero(value: sp.Expr) -> bool:
+    """Whether a number expression (no x) is zero: sympy within a time limit, else 50 digits."""
+    if value == 0:
+        return True
+    got = bounded(lambda: sp.simplify(value) == 0, seconds=1.0, what="zero test")
+    if got.ok:
+        return bool(got.value)
+    with mpmath.workdps(50):
+        v = _mp_number(value)
+    return v is not None and abs(v) < mpmath.mpf(10) ** -45
+
+
+class _Callables:
+    """``law.np`` / ``law.mp``: each callable compiled on first use (then an attribute)."""
+
+    def __init__(self, law: "Law", module: str) -> None:
+        self._law, self._module = law, module
+
+    def __getattr__(self, which: str) -> Callable:
+        if which.startswith("_") or which not in _CALLABLES:
+            raise AttributeError(which)
+        fn = self._law._lambdify(which, self._module)
+        setattr(self, which, fn)
+        return fn
 
 
 @dataclass(frozen=True)
@@ -86,12 +121,12 @@ class Law:
         if entry is not None:
             values = {**entry.defaults, **params}
             text = polynomial_expression(values) if entry.name == "polynomial" else entry.expression
-            symbolic = parse_law_expression(text)
+            symbolic = _parse(text)
             domain = entry.domain if domain is None else domain
             name = entry.name if name is None else name
             params = values
         elif isinstance(expr, str):
-            symbolic = parse_law_expression(expr)
+            symbolic = _parse(expr)
         elif isinstance(expr, sp.Expr):
             symbolic = expr.subs({s: X for s in expr.free_symbols if s.name == "x" and s != X})
         else:
@@ -107,54 +142,89 @@ class Law:
             raise LawError(f"parameter(s) {', '.join(extra)} do not appear in f(x) = {symbolic}")
         self.symbolic: sp.Expr = symbolic
         self.params: dict[str, float] = {k: float(v) for k, v in params.items()}
-        self.f: sp.Expr = symbolic.subs({free[k]: _exact(v) for k, v in params.items()})
+        names = sorted(free)
+        #: the parameters as symbols, and their values exact (as typed) and as floats
+        self._symbols: tuple[sp.Symbol, ...] = tuple(free[k] for k in names)
+        self._exact: tuple[sp.Expr, ...] = tuple(_exact(params[k]) for k in names)
+        self._floats: tuple[float, ...] = tuple(float(v) for v in self._exact)
+        self._values: dict = dict(zip(self._symbols, self._exact))
+        self._form: Form = form_of(symbolic, self._symbols)
         lo, hi = (-math.inf, math.inf) if domain is None else (float(domain[0]), float(domain[1]))
         if not lo < 0 < hi:
             raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
         self.domain: tuple[float, float] = (lo, hi)
         self.name: str = name if name is not None else str(symbolic)
+        #: symbolic steps that were skipped (time limit, sympy failure) and the fallback taken
+        self.notes: list[str] = []
         self.validation: ValidationReport = self._validate()
 
     # ----------------------------------------------------------------- symbolic side
+    def _num(self, expr: sp.Expr) -> sp.Expr:
+        """A parameter-symbolic expression with the exact parameter values put in."""
+        return expr.xreplace(self._values) if self._values else expr
+
+    @cached_property
+    def f(self) -> sp.Expr:
+        """f(x) with the parameter values (exact as typed: 0.1 is 1/10)."""
+        return self._num(self.symbolic)
+
     @cached_property
     def df(self) -> sp.Expr:
         """f'(x): the linear stiffness of the prestrained two-spring model (SI Eq. 6)."""
-        return sp.diff(self.f, X)
+        return self._num(self._form.df)
 
     @cached_property
     def d2f(self) -> sp.Expr:
-        return sp.diff(self.df, X)
+        return self._num(self._form.d2f)
 
     @cached_property
     def odd(self) -> sp.Expr:
         """The odd part f~(x) = (f(x) - f(-x))/2: the reference probe curve F_ref (SI Eq. 5)."""
-        return (self.f - self.f.subs(X, -X)) / 2
+        return self._num(self._form.odd)
 
     @cached_property
     def dodd(self) -> sp.Expr:
         """f~'(x) = k_nl(x), the nonlinear differential stiffness (SI Eq. 7)."""
-        return sp.diff(self.odd, X)
+        return self._num(self._form.dodd)
 
     @cached_property
     def d2odd(self) -> sp.Expr:
-        return sp.diff(self.dodd, X)
+        return self._num(self._form.d2odd)
+
+    @cached_property
+    def _signs(self) -> tuple:
+        return tuple(signed_symbols(self._symbols, self._floats).values())
 
     @cached_property
     def energy(self) -> sp.Expr:
         """The spring energy E(x) = integral of f from 0 to x, real on each side of 0.
 
-        Integrated piece by piece; a ``log(a)`` whose argument is negative on a side is
+        Integrated piece by piece with the parameters as symbols (of their values' signs),
+        then the values put in; a ``log(a)`` whose argument is negative on a side is
         rewritten ``log(-a)`` (the constant i*pi cancels in E(x) - E(0)), so the numpy
-        callable stays real where sympy's antiderivative would not.
+        callable stays real where sympy's antiderivative would not. Where sympy finds no
+        antiderivative within its time limit, E is the unevaluated integral (numpy and
+        mpmath callables then integrate numerically) and :attr:`notes` says so.
         """
         sides = {}
         for side in (+1, -1):
+            piece = self._branch_symbolic(side)
+            form = form_of(piece, self._symbols)
+            got = form.antiderivative(self._signs)
+            if not got.ok:
+                self.notes.append(f"{got.note}; E(x) is integrated numerically")
+                t = sp.Dummy("t", real=True)
+                return sp.Integral(self.f.subs(X, t), (t, 0, X))
+            anti = self._num(got.value.xreplace({v: k for k, v in zip(self._symbols, self._signs)
+                                                 if isinstance(v, sp.Symbol)}))
             probe = sp.Rational(side, 10**12)
-            anti = sp.integrate(self.branch(side), X)
             anti = anti.replace(lambda e: isinstance(e, sp.log) and bool(e.args[0].subs(X, probe) < 0),
                                 lambda e: sp.log(-e.args[0]))
-            sides[side] = sp.simplify(anti - sp.limit(anti, X, 0, "+" if side > 0 else "-"))
-        if sp.simplify(sides[1] - sides[-1]) == 0:
+            at0 = anti.subs(X, 0)
+            if not at0.is_finite:
+                at0 = sp.limit(anti, X, 0, "+" if side > 0 else "-")
+            sides[side] = anti - at0
+        if sides[1] == sides[-1]:
             return sides[1]
         return sp.Piecewise((sides[1], X >= 0), (sides[-1], True))
 
@@ -164,16 +234,31 @@ class Law:
         For a Piecewise law this picks the piece whose condition holds at x = ±1e-12;
         for any other law it is ``f`` itself.
         """
-        if not self.f.has(sp.Piecewise):
-            return self.f
-        probe = sp.Rational(side, 10**12)
-        f = sp.piecewise_fold(self.f)
-        if not isinstance(f, sp.Piecewise):
-            return f
-        for piece, cond in f.args:
-            if bool(cond.subs(X, probe)):
-                return piece
-        raise LawError(f"no piece of {self.f} is defined at x = {float(probe):g}")
+        return self._num(self._branch_symbolic(side))
+
+    def _branch_symbolic(self, side: int) -> sp.Expr:
+        """:meth:`branch` with the parameters still symbols."""
+        got = self.__dict__.setdefault("_branches", {}).get(side)
+        if got is not None:
+            return got
+        expr = self.symbolic
+        if expr.has(sp.Piecewise):
+            probe = sp.Rational(side, 10**12)
+            f = sp.piecewise_fold(expr)
+            if isinstance(f, sp.Piecewise):
+                for piece, cond in f.args:
+                    c = cond.subs(X, probe)
+                    if not isinstance(c, (bool, sp.logic.boolalg.BooleanAtom)):
+                        c = self._num(c)   # a condition on the parameters: decide it with their values
+                    if bool(c):
+                        expr = piece
+                        break
+                else:
+                    raise LawError(f"no piece of {self.f} is defined at x = {float(probe):g}")
+            else:
+                expr = f
+        self._branches[side] = expr
+        return expr
 
     @property
     def k0(self) -> float:
@@ -182,7 +267,11 @@ class Law:
 
     @cached_property
     def _k0(self) -> sp.Expr:
-        return sp.diff(self.branch(+1), X).subs(X, 0)
+        return self._num(self._k0_symbolic)
+
+    @cached_property
+    def _k0_symbolic(self) -> sp.Expr:
+        return sp.diff(self._branch_symbolic(+1), X).subs(X, 0)
 
     @property
     def odd_domain(self) -> tuple[float, float]:
@@ -192,56 +281,109 @@ class Law:
 
     @cached_property
     def sigma_max(self) -> float:
-        """Supremum of the tension f on the domain (the largest stress NSIM can see)."""
-        value = sp.limit(self.branch(+1), X, sp.oo if math.isinf(self.domain[1]) else self.domain[1], "-")
-        return float(value) if value.is_finite else math.inf
+        """Supremum of the tension f on the domain (the largest stress NSIM can see).
+
+        The limit is taken by sympy with the parameters as symbols of their signs (time
+        limited); failing that, from the values of f near the end (:attr:`notes` says so).
+        """
+        end = sp.oo if math.isinf(self.domain[1]) else _exact(self.domain[1])
+        rep = dict(zip(self._symbols, self._signs))
+        piece = self._branch_symbolic(+1).xreplace(rep)
+        back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
+        got = bounded(lambda: sp.limit(piece, X, end, "-"), seconds=2.0, what="sup f (limit)")
+        value = None
+        if got.ok and not got.value.has(sp.Limit):
+            value = self._num(got.value.xreplace(back))
+            if value.is_finite:
+                return float(value)
+            if value in (sp.oo, sp.zoo) or value.is_infinite:
+                return math.inf
+        self.notes.append(f"{got.note or 'sup f: sympy gave no limit'}; sup f taken from values near the end")
+        return sup_numeric(self.mp.f, self.domain[1])
 
     # ----------------------------------------------------------------- callables
     @cached_property
-    def np(self) -> SimpleNamespace:
-        """Vectorised numpy callables ``f, df, d2f, odd, dodd, d2odd, energy`` of x."""
-        return SimpleNamespace(**{k: self._lambdify(k, "numpy") for k in _CALLABLES})
+    def np(self) -> "_Callables":
+        """Vectorised numpy callables ``f, df, d2f, odd, dodd, d2odd, energy`` of x (built on first use)."""
+        return _Callables(self, "numpy")
 
     @cached_property
-    def mp(self) -> SimpleNamespace:
-        """mpmath callables (precision set by ``mpmath.mp``) ``f, df, d2f, odd, dodd, d2odd, energy``."""
-        return SimpleNamespace(**{k: self._lambdify(k, "mpmath") for k in _CALLABLES})
+    def mp(self) -> "_Callables":
+        """mpmath callables (precision set by ``mpmath.mp``) ``f, df, d2f, odd, dodd, d2odd, energy``
+        (built on first use; parameters exact at the working precision)."""
+        return _Callables(self, "mpmath")
 
     def _lambdify(self, which: str, module: str) -> Callable:
-        expr = getattr(self, which)
+        if which == "energy":
+            return self._energy_callable(module)
+        expr = self._form.derived(which)
+        fn = self._form.compiled(expr, module)
+        doc = f"{which}(x) = {getattr(self, which)}"
+        if module == "numpy":
+            return bind_numpy(fn, self._floats, expr, doc)
+        return bind_mpmath(fn, self._exact, doc)
+
+    def _energy_callable(self, module: str) -> Callable:
+        expr = self.energy
+        if isinstance(expr, sp.Integral):   # no antiderivative: integrate numerically
+            f = self.mp.f if module == "mpmath" else self.np.f
+            if module == "mpmath":
+                return lambda x: mpmath.quad(f, [0, x])
+            nodes, weights = np.polynomial.legendre.leggauss(40)
+
+            def energy(x):
+                x = np.asarray(x, dtype=float)
+                t = (nodes[:, None] + 1) / 2 * x.ravel()[None, :]
+                return ((weights[:, None] * f(t)).sum(axis=0) * x.ravel() / 2).reshape(x.shape)
+            return energy
         fn = sp.lambdify(X, expr, modules=module)
         if module == "numpy" and not expr.has(X):
             const = fn(0.0)
             return lambda x, _c=const: np.full(np.shape(x), _c, dtype=float)
-        fn.__doc__ = f"{which}(x) = {expr}"
+        fn.__doc__ = f"energy(x) = {expr}"
         return fn
 
     # ----------------------------------------------------------------- validation
     def _validate(self) -> ValidationReport:
         for side in (+1, -1):
-            piece = self.branch(side)
-            f0 = sp.simplify(piece.subs(X, 0))
-            if f0 != 0:
-                raise LawError(f"f(0) = {f0} for f(x) = {self.f}: a force-extension law has f(0) = 0 "
-                               "(subtract the constant)")
-        slopes = [sp.simplify(sp.diff(self.branch(s), X).subs(X, 0)) for s in (+1, -1)]
-        if not all(s.is_real and s.is_finite for s in slopes) or not slopes[0] > 0:
+            f0 = self._branch_symbolic(side).subs(X, 0)
+            if f0 != 0 and not _is_zero(self._num(f0)):
+                raise LawError(f"f(0) = {self._num(f0)} for f(x) = {self.f}: a force-extension law has "
+                               "f(0) = 0 (subtract the constant)")
+        slopes_sym = [sp.diff(self._branch_symbolic(s), X).subs(X, 0) for s in (+1, -1)]
+        slopes = [self._num(s) for s in slopes_sym]
+        with mpmath.workdps(30):
+            vals = [_mp_number(s) for s in slopes]
+        if not all(v is not None and mpmath.isfinite(v) for v in vals) or not vals[0] > 0:
             raise LawError(f"f'(0) = {slopes[0]} for f(x) = {self.f}: the unstressed stiffness must be "
                            "positive and finite")
-        if sp.simplify(slopes[0] - slopes[1]) != 0:
+        if slopes_sym[0] != slopes_sym[1] and not _is_zero(slopes[0] - slopes[1]):
             raise LawError(f"f' jumps at x = 0 (f'(0+) = {slopes[0]}, f'(0-) = {slopes[1]}): "
-                           "k_lin and k_nl would start from different k0")
-        try:
-            proved = bool(sp.simplify(self.df).is_positive)
-        except Exception:  # sympy's assumption system can fail on Piecewise
-            proved = False
-        if proved and all(map(math.isinf, self.domain)):
-            return ValidationReport("symbolic", 0)
+                           "k_lin and k0 would start from different k0")
+        if all(map(math.isinf, self.domain)) and not self.symbolic.has(sp.Piecewise):
+            proved, note = self._form.proved_increasing(self._signs)
+            if note:
+                self.notes.append(f"{note}; f' checked on a grid instead")
+            if proved:
+                return ValidationReport("symbolic", 0)
+        return self._check_monotonic()
+
+    def _check_monotonic(self) -> ValidationReport:
+        """f' > 0 in tension (raise) and in compression (note) on a grid: float64 first,
+        mpmath at 30 digits for every point float64 cannot decide (tiny, negative, not finite)."""
         grid = self._check_grid()
+        with np.errstate(all="ignore"):
+            try:
+                fast = np.asarray(self.np.df(grid.copy()), dtype=float)
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                fast = np.full(grid.shape, np.nan)
+        if fast.shape != grid.shape:
+            fast = np.broadcast_to(fast, grid.shape)
+        unsure = ~(np.isfinite(fast) & (fast > 1e-200))
         compression_note = ""
         with mpmath.workdps(30):
             df = self.mp.df
-            for x in grid:
+            for x in grid[unsure]:
                 try:
                     value = df(mpmath.mpf(x))
                 except (ZeroDivisionError, ValueError, OverflowError) as exc:

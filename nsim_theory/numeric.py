@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Callable
 
 import mpmath
@@ -37,6 +38,7 @@ from sympy.codegen.cfunctions import log1p as _sp_log1p
 from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
+from .forms import abstract_numbers, bind_mpmath, bounded
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -324,36 +326,66 @@ class _Kernel:
         return out
 
 
-def _lambdify(expr: sp.Expr) -> Callable:
-    fn = sp.lambdify(X, expr, modules="numpy")
+def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
+    """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
+    fn = sp.lambdify((X, *params), expr, modules="numpy", dummify=True)
     if not expr.has(X):
-        c = float(expr)
-        return lambda x, _c=c: np.full(np.shape(x), _c)
-    def wrapped(x, _fn=fn):
-        return np.asarray(_fn(x), dtype=np.result_type(x, float))
+        def const(x, *p, _fn=fn):
+            return np.full(np.shape(x), float(_fn(0.0, *p)))
+        return const
+
+    def wrapped(x, *p, _fn=fn):
+        return np.asarray(_fn(x, *p), dtype=np.result_type(x, float))
     wrapped.__doc__ = f"{expr}"
     return wrapped
 
 
-def _candidates(expr: sp.Expr) -> list[sp.Expr]:
-    """Algebraically equal forms of expr, cheapest first, tried against mpmath."""
+def _bind(fn: Callable, values: tuple) -> Callable:
+    """fn(x, *params) with the parameters fixed."""
+    if not values:
+        return fn
+    return lambda x, _fn=fn, _v=values: _fn(x, *_v)
+
+
+def _candidates(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """Algebraically equal forms of expr, cheapest first, to be tried against mpmath; and
+    notes on the rewrites skipped.
+
+    The rewrites see the expression with its numbers replaced by symbols
+    (:func:`~nsim_theory.forms.abstract_numbers`) and each runs under a time limit, so
+    their cost is that of the expression's shape, whatever digits its numbers have.
+    """
     out = [expr]
+    notes: list[str] = []
+    shape, back = abstract_numbers(expr)
+
     def add(e):
-        if e is not None and all(e != o for o in out):
-            out.append(e)
-    try:
-        add(optimize(expr, optims_c99))
-        if expr.is_polynomial(X):
-            add(sp.horner(sp.expand(expr), X))
-        elif sp.count_ops(expr) < 60 and expr.is_rational_function(X):
-            c = sp.cancel(expr)
+        if e is not None:
+            e = e.xreplace(back) if back else e
+            if all(e != o for o in out):
+                out.append(e)
+
+    def rewrite(what, fn):
+        got = bounded(fn, seconds=2.0, what=f"kernel rewrite ({what})")
+        if got.ok:
+            add(got.value)
+        elif "sympy could not" not in got.note:   # a rewrite sympy cannot do is simply not a candidate
+            notes.append(got.note)
+
+    if sp.count_ops(shape) > 200:
+        return out, [f"kernel rewrites of a {sp.count_ops(shape)}-operation expression: skipped"]
+    rewrite("expm1/log1p", lambda: optimize(shape, optims_c99))
+    if shape.is_polynomial(X):
+        rewrite("Horner", lambda: sp.horner(sp.expand(shape), X))
+    elif sp.count_ops(shape) < 60 and shape.is_rational_function(X):
+        def cancelled():
+            c = sp.cancel(shape)
             n, d = sp.fraction(c)
-            add(sp.horner(sp.expand(n), X) / sp.horner(sp.expand(d), X) if n.is_polynomial(X) else c)
-        elif sp.count_ops(expr) < 60:
-            add(optimize(sp.simplify(expr.rewrite(sp.cosh)), optims_c99))
-    except Exception:  # a rewrite sympy cannot do is simply not a candidate
-        pass
-    return out
+            return sp.horner(sp.expand(n), X) / sp.horner(sp.expand(d), X) if n.is_polynomial(X) else c
+        rewrite("cancel", cancelled)
+    elif sp.count_ops(shape) < 60:
+        rewrite("cosh", lambda: optimize(sp.simplify(shape.rewrite(sp.cosh)), optims_c99))
+    return out, notes
 
 
 def _score(e: np.ndarray) -> tuple[int, float]:
@@ -361,9 +393,10 @@ def _score(e: np.ndarray) -> tuple[int, float]:
     return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
 
 
-def _calibrate(name: str, expr: sp.Expr, mp_fn: Callable, taylor: list | None, grid: np.ndarray,
-               relative_to: Callable | None = None) -> _Kernel:
-    """Pick the form and Taylor switch point of one kernel by measuring it on ``grid``."""
+def _calibrate(name: str, cands: list[tuple[str, Callable]], mp_fn: Callable, taylor: list | None,
+               grid: np.ndarray) -> _Kernel:
+    """Pick the form (among ``cands``: (source, float64 callable)) and the Taylor switch point
+    of one kernel by measuring them on ``grid`` against ``mp_fn`` at 90 digits."""
     with mpmath.workdps(90):   # the kernels' own cancellation must not reach the reference
         ref = []
         for x in grid:
@@ -384,16 +417,15 @@ def _calibrate(name: str, expr: sp.Expr, mp_fn: Callable, taylor: list | None, g
         return np.where(np.isfinite(e), e, np.inf)
 
     best = None
-    for cand in _candidates(expr):
+    for cand, fn in cands:
         try:
-            fn = _lambdify(cand)
             e = err(fn(grid.copy()))
         except Exception:
             continue
         if best is None or _score(e) < _score(best[2]):
             best = (cand, fn, e)
     if best is None:
-        raise LawError(f"the kernel {name} = {expr} cannot be evaluated in float64")
+        raise LawError(f"the kernel {name} = {cands[0][0]} cannot be evaluated in float64")
     cand, fn, e_direct = best
     tc = None
     switch = 0.0
@@ -416,7 +448,7 @@ def _calibrate(name: str, expr: sp.Expr, mp_fn: Callable, taylor: list | None, g
     # the grid samples the error; between its points a kernel with cancellation can do a few
     # times worse, so the estimate carries a safety factor
     error = _KERNEL_SAFETY * float(np.max(finite)) if finite.size else math.inf
-    return _Kernel(name, fn, tc, switch, max(error, EPS), str(cand))
+    return _Kernel(name, fn, tc, switch, max(error, EPS), cand)
 
 
 # ---------------------------------------------------------------------------- plan
@@ -493,7 +525,7 @@ class Plan:
     closed: dict[str, Callable] | None = None
     closed_source: dict[str, str] = field(default_factory=dict)
     closed_trust: tuple[float, float] = (math.inf, -math.inf)
-    closed_error: float = math.inf
+    _closed_error: float | None = None   # measured against mpmath on first use (closed_error)
     gamma_table: _Table | None = None
     gamma_edge_table: _Table | None = None
     x_table: _Table | None = None
@@ -505,6 +537,16 @@ class Plan:
 
     def trusted_series_radius(self) -> float:
         return self.series.radius if self.series is not None else 0.0
+
+    @property
+    def closed_error(self) -> float:
+        """Max relative error of the closed forms against 20-digit mpmath on their trusted
+        interval (measured on first use: only error estimates need it)."""
+        if self.closed is None:
+            return math.inf
+        if self._closed_error is None:
+            self._closed_error = _closed_error_vs_mpmath(self, self.closed, *self.closed_trust)
+        return self._closed_error
 
 
 _PLANS: dict[tuple, Plan] = {}
@@ -534,13 +576,46 @@ def prepare(law: Law | str, *, closed_form: str = "cheap") -> Plan:
     return plan
 
 
+@dataclass
+class _KernelForms:
+    """One kernel of a law shape: its float64 candidate forms and its mpmath reference,
+    compiled once as functions of (x, *parameters)."""
+
+    expr: sp.Expr
+    candidates: list[tuple[str, Callable]]
+    mp: Callable
+    notes: list[str]
+
+
+@lru_cache(maxsize=512)
+def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+    forms, notes = _candidates(expr)
+    cands = []
+    for c in forms:
+        try:
+            cands.append((str(c), _lambdify(c, params)))
+        except Exception:  # a form numpy cannot print is not a candidate
+            continue
+    mp = sp.lambdify((X, *params), expr, modules="mpmath", dummify=True)
+    return _KernelForms(expr, cands, mp, notes)
+
+
+@lru_cache(maxsize=256)
+def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
+    """The six kernels of the chain from the two branches (parameters as symbols)."""
+    odd = (fR - fL.subs(X, -X)) / 2
+    return {
+        "f": fR, "D": sp.diff(fR, X) - k0, "d2f": sp.diff(fR, X, 2),
+        "odd": odd, "G": sp.diff(odd, X) - k0, "d2odd": sp.diff(odd, X, 2),
+    }
+
+
 def _odd_plus(law: Law) -> sp.Expr:
     return (law.branch(+1) - law.branch(-1).subs(X, -X)) / 2
 
 
-def _taylor(expr: sp.Expr, n: int) -> list | None:
-    """Taylor coefficients at 0 (mpmath, 40 digits), None where the expression is not smooth there."""
-    fn = sp.lambdify(X, expr, modules="mpmath")
+def _taylor(fn: Callable, n: int) -> list | None:
+    """Taylor coefficients at 0 of an mpmath callable (40 digits), None where it is not smooth there."""
     try:
         with mpmath.workdps(40):
             c = mpmath.taylor(fn, 0, n)
@@ -551,24 +626,45 @@ def _taylor(expr: sp.Expr, n: int) -> list | None:
         return None
 
 
+def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
+    """The kernels ``names`` in y = end - x, with the parameters they take.
+
+    Near a pole the cancellation in ``end - (end - y)`` must happen symbolically: when the
+    end is a parameter's value (the worm-like chain's L) it is that symbol; for a law without
+    parameters the exact end; otherwise the kernels get the law's exact values first (one
+    set of forms per law).
+    """
+    sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
+    if sym is not None:
+        return ({k + "_e": exprs[k].subs(X, sym - X) for k in names}, law._symbols, law._floats, law._exact)
+    e_end = sp.Rational(repr(end))
+    if not law._symbols:
+        return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
+    return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
+
+
 def _build_plan(law: Law, want_closed: str) -> Plan:
+    from .laws import _is_zero
     lo, hi = law.domain
     m = min(-lo, hi)
     k0 = law.k0
     d2odd = law.d2odd
-    invertible = not (not d2odd.has(X) and sp.simplify(d2odd) == 0)
+    invertible = not (not d2odd.has(X) and _is_zero(d2odd))
     plan = Plan(law, k0, hi, m, law.sigma_max, invertible)
+    plan.notes.extend(law.notes)
     if not invertible:
         return plan
-    fR, fL = law.branch(+1), law.branch(-1)
-    odd = _odd_plus(law)
-    exprs = {
-        "f": fR, "D": sp.diff(fR, X) - law._k0, "d2f": sp.diff(fR, X, 2),
-        "odd": odd, "G": sp.diff(odd, X) - law._k0, "d2odd": sp.diff(odd, X, 2),
-    }
+    fR_s, fL_s = law._branch_symbolic(+1), law._branch_symbolic(-1)
+    exprs = _kernel_exprs(fR_s, fL_s, law._k0_symbolic)
+    params, floats, exact = law._symbols, law._floats, law._exact
+    forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
-    aR = _taylor(fR, NT + 2)
-    aL = _taylor(fL, NT + 2) if fL != fR else aR
+    aR = _taylor(bind_mpmath(forms["f"].mp, exact), NT + 2)
+    if fL_s != fR_s:
+        fL_mp = bind_mpmath(sp.lambdify((X, *params), fL_s, modules="mpmath", dummify=True), exact)
+        aL = _taylor(fL_mp, NT + 2)
+    else:
+        aL = aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
     if aR is not None and aL is not None:
         o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
@@ -588,20 +684,22 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         g = np.logspace(-14, np.log10(top), 150)
         return g[g < end]
     gx, gm = grid_to(hi), grid_to(m)
-    mpf_of = {k: sp.lambdify(X, e, modules="mpmath") for k, e in exprs.items()}
-    for k, e in exprs.items():
+    for k, kf in forms.items():
         grid = gm if k in ("odd", "G", "d2odd") else gx
-        plan.k[k] = _calibrate(k, e, mpf_of[k], taylors[k], grid)
+        plan.notes.extend(kf.notes)
+        cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
+        plan.k[k] = _calibrate(k, cands, bind_mpmath(kf.mp, exact), taylors[k], grid)
     # edge forms: y = end - x
-    Y = sp.Symbol("y", positive=True)
     for end, names in ((hi, ("f", "D", "d2f")), (m, ("odd", "G", "d2odd"))):
         if not math.isfinite(end):
             continue
-        e_end = sp.nsimplify(end)
+        eexprs, eparams, efloats, eexact = _edge_exprs(law, exprs, names, end)
         ygrid = np.logspace(-12, np.log10(end / 2), 60)
-        for k in names:
-            ee = exprs[k].subs(X, e_end - Y).subs(Y, X)
-            plan.k[k + "_e"] = _calibrate(k + "_e", ee, sp.lambdify(X, ee, modules="mpmath"), None, ygrid)
+        for k, ee in eexprs.items():
+            kf = _kernel_forms(ee, eparams)
+            plan.notes.extend(kf.notes)
+            cands = [(src, _bind(fn, efloats)) for src, fn in kf.candidates]
+            plan.k[k] = _calibrate(k, cands, bind_mpmath(kf.mp, eexact), None, ygrid)
     _build_tables(plan)
     if want_closed != "none":
         _build_closed(plan, symbolic=want_closed == "symbolic")
@@ -678,47 +776,58 @@ def _invert_tree(expr: sp.Expr, target: sp.Expr) -> sp.Expr | None:
     return None
 
 
-def _my_closed_form(law: Law) -> dict[str, sp.Expr] | None:
-    """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve)."""
-    fR = law.branch(+1)
-    odd = _odd_plus(law)
-    gamma = _invert_tree(fR, SIGMA)
-    if gamma is None:
-        return None
-    k_lin = sp.simplify(sp.diff(fR, X).subs(X, gamma))
-    dodd = sp.diff(odd, X)
-    if sp.count_ops(dodd) > 40:
-        return None
-    forms = [dodd, sp.simplify(dodd.rewrite(sp.cosh))]
-    for form in forms:
-        x_eff = _invert_tree(form, k_lin)
-        if x_eff is not None:
-            break
-    else:
-        return None
-    oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
-    feff = sp.simplify(oddf.subs(X, x_eff))
-    return {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
+@lru_cache(maxsize=256)
+def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> tuple[dict | None, str]:
+    """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve),
+    with the parameters as symbols of their values' signs; compiled as functions of
+    (sigma, *params). Returns (forms or None, note)."""
+    rep = dict(zip(params, signs))
+    back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
+    fRs, fLs = fR.xreplace(rep), fL.xreplace(rep)
+    odd = (fRs - fLs.subs(X, -X)) / 2
+
+    def derive():
+        gamma = _invert_tree(fRs, SIGMA)
+        if gamma is None:
+            return None
+        k_lin = sp.simplify(sp.diff(fRs, X).subs(X, gamma))
+        dodd = sp.diff(odd, X)
+        if sp.count_ops(dodd) > 40:
+            return None
+        for form in (dodd, sp.simplify(dodd.rewrite(sp.cosh))):
+            x_eff = _invert_tree(form, k_lin)
+            if x_eff is not None:
+                break
+        else:
+            return None
+        oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
+        feff = sp.simplify(oddf.subs(X, x_eff))
+        exprs = {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
+        return {k: (str(v.xreplace(back)), _lambdify(_stable_rewrite(v).subs(SIGMA, X).xreplace(back), params))
+                for k, v in exprs.items()}
+    got = bounded(derive, what="closed form (tree inversion)")
+    return got.value, got.note
 
 
 def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     """Closed forms (ours, then the symbolic module's), each trusted where it was checked."""
     law = plan.law
-    cands: list[tuple[str, dict]] = []
-    try:
-        mine = _my_closed_form(law)
-        if mine:
-            cands.append(("tree inversion", mine))
-    except Exception as exc:  # sympy failing on an exotic law is not an error of the law
-        plan.notes.append(f"closed form (tree inversion) failed: {exc}")
+    cands: list[tuple[str, dict, dict]] = []
+    mine, note = _tree_closed_form(law._branch_symbolic(+1), law._branch_symbolic(-1), law._symbols, law._signs)
+    if note:
+        plan.notes.append(note)
+    if mine:
+        cands.append(("tree inversion", {k: _bind(fn, law._floats) for k, (_, fn) in mine.items()},
+                      {k: s for k, (s, _) in mine.items()}))
     if symbolic:
         try:
             from . import symbolic
             chain = getattr(symbolic, "closed_chain", None) or getattr(symbolic, "closed_form")
             cf = chain(law, seconds=8.0)
             if cf is not None and not isinstance(cf, sp.Basic) and cf.feff is not None and cf.k_lin is not None and cf.x_eff is not None:
-                cands.append(("nsim_theory.symbolic.closed_form",
-                              {"feff": cf.feff, "k_lin": cf.k_lin, "x_eff": cf.x_eff}))
+                exprs = {"feff": cf.feff, "k_lin": cf.k_lin, "x_eff": cf.x_eff}
+                fns = {k: _lambdify(_stable_rewrite(e).subs(SIGMA, X)) for k, e in exprs.items()}
+                cands.append(("nsim_theory.symbolic.closed_form", fns, {k: str(v) for k, v in exprs.items()}))
         except Exception as exc:
             plan.notes.append(f"closed form (symbolic) failed: {exc}")
     if not cands:
@@ -736,12 +845,8 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     sg = sg[keep]
     ref = np.stack([f_[keep], k_[keep], x_[keep]], axis=1)
     tol = 64 * EPS + 2 * e_[keep]
-    for source, exprs in cands:
-        fns = {}
+    for source, fns, texts in cands:
         try:
-            for name, e in exprs.items():
-                e2 = _stable_rewrite(e).subs(SIGMA, X)
-                fns[name] = _lambdify(e2)
             vals = np.stack([fns["feff"](sg.copy()), fns["k_lin"](sg.copy()), fns["x_eff"](sg.copy())], axis=1)
         except Exception:
             continue
@@ -765,9 +870,8 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
         lo_t = 0.0 if i0 == 0 else float(sg[i0])
         hi_t = float(sg[i1])   # beyond the checked range the root route takes over
         plan.closed = fns
-        plan.closed_source = {k: str(v) for k, v in exprs.items()} | {"source": source}
+        plan.closed_source = texts | {"source": source}
         plan.closed_trust = (lo_t, hi_t)
-        plan.closed_error = _closed_error_vs_mpmath(plan, fns, lo_t, hi_t)
         return
 
 
