@@ -667,17 +667,17 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         aL = aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
     if aR is not None and aL is not None:
-        o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
-        der = lambda c, q: [mpmath.fprod(range(i + 1, i + q + 1)) * c[i + q] for i in range(len(c) - q)]  # noqa: E731
-        dR, dO = der(aR, 1), der(o, 1)
-        dR[0] = dO[0] = mpmath.mpf(0)
-        taylors = {"f": aR[:NT], "D": dR[:NT], "d2f": der(aR, 2)[:NT], "odd": o[:NT], "G": dO[:NT],
-                   "d2odd": der(o, 2)[:NT]}
-        try:
-            with mpmath.workdps(40):
+        with mpmath.workdps(40):   # at 53 bits, aR[i] - aL[i] of equal branches would leave ~1e-16
+            o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
+            der = lambda c, q: [mpmath.fprod(range(i + 1, i + q + 1)) * c[i + q] for i in range(len(c) - q)]  # noqa: E731
+            dR, dO = der(aR, 1), der(o, 1)
+            dR[0] = dO[0] = mpmath.mpf(0)
+            taylors = {"f": aR[:NT], "D": dR[:NT], "d2f": der(aR, 2)[:NT], "odd": o[:NT], "G": dO[:NT],
+                       "d2odd": der(o, 2)[:NT]}
+            try:
                 plan.series = _weak_series(aR, aL, mpmath.mpf(k0), 22)
-        except (ZeroDivisionError, ValueError):
-            plan.series = None
+            except (ZeroDivisionError, ValueError):
+                plan.series = None
     # calibration grids: dense near 0, out to the edge of each variable's domain
     def grid_to(end):
         top = min(end, 1e3) if math.isfinite(end) else 1e3
@@ -839,7 +839,9 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
         sg = sg[sg < plan.sigma_max * (1 - 1e-9)]
     with np.errstate(all="ignore"):
         f_, k_, x_, st, _, e_ = _root(plan, sg, True)
-    keep = (st == OK) & (e_ < 1e-12)
+    # the root route's estimate carries its kernels' worst error (exp(mu x) near overflow), so a
+    # reference within 1e-10 is used; the closed form must match it to 64 eps + twice that
+    keep = (st == OK) & (e_ < 1e-10)
     if keep.sum() < 5:
         return
     sg = sg[keep]
