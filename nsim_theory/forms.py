@@ -31,6 +31,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
+from .domain import classical_diff
 from .parsing import X
 
 __all__ = ["Form", "form_of", "bounded", "Bounded", "signed_symbols", "bind_numpy", "bind_mpmath",
@@ -207,11 +208,11 @@ class Form:
 
     @cached_property
     def df(self) -> sp.Expr:
-        return sp.diff(self.expr, X)
+        return classical_diff(self.expr)
 
     @cached_property
     def d2f(self) -> sp.Expr:
-        return sp.diff(self.df, X)
+        return classical_diff(self.df)
 
     @cached_property
     def odd(self) -> sp.Expr:
@@ -219,11 +220,11 @@ class Form:
 
     @cached_property
     def dodd(self) -> sp.Expr:
-        return sp.diff(self.odd, X)
+        return classical_diff(self.odd)
 
     @cached_property
     def d2odd(self) -> sp.Expr:
-        return sp.diff(self.dodd, X)
+        return classical_diff(self.dodd)
 
     def derived(self, which: str) -> sp.Expr:
         return self.expr if which == "f" else getattr(self, which)

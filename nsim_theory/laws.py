@@ -18,6 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
+from .domain import law_domain
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
@@ -152,7 +153,9 @@ class Law:
         lo, hi = (-math.inf, math.inf) if domain is None else (float(domain[0]), float(domain[1]))
         if not lo < 0 < hi:
             raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
-        self.domain: tuple[float, float] = (lo, hi)
+        #: the domain as given (None: the natural domain of f, inferred by nsim_theory.domain)
+        self._given_domain = None if domain is None else (lo, hi)
+        self.domain: tuple[float, float] = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
         self.name: str = name if name is not None else str(symbolic)
         #: symbolic steps that were skipped (time limit, sympy failure) and the fallback taken
         self.notes: list[str] = []
@@ -419,7 +422,7 @@ class Law:
     # ----------------------------------------------------------------- dunder
     def with_params(self, **params: float) -> "Law":
         """A copy with some parameter values changed."""
-        return Law(self.symbolic, domain=self.domain, name=self.name, **{**self.params, **params})
+        return Law(self.symbolic, domain=self._given_domain, name=self.name, **{**self.params, **params})
 
     def _key(self) -> tuple:
         return (sp.srepr(self.f), self.domain)

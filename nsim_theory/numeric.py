@@ -39,6 +39,7 @@ from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
 from .forms import abstract_numbers, bind_mpmath, bounded
+from .domain import classical_diff
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -610,8 +611,8 @@ def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
     """The six kernels of the chain from the two branches (parameters as symbols)."""
     odd = (fR - fL.subs(X, -X)) / 2
     return {
-        "f": fR, "D": sp.diff(fR, X) - k0, "d2f": sp.diff(fR, X, 2),
-        "odd": odd, "G": sp.diff(odd, X) - k0, "d2odd": sp.diff(odd, X, 2),
+        "f": fR, "D": classical_diff(fR) - k0, "d2f": classical_diff(fR, 2),
+        "odd": odd, "G": classical_diff(odd) - k0, "d2odd": classical_diff(odd, 2),
     }
 
 

@@ -1,0 +1,348 @@
+"""Where a law is defined: the natural domain of f, and derivatives that stay functions.
+
+The natural domain is the largest open interval around x = 0 on which f is real, finite
+and continuous. It is found from the expression tree, not by sympy's ``continuous_domain``
+(which raises NotImplementedError on Piecewise, sign, Heaviside and LambertW, and answers
+ImageSets for periodic functions): each node of the parser's whitelist contributes the
+*guard* expressions whose zeros are the only places it can stop being real, finite or
+continuous (``log(u)``: u; ``tan(u)``: cos(u); ``u**(-1)``: u; ``atanh(u)``: u - 1, u + 1;
+a Piecewise condition ``a < b``: a - b; ...). The zeros of the guards nearest 0 on each
+side are located numerically (a float64 sign scan, then bisection in mpmath; real roots
+of a polynomial guard exactly), and each candidate is kept only where f itself is shown to
+break there (a value that is not a finite real number, or one-sided values that do not
+settle, or that jump). The cost is bounded: a few vectorised scans and a few dozen mpmath
+evaluations per law, no symbolic solving.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable
+
+import mpmath
+import numpy as np
+import sympy as sp
+
+from .errors import LawError
+from .parsing import X
+
+__all__ = ["NaturalDomain", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
+
+_REACH = 1e8          # guards are scanned out to |x| = _REACH (beyond it a law is taken as defined)
+_SCAN = np.logspace(-10, math.log10(_REACH), 1600)
+
+
+def classical_diff(expr: sp.Expr, n: int = 1) -> sp.Expr:
+    """The n-th derivative of expr as a function: DiracDelta terms dropped.
+
+    The derivative of Abs, sign or Heaviside has a DiracDelta at the kink, which no
+    numeric module can evaluate (lambdify leaves it undefined: a NameError). Off the
+    kink it is 0, and at the kink the classical derivative does not exist, so the
+    function that numerics need is the derivative with those terms removed.
+    """
+    d = sp.diff(expr, X, n)
+    if d.has(sp.DiracDelta):
+        d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
+    return d
+
+
+@dataclass(frozen=True)
+class NaturalDomain:
+    """The largest open interval (lo, hi) around 0 where f is real, finite and continuous."""
+
+    lo: float
+    hi: float
+    why_lo: str = ""      # what happens at lo ("" for -inf)
+    why_hi: str = ""
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        return (self.lo, self.hi)
+
+
+# ---------------------------------------------------------------------------- guards
+def _guards(expr: sp.Expr) -> list[tuple[str, sp.Expr]]:
+    """(what, g) pairs: f can only break where some g(x) = 0."""
+    out: list[tuple[str, sp.Expr]] = []
+    for node in sp.preorder_traversal(expr):
+        if not isinstance(node, sp.Basic) or not node.has(X):
+            continue
+        if isinstance(node, sp.Pow):
+            base, exp = node.args
+            if exp.has(X) or not (exp.is_integer and exp.is_nonnegative):
+                if base.has(X):
+                    out.append((f"{base} = 0 in {node}", base))
+        elif isinstance(node, sp.log):
+            out.append((f"the argument of {node} reaches 0", node.args[0]))
+        elif isinstance(node, sp.tan):
+            out.append((f"{node} has a pole", sp.cos(node.args[0])))
+        elif isinstance(node, sp.acosh):
+            out.append((f"the argument of {node} reaches 1", node.args[0] - 1))
+        elif isinstance(node, sp.atanh):
+            out.append((f"the argument of {node} reaches 1", node.args[0] - 1))
+            out.append((f"the argument of {node} reaches -1", node.args[0] + 1))
+        elif isinstance(node, sp.LambertW):
+            out.append((f"the argument of {node} reaches -1/e", node.args[0] + sp.exp(-1)))
+        elif isinstance(node, (sp.sign, sp.Heaviside)):
+            out.append((f"{node} jumps", node.args[0]))
+        elif isinstance(node, sp.Piecewise):
+            for _, cond in node.args:
+                for rel in cond.atoms(sp.core.relational.Relational):
+                    g = rel.lhs - rel.rhs
+                    if g.has(X):
+                        out.append((f"the Piecewise condition {rel} switches", g))
+        elif isinstance(node, sp.Function) and not isinstance(node, _ENTIRE):
+            out.extend((f"{node} may not be defined", a) for a in node.args if a.has(X))
+    seen, unique = set(), []
+    for what, g in out:
+        if g not in seen:
+            seen.add(g)
+            unique.append((what, g))
+    return unique
+
+
+_ENTIRE = (sp.exp, sp.sinh, sp.cosh, sp.tanh, sp.asinh, sp.sin, sp.cos, sp.atan, sp.Abs, sp.Min, sp.Max)
+
+
+# ---------------------------------------------------------------------------- the search
+def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> NaturalDomain:
+    """The natural domain of ``expr`` (in :data:`X`) with the parameters set to ``values``.
+
+    ``values`` are exact sympy numbers (or numbers), one per symbol of ``params``.
+    Raises LawError when f is not real, finite and continuous at x = 0 itself.
+    """
+    values = tuple(sp.nsimplify(v) if not isinstance(v, sp.Basic) else v for v in values)
+    guards = _guards_of(expr)
+    if not guards:
+        return NaturalDomain(-math.inf, math.inf)
+    f_mp = _mp_callable(expr, params, values)
+    with mpmath.workdps(30):
+        at0 = _value(f_mp, mpmath.mpf(0))
+        if at0 is None:
+            raise LawError(f"f(x) = {expr} is not a finite real number at x = 0")
+        ends = []
+        for side in (+1, -1):
+            best = (math.inf, "")
+            for what, g in guards:
+                g_np = _np_callable(g, params, values)
+                g_mp = _mp_callable(g, params, values)
+                for c in _zeros(g, g_np, g_mp, side, params, values):
+                    if abs(c) >= best[0]:
+                        break
+                    if _breaks(f_mp, c):
+                        best = (abs(c), what)
+                        break
+            ends.append(best)
+    (hi, why_hi), (lo, why_lo) = ends
+    return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi)
+
+
+@lru_cache(maxsize=512)
+def _guards_of(expr: sp.Expr) -> tuple:
+    return tuple(_guards(expr))
+
+
+@lru_cache(maxsize=2048)
+def _compiled(expr: sp.Expr, params: tuple, module: str) -> Callable:
+    return sp.lambdify((X, *params), expr, modules=module, dummify=True)
+
+
+def _np_callable(expr, params, values) -> Callable:
+    fn = _compiled(expr, params, "numpy")
+    vals = tuple(float(v) for v in values)
+    return lambda x: fn(x, *vals)
+
+
+def _mp_callable(expr, params, values) -> Callable:
+    fn = _compiled(expr, params, "mpmath")
+    def call(x):
+        return fn(x, *(mpmath.mpf(int(v.p)) / int(v.q) if v.is_Rational else mpmath.mpmathify(str(sp.N(v, 40)))
+                       for v in values))
+    return call
+
+
+def _value(fn: Callable, x) -> mpmath.mpf | None:
+    """fn(x) as a finite real mpf, or None (not real, not finite, not evaluable)."""
+    try:
+        v = fn(x)
+    except (ZeroDivisionError, ValueError, OverflowError, TypeError, ArithmeticError):
+        return None
+    if isinstance(v, (int, float)):
+        v = mpmath.mpf(v)
+    if isinstance(v, mpmath.mpc):
+        v = v.real if v.imag == 0 else None
+    if not isinstance(v, mpmath.mpf) or not mpmath.isfinite(v):
+        return None
+    return v
+
+
+def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple, values: tuple):
+    """Zeros of the guard g on one side of 0 (x = side * t, t > 0), nearest first."""
+    found: list[mpmath.mpf] = []
+    gv = g.xreplace(dict(zip(params, values))) if params else g
+    if gv.is_polynomial(X):
+        try:
+            roots = sp.Poly(gv, X).nroots(n=30)
+        except (sp.PolynomialError, mpmath.libmp.NoConvergence, ValueError):
+            roots = []
+        for r in roots:
+            r = complex(r)
+            if abs(r.imag) <= 1e-25 * max(1.0, abs(r.real)) and r.real * side > 0:
+                found.append(mpmath.mpf(r.real))
+        return sorted(found, key=abs)
+    xs = side * _SCAN
+    with np.errstate(all="ignore"):
+        try:
+            vals = np.asarray(g_np(xs.copy()), dtype=complex) * np.ones_like(xs)
+        except Exception:   # numpy cannot evaluate this guard: scan it with mpmath, coarsely
+            vals = np.array([complex(_value(g_mp, mpmath.mpf(float(x)))) if _value(g_mp, mpmath.mpf(float(x)))
+                             is not None else complex(np.nan) for x in xs[::16]])
+            xs = xs[::16]
+    real = np.isfinite(vals) & (np.abs(vals.imag) <= 1e-12 * (1 + np.abs(vals.real)))
+    v = np.where(real, vals.real, np.nan)
+    a = np.abs(v)
+    with np.errstate(invalid="ignore"):
+        dip = np.flatnonzero((a[1:-1] < a[:-2]) & (a[1:-1] <= a[2:]) & (a[1:-1] < 0.5 * np.maximum(a[:-2], a[2:])))
+    for i in dip[:2] + 1:   # a zero of even order (1 - sin x at pi/2): |g| dips without a sign change
+        z = _touch(g_mp, float(xs[i - 1]), float(xs[i + 1]))
+        if z is not None:
+            found.append(z)
+    dips = len(found)
+    prev_x, prev_v = 0.0, None
+    with mpmath.workdps(30):
+        g0 = _value(g_mp, mpmath.mpf(0))
+    prev_v = float(g0) if g0 is not None else None
+    for x, val in zip(xs, v):
+        if math.isnan(val):
+            # not real or overflowed: the guard's own inner guard decides; bracket here too
+            found.append(mpmath.mpf(float(x)) if prev_v is None else _bisect_defined(g_mp, prev_x, float(x)))
+            break
+        if val == 0:
+            found.append(mpmath.mpf(float(x)))
+        elif prev_v is not None and prev_v != 0 and (val > 0) != (prev_v > 0):
+            found.append(_bisect(g_mp, prev_x, float(x)))
+        prev_x, prev_v = float(x), val
+        if len(found) >= dips + 3:
+            break
+    return sorted(found, key=abs)
+
+
+def _touch(g_mp: Callable, a: float, b: float) -> mpmath.mpf | None:
+    """The minimum of |g| in [a, b] by golden-section search, if g (nearly) vanishes there."""
+    a, b = mpmath.mpf(a), mpmath.mpf(b)
+    r = (mpmath.sqrt(5) - 1) / 2
+    top = max(abs(_value(g_mp, a) or 0), abs(_value(g_mp, b) or 0))
+    for _ in range(150):
+        c, d = b - r * (b - a), a + r * (b - a)
+        gc, gd = _value(g_mp, c), _value(g_mp, d)
+        if gc is None or gd is None:
+            return c if gc is None else d
+        if abs(gc) < abs(gd):
+            b = d
+        else:
+            a = c
+    m = (a + b) / 2
+    gm = _value(g_mp, m)
+    return m if gm is None or abs(gm) <= mpmath.mpf(10) ** -20 * max(top, 1) else None
+
+
+def _bisect(g_mp: Callable, a: float, b: float) -> mpmath.mpf:
+    """A sign change of g in [a, b], to ~1e-28 relative (mpmath)."""
+    a, b = mpmath.mpf(a), mpmath.mpf(b)
+    ga = _value(g_mp, a)
+    for _ in range(200):
+        m = (a + b) / 2
+        gm = _value(g_mp, m)
+        if gm is None or gm == 0:
+            return m
+        if (gm > 0) == (ga > 0):
+            a, ga = m, gm
+        else:
+            b = m
+        if abs(b - a) <= mpmath.mpf(10) ** -28 * abs(b):
+            break
+    return (a + b) / 2
+
+
+def _bisect_defined(g_mp: Callable, a: float, b: float) -> mpmath.mpf:
+    """Where g stops being a finite real number between a (defined) and b (not)."""
+    a, b = mpmath.mpf(a), mpmath.mpf(b)
+    for _ in range(200):
+        m = (a + b) / 2
+        if _value(g_mp, m) is None:
+            b = m
+        else:
+            a = m
+        if abs(b - a) <= mpmath.mpf(10) ** -28 * abs(b):
+            break
+    return b
+
+
+def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
+    """Whether f stops being real, finite or continuous at c (one-sided values at c +- delta)."""
+    scale = max(mpmath.mpf(1), abs(c))
+    deltas = [scale * mpmath.mpf(10) ** -k for k in (6, 10, 14)]
+    sides = {}
+    for s in (+1, -1):
+        vals = [_value(f_mp, c + s * d) for d in deltas]
+        if any(v is None for v in vals):
+            return True
+        sides[s] = vals
+    noise = mpmath.mpf(10) ** -22 * (1 + max(abs(v) for vs in sides.values() for v in vs))
+    settle = []
+    for s, (v1, v2, v3) in sides.items():
+        e1, e2 = abs(v1 - v2), abs(v2 - v3)
+        if e2 > noise and e2 > mpmath.mpf("0.3") * e1:
+            return True      # the one-sided values do not settle: a pole or a log
+        settle.append(e2)
+    gap = abs(sides[1][2] - sides[-1][2])
+    return bool(gap > noise and gap > 10 * sum(settle))      # a jump
+
+
+def _inside(t: float) -> float:
+    """|end| as a float just inside the open interval (rounded towards 0)."""
+    if not math.isfinite(t):
+        return math.inf
+    v = float(t)
+    return math.nextafter(v, 0.0) if v > t else v
+
+
+# ---------------------------------------------------------------------------- user domains
+def check_domain(given: tuple[float, float], natural: NaturalDomain, expr: sp.Expr) -> None:
+    """Raise LawError unless the given domain lies inside the natural one."""
+    lo, hi = given
+    if hi > natural.hi:
+        raise LawError(f"f(x) = {expr} is not defined on the whole domain ({lo:g}, {hi:g}): "
+                       f"at x = {natural.hi:.17g} {natural.why_hi}; use a domain inside "
+                       f"({natural.lo:.17g}, {natural.hi:.17g})")
+    if lo < natural.lo:
+        raise LawError(f"f(x) = {expr} is not defined on the whole domain ({lo:g}, {hi:g}): "
+                       f"at x = {natural.lo:.17g} {natural.why_lo}; use a domain inside "
+                       f"({natural.lo:.17g}, {natural.hi:.17g})")
+
+
+def parse_domain(text: str) -> tuple[float, float]:
+    """``"LO,HI"`` (``inf``/``-inf`` allowed, e.g. ``-inf,1``) as a pair of floats."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise LawError(f"a domain is LO,HI with numbers (inf allowed), e.g. -inf,1; got {text!r}") from None
+    if math.isnan(lo) or math.isnan(hi) or not lo < 0 < hi:
+        raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
+    return lo, hi
+
+
+def law_domain(expr: sp.Expr, params: tuple, values: tuple,
+               given: tuple[float, float] | None) -> tuple[float, float]:
+    """The domain a Law gets: ``given`` after checking it lies inside the natural domain,
+    else the natural domain itself."""
+    natural = natural_domain(expr, params, values)
+    if given is None:
+        return natural.interval
+    check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
+    return given
