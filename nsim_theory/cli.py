@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nsim``; return the exit status (0 ok, 1 a check failed, 2 bad input)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_glue_negative_values(sys.argv[1:] if argv is None else list(argv)))
     if getattr(args, "handler", None) is None:
         parser.print_help()
         return 2
@@ -47,6 +47,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"nsim {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+#: options whose value may start with "-" (a domain "-inf,1"), which argparse would take for an option
+_NEGATIVE_VALUED = ("--domain",)
+
+
+def _glue_negative_values(argv: list[str]) -> list[str]:
+    """``--domain -1,1`` -> ``--domain=-1,1``, so argparse reads the value as a value."""
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a in _NEGATIVE_VALUED:
+            nxt = next(it, None)
+            if nxt is not None and nxt.startswith("-") and nxt[1:2] not in ("-", ""):
+                out.append(f"{a}={nxt}")
+                continue
+            out.append(a)
+            if nxt is not None:
+                out.append(nxt)
+            continue
+        out.append(a)
+    return out
 
 
 def dump_json(obj: object) -> None:
@@ -72,7 +94,21 @@ def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
 # ============================================================================ subcommands
 def _law_from_args(args: argparse.Namespace):
     from .laws import Law
-    return Law(args.law, **parse_params(args.param))
+    return Law(args.law, domain=domain_from_args(args), **parse_params(args.param))
+
+
+DOMAIN_HELP = ("open interval LO,HI of extensions where the law is used (inf allowed, e.g. -inf,1); "
+               "default: the natural domain of f (the largest interval around 0 where it is real, "
+               "finite and continuous)")
+
+
+def domain_from_args(args: argparse.Namespace) -> tuple[float, float] | None:
+    """``--domain LO,HI`` as a pair of floats, or None when not given."""
+    text = getattr(args, "domain", None)
+    if text is None:
+        return None
+    from .domain import parse_domain
+    return parse_domain(text)
 
 
 def _stress_strings(values: Sequence[str]) -> list[str]:
@@ -136,6 +172,7 @@ def register_feff(sub) -> None:
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
     p.add_argument("--sigma", nargs="+", required=True, metavar="S", help="stresses to evaluate")
     p.add_argument("--digits", type=int, help="evaluate with mpmath to this many significant digits")
+    p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     p.add_argument("--json", action="store_true", help="emit a JSON list of {sigma, feff, k_lin, x_eff}")
     p.set_defaults(handler=_feff)
 
@@ -178,6 +215,7 @@ def register_series(sub) -> None:
     p.add_argument("--order", required=True, help="highest power of sigma to keep, e.g. 5/2 or 2.5")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
     p.add_argument("--json", action="store_true", help='emit [{"power": "1/2", "coefficient": "..."}, ...]')
+    p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     p.set_defaults(handler=_series)
 
 
@@ -193,6 +231,8 @@ def _series(args: argparse.Namespace) -> int:
     if args.law == "general":
         if args.param:
             raise NsimError("the general law has symbolic coefficients; --param does not apply")
+        if args.domain is not None:
+            raise NsimError("the general law is a power series at 0; --domain does not apply")
         terms = weak_series(None, order)
         label = "general law x + a2/2 x^2 + a3/3 x^3 + ... (a2, a3 > 0)"
     else:

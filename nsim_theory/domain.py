@@ -114,6 +114,9 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
     Raises LawError when f is not real, finite and continuous at x = 0 itself.
     """
     values = tuple(sp.nsimplify(v) if not isinstance(v, sp.Basic) else v for v in values)
+    if expr.has(sp.zoo, sp.nan, sp.I):
+        raise LawError(f"f(x) = {expr} is not a finite real function (it contains "
+                       f"{'an imaginary part' if expr.has(sp.I) else 'an undefined value such as 1/0'})")
     guards = _guards_of(expr)
     if not guards:
         return NaturalDomain(-math.inf, math.inf)

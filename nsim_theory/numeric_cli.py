@@ -31,12 +31,16 @@ SERIES_RANGE = 1e-4      # the speed chart judges truncated series on sigma <= t
 _DEFAULT_LAWS = [n for n in CATALOG if n != "linear"]
 
 
-def _laws(names):
+def _laws(names, domain: str | None = None):
+    from .domain import parse_domain
     from .laws import Law
+    if domain is not None and not names:
+        raise NsimError("--domain applies to the laws given with --law; give at least one")
+    dom = None if domain is None else parse_domain(domain)
     out = []
     for n in names or _DEFAULT_LAWS:
         try:
-            out.append(Law(n))
+            out.append(Law(n, domain=dom))
         except NsimError as exc:
             raise NsimError(f"--law {n!r}: {exc}") from None
     return out
@@ -146,6 +150,8 @@ def register_stability(subparsers) -> None:
                               description="Relative error of every F_eff method against a high-precision "
                                           "reference over sigma, and where each fails.")
     p.add_argument("--law", action="append", help="catalog name or expression (repeatable; default: catalog)")
+    p.add_argument("--domain", metavar="LO,HI", help="domain of every --law (inf allowed, e.g. -inf,1); "
+                                                      "default: each law's natural domain")
     p.add_argument("--points", type=int, default=61, help="grid points from 1e-12 to 1e8 (default 61)")
     p.add_argument("--digits", type=int, default=50, help="reference digits (default 50)")
     p.add_argument("--tol", type=float, default=1e-12, help="relative error that counts as trusted")
@@ -172,7 +178,7 @@ def _stability(args) -> int:
     from .cli import dump_json
     if args.points < 3 or args.digits < 20 or not args.tol > 0:
         raise NsimError("--points must be >= 3, --digits >= 20 and --tol > 0")
-    maps = _compute_maps(_laws(args.law), args.points, args.digits, args.tol, "stability")
+    maps = _compute_maps(_laws(args.law, args.domain), args.points, args.digits, args.tol, "stability")
     if args.figure:
         plot_stability(maps, args.figure)
     if args.json:

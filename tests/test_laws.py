@@ -83,9 +83,11 @@ def test_compression_softening_is_recorded_not_refused():
 def test_domain_must_contain_zero_and_is_checked():
     with pytest.raises(LawError, match="domain"):
         Law("x", domain=(0.1, 1))
-    # without its domain the worm-like chain is not finite at x = 1
+    # typed without a domain, the worm-like chain gets its natural domain x < 1 (its pole) ...
+    assert Law("1/(4*(1 - x)**2) - 1/4 + x").domain == (-math.inf, 1.0)
+    # ... and a domain reaching past the pole is refused
     with pytest.raises(LawError, match="domain"):
-        Law("1/(4*(1 - x)**2) - 1/4 + x")
+        Law("1/(4*(1 - x)**2) - 1/4 + x", domain=(-1, 2))
     wlc = Law("wlc")
     assert wlc.domain == (-math.inf, 1.0) and wlc.odd_domain == (-1.0, 1.0)
 

@@ -1,0 +1,127 @@
+"""Fuzz: random expression trees of the parser's whitelist, typed as a user would type them.
+
+Every law string the parser accepts must build, evaluate, or be refused with a typed
+error (an NsimError); never another exception (a NameError from a lambdified DiracDelta,
+a TypeError from a complex value, ...). Where both the float64 route and the exact route
+answer, they agree.
+
+Each law is ``x + c*(T(x) - T(0))`` for a random tree T, so f(0) = 0 holds whenever T(0)
+is defined and most draws get past the first check into the evaluators. Each example runs
+under an alarm (a hang is a failure, not a slow test).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+from contextlib import contextmanager
+
+import mpmath
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from nsim_theory.errors import NsimError
+from nsim_theory.exact import feff_exact
+from nsim_theory.laws import Law
+from nsim_theory.numeric import OK, evaluate
+from nsim_theory.parsing import ALLOWED_FUNCTIONS
+
+EXAMPLE_SECONDS = 25
+_UNARY = ["exp", "log", "sqrt", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sin", "cos", "tan",
+          "atan", "Abs", "sign", "Heaviside", "LambertW"]
+_BINARY = ["+", "-", "*", "/", "Min", "Max"]
+_LEAVES = ["x", "x", "1", "2", "1/2", "3"]
+assert set(_UNARY) | {"Min", "Max", "Piecewise"} <= set(ALLOWED_FUNCTIONS)
+
+
+def _render(tree, var: str) -> str:
+    kind = tree[0]
+    if kind == "leaf":
+        return var if tree[1] == "x" else tree[1]
+    if kind == "un":
+        return f"{tree[1]}({_render(tree[2], var)})"
+    if kind == "pow":
+        return f"({_render(tree[1], var)})**({tree[2]})"
+    if kind == "pw":
+        a, b = _render(tree[1], var), _render(tree[2], var)
+        return f"Piecewise(({a}, {var} >= {tree[3]}), ({b}, True))"
+    op, a, b = tree[1], _render(tree[2], var), _render(tree[3], var)
+    if op in ("Min", "Max"):
+        return f"{op}({a}, {b})"
+    return f"({a}) {op} ({b})"
+
+
+def _extend(children):
+    return st.one_of(
+        st.tuples(st.just("un"), st.sampled_from(_UNARY), children),
+        st.tuples(st.just("bin"), st.sampled_from(_BINARY), children, children),
+        st.tuples(st.just("pow"), children, st.sampled_from(["2", "3", "-1", "1/2", "3/2", "-2"])),
+        st.tuples(st.just("pw"), children, children, st.sampled_from(["0", "1", "-1/2"])),
+    )
+
+
+trees = st.recursive(st.tuples(st.just("leaf"), st.sampled_from(_LEAVES)), _extend, max_leaves=5)
+
+
+@contextmanager
+def _alarm(seconds: int):
+    if not hasattr(signal, "SIGALRM"):
+        yield
+        return
+
+    def fail(signum, frame):
+        raise TimeoutError(f"one fuzz example took more than {seconds} s")
+    old = signal.signal(signal.SIGALRM, fail)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+SIGMAS = np.array([1e-30, 1e-6, 0.5, 3.0, 1e4])
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(trees, st.sampled_from(["1", "1/3", "2"]))
+def test_every_accepted_expression_evaluates_or_is_refused_with_a_typed_error(tree, c):
+    text = f"x + {c}*(({_render(tree, 'x')}) - ({_render(tree, '0')}))"
+    with _alarm(EXAMPLE_SECONDS):
+        try:
+            law = Law(text)
+        except NsimError:
+            return
+        try:
+            res = evaluate(law, SIGMAS, errors="flag", estimate_error=True)
+        except NsimError:
+            res = None
+        for i, s in enumerate(SIGMAS[1:4], start=1):
+            try:
+                p = feff_exact(law, repr(float(s)), 16)
+            except NsimError:
+                continue
+            with mpmath.workdps(20):
+                assert mpmath.isfinite(p.feff) and p.feff >= 0, (text, s, p)
+            if res is not None and res.status[i] == OK:
+                ref = float(p.feff)
+                assert math.isclose(res.feff[i], ref, rel_tol=1e-9, abs_tol=1e-300), (text, s, res.feff[i], ref)
+
+
+@pytest.mark.parametrize("text", [
+    "x*Abs(x) + x",                      # its f'' has a DiracDelta
+    "x + Heaviside(x)*x**2",
+    "x + sign(x)*x**3",
+    "tan(x)",                             # a pole at pi/2: natural domain
+    "1/(4*(1 - x)**2) - 1/4 + x",         # the worm-like chain, typed
+    "x + Abs(x - 1)/2 - 1/2",             # a kink away from 0
+])
+def test_known_hard_expressions_answer(text):
+    law = Law(text)
+    try:
+        res = evaluate(law, SIGMAS, errors="flag")
+    except NsimError:
+        return
+    assert res.status.shape == SIGMAS.shape
