@@ -28,7 +28,7 @@ import sympy as sp
 from .errors import LawError
 from .parsing import X
 
-__all__ = ["NaturalDomain", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
+__all__ = ["NUMPY_MODULES", "NaturalDomain", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
 
 _REACH = 1e8          # guards are scanned out to |x| = _REACH (beyond it a law is taken as defined)
 _SCAN = np.logspace(-10, math.log10(_REACH), 1600)
@@ -46,6 +46,17 @@ def classical_diff(expr: sp.Expr, n: int = 1) -> sp.Expr:
     if d.has(sp.DiracDelta):
         d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
     return d
+
+
+def _lambertw_real(z, k=0):
+    """LambertW for numpy: the real branch value (NaN where it is complex)."""
+    from scipy.special import lambertw
+    w = lambertw(np.asarray(z, dtype=float), int(k))
+    return np.where(np.abs(w.imag) <= 1e-14 * (1 + np.abs(w.real)), w.real, np.nan)
+
+
+#: ``modules=`` for a numpy lambdify: numpy plus the whitelisted functions numpy lacks
+NUMPY_MODULES = [{"LambertW": _lambertw_real}, "numpy"]
 
 
 @dataclass(frozen=True)
@@ -125,6 +136,11 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
         at0 = _value(f_mp, mpmath.mpf(0))
         if at0 is None:
             raise LawError(f"f(x) = {expr} is not a finite real number at x = 0")
+        for d in ("1e-30", "1e-15", "1e-8"):     # a guard whose zero is 0 itself (x**(3/2))
+            for s in (+1, -1):
+                if _value(f_mp, s * mpmath.mpf(d)) is None:
+                    raise LawError(f"f(x) = {expr} is not a finite real number at x = {s * float(d):g}: "
+                                   "a law must be defined on both sides of x = 0")
         ends = []
         for side in (+1, -1):
             best = (math.inf, "")
@@ -149,7 +165,7 @@ def _guards_of(expr: sp.Expr) -> tuple:
 
 @lru_cache(maxsize=2048)
 def _compiled(expr: sp.Expr, params: tuple, module: str) -> Callable:
-    return sp.lambdify((X, *params), expr, modules=module, dummify=True)
+    return sp.lambdify((X, *params), expr, modules=NUMPY_MODULES if module == "numpy" else module, dummify=True)
 
 
 def _np_callable(expr, params, values) -> Callable:

@@ -17,6 +17,8 @@ import mpmath
 import sympy as sp
 
 from .errors import ConvergenceError, DomainError, NotInvertibleError
+from .domain import classical_diff
+from .existence import knl_profile
 from .laws import Law, X, as_law
 
 __all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
@@ -105,21 +107,15 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
 
 @lru_cache(maxsize=256)
 def _check_invertible(law: Law) -> None:
-    """Raise NotInvertibleError unless k_nl = f~' is strictly increasing on x > 0 (Eq. 9)."""
-    if not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0:
+    """Raise NotInvertibleError if the odd part of f is linear (k_nl constant: F_eff exists nowhere).
+
+    A k_nl that is not monotonic is allowed: F_eff exists wherever the preimage of k_lin
+    is unique (:data:`nsim_theory.existence.FEFF_EXISTS`), decided per point in :func:`_chain`.
+    """
+    if (not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0) or knl_profile(law).constant:
         raise NotInvertibleError(
             f"the odd part of f(x) = {law.f} is linear (f~(x) = {sp.simplify(law.odd)}): k_nl is constant, "
             "so a probe force cannot reproduce any stiffening and F_eff does not exist")
-    top = law.odd_domain[1]
-    xs = [x for x in (10.0 ** (e / 40) for e in range(-240, 121)) if x < top]
-    if math.isfinite(top):
-        xs += [top * (1 - 10.0 ** -e) for e in range(1, 10)]
-    with mpmath.workdps(30):
-        for x in xs:
-            if law.mp.d2odd(mpmath.mpf(x)) < 0:
-                raise NotInvertibleError(
-                    f"k_nl = f~'(x) of {law.name} decreases at x = {x:.3g} (f~''(x) < 0), so a probe "
-                    "stiffness is reached at more than one displacement and (f~')^-1 is not unique")
 
 
 def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
@@ -156,12 +152,33 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
         need = digits + _GUARD + small + lost
         if dps >= need:
             return point
+        if gap == 0 and dps >= 4 * (digits + _GUARD + small) and _stays_linear(law, point.gamma, dps):
+            raise DomainError(f"sigma = {mpmath.nstr(point.sigma, 8)}: k_lin = k0 (f' - k0 is exactly 0 at "
+                              f"f^-1(sigma) = {mpmath.nstr(point.gamma, 8)}): the spring stays linear under "
+                              "this stress, so no probe force reproduces its stiffness and NSIM has no answer")
         if dps >= _MAX_DPS:
             raise ConvergenceError(
                 f"{law.name}: sigma = {mpmath.nstr(point.sigma, 8)}: k_lin - k0 cancels to more than "
                 f"{_MAX_DPS} digits (k_lin - k0 vanishes faster than any power of sigma?), so "
                 f"{digits} digits of F_eff cannot be delivered")
         dps = min(_MAX_DPS, max(need, 2 * dps) if gap == 0 else need)
+
+
+@lru_cache(maxsize=256)
+def _excess_stiffness(law: Law):
+    """f' - k0 of the tension branch as one mpmath callable (no subtraction of k0 at run time
+    where sympy cancels it: an exactly linear piece gives exactly 0)."""
+    expr = classical_diff(law.branch(+1)) - law._k0
+    return sp.lambdify(X, expr, modules="mpmath")
+
+
+def _stays_linear(law: Law, gamma, dps: int) -> bool:
+    """Whether f' - k0 vanishes exactly at gamma (not only below the working precision)."""
+    with mpmath.workdps(dps):
+        try:
+            return _excess_stiffness(law)(gamma) == 0
+        except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+            return False
 
 
 def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
@@ -184,9 +201,15 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: k_lin = {mpmath.nstr(k_lin, 8)} < k0 = "
                           f"{mpmath.nstr(k0, 8)} (the spring softens under this stress), so no probe "
                           "force gives the same stiffness and NSIM has no answer")
-    m = min(-lo, hi)
-    x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, 0, mpmath.inf if math.isinf(m) else mpmath.mpf(m),
-                              what=f"(f~')^-1({mpmath.nstr(k_lin, 8)})")
+    if k_lin == k0:   # k_lin - k0 below this precision: provisional, feff_exact raises the precision
+        return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps)
+    piece = knl_profile(law).piece_for(k_lin - k0, k_lin)    # the one monotone piece of k_nl holding k_lin
+    end = mpmath.inf if math.isinf(piece.b) else mpmath.mpf(piece.b)
+    what = f"(f~')^-1({mpmath.nstr(k_lin, 8)})"
+    if piece.rising:
+        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what)
+    else:   # a unique preimage on a falling piece: solve -k_nl(x) = -k_lin
+        x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, piece.a, end, what=what)
     return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps)
 
 

@@ -31,7 +31,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .domain import classical_diff
+from .domain import NUMPY_MODULES, classical_diff
 from .parsing import X
 
 __all__ = ["Form", "form_of", "bounded", "Bounded", "signed_symbols", "bind_numpy", "bind_mpmath",
@@ -234,7 +234,8 @@ class Form:
         key = (expr, module, extra)
         fn = self._compiled.get(key)
         if fn is None:
-            fn = sp.lambdify((X, *self.params, *extra), expr, modules=module, dummify=True)
+            fn = sp.lambdify((X, *self.params, *extra), expr, dummify=True,
+                             modules=NUMPY_MODULES if module == "numpy" else module)
             with self._lock:
                 self._compiled[key] = fn
         return fn

@@ -382,11 +382,22 @@ class Law:
                 fast = np.full(grid.shape, np.nan)
         if fast.shape != grid.shape:
             fast = np.broadcast_to(fast, grid.shape)
-        unsure = ~(np.isfinite(fast) & (fast > 1e-200))
+        # +inf: f' overflowed float64 upwards, positive (mpmath would need an exponent of
+        # 10^400000 digits for sinh(exp(x**2)) at x = 1e3, and hang)
+        unsure = ~((np.isfinite(fast) & (fast > 1e-200)) | (fast == np.inf))
         compression_note = ""
         with mpmath.workdps(30):
             df = self.mp.df
-            for x in grid[unsure]:
+            for x, quick in zip(grid[unsure], fast[unsure]):
+                if quick == -np.inf:      # overflowed downwards: negative, and mpmath could hang
+                    value = mpmath.mpf("-inf")
+                    if x > 0:
+                        raise NotMonotonicError(f"f(x) = {self.f} is not increasing in tension: "
+                                                f"f'({x:.6g}) is below -1e308")
+                    compression_note = compression_note or (
+                        f"f'({x:.6g}) < -1e308: f decreases in compression (allowed in 1D NSIM, "
+                        "refused as a network spring)")
+                    continue
                 try:
                     value = df(mpmath.mpf(x))
                 except (ZeroDivisionError, ValueError, OverflowError) as exc:

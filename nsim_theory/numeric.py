@@ -39,7 +39,8 @@ from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
 from .forms import abstract_numbers, bind_mpmath, bounded
-from .domain import classical_diff
+from .domain import NUMPY_MODULES, classical_diff
+from .existence import knl_profile
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -334,7 +335,7 @@ class _Kernel:
 
 def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
     """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
-    fn = sp.lambdify((X, *params), expr, modules="numpy", dummify=True)
+    fn = sp.lambdify((X, *params), expr, modules=NUMPY_MODULES, dummify=True)
     if not expr.has(X):
         def const(x, *p, _fn=fn):
             return np.full(np.shape(x), float(_fn(0.0, *p)))
@@ -399,13 +400,30 @@ def _score(e: np.ndarray) -> tuple[int, float]:
     return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
 
 
+def _overflows(fn: Callable, grid: np.ndarray) -> np.ndarray:
+    """Grid points where a float64 callable overflows (inf, or NaN after a value above 1e250)."""
+    with np.errstate(all="ignore"):
+        try:
+            v = np.abs(np.asarray(fn(grid.copy()), dtype=float)) * np.ones(grid.shape)
+        except Exception:   # a form numpy cannot evaluate decides nothing
+            return np.zeros(grid.shape, bool)
+    big = np.maximum.accumulate(np.where(np.isfinite(v), v, 0.0)) > 1e250
+    return np.isinf(v) | (np.isnan(v) & np.concatenate([[False], big[:-1]]))
+
+
 def _calibrate(name: str, cands: list[tuple[str, Callable]], mp_fn: Callable, taylor: list | None,
                grid: np.ndarray) -> _Kernel:
     """Pick the form (among ``cands``: (source, float64 callable)) and the Taylor switch point
     of one kernel by measuring them on ``grid`` against ``mp_fn`` at 90 digits."""
+    # where float64 overflows, so would the reference's cost (sinh(exp(x**2)) at x = 1e3 asks
+    # mpmath for a 10^434294 exponent): such points are left out, not waited for
+    huge = _overflows(cands[0][1], grid) if cands else np.zeros(grid.shape, bool)
     with mpmath.workdps(90):   # the kernels' own cancellation must not reach the reference
         ref = []
-        for x in grid:
+        for x, skip in zip(grid, huge):
+            if skip:
+                ref.append(math.nan)
+                continue
             try:
                 v = mp_fn(mpmath.mpf(float(x)))
                 ref.append(float(v) if isinstance(v, mpmath.mpf) and mpmath.isfinite(v) else math.nan)
@@ -540,6 +558,7 @@ class Plan:
     dk_edge: float = math.inf      # Delta k above which x_eff is solved in z = m - x_eff
     dk_max: float = math.inf       # sup (f~' - k0) on (0, m)
     notes: list[str] = field(default_factory=list)
+    profile: Any = None            # nsim_theory.existence.KnlProfile: set where k_nl is not monotonic
 
     def trusted_series_radius(self) -> float:
         return self.series.radius if self.series is not None else 0.0
@@ -666,6 +685,11 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     plan.notes.extend(law.notes)
     if not invertible:
         return plan
+    profile = knl_profile(law)          # F_eff exists where k_lin has one preimage (FEFF_EXISTS)
+    if profile.constant:                # linear odd part on the whole odd domain
+        plan.invertible = False
+        return plan
+    plan.profile = None if profile.monotonic else profile
     fR_s, fL_s = law._branch_symbolic(+1), law._branch_symbolic(-1)
     exprs = _kernel_exprs(fR_s, fL_s, law._k0_symbolic)
     params, floats, exact = law._symbols, law._floats, law._exact
@@ -1123,6 +1147,15 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         feff[idx], k_lin[idx], x_eff[idx], status[idx], route[idx] = f_, k_, x_, st_, r_
         if est is not None:
             est[idx] = e_
+    if plan.profile is not None:        # k_nl not monotonic: the preimage of k_lin must be unique
+        which = plan.profile.index(k_lin - plan.k0)
+        amb = (status == OK) & ~zero & (which < 0)
+        status[amb & (which == -2)] = NOT_INVERTIBLE
+        status[amb & (which == -1)] = BEYOND_KNL
+        feff[amb] = k_lin[amb] = x_eff[amb] = np.nan
+        route[amb] = NONE
+        if est is not None:
+            est[amb] = np.inf
     # a value that did not come out finite is flagged, never passed on silently
     bad = (status == OK) & ~(np.isfinite(feff) & np.isfinite(x_eff) & np.isfinite(k_lin))
     if bad.any():
@@ -1241,7 +1274,8 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     k_lin = plan.k0 + dk
     # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
     # not a softened spring, an unresolved one; _root retries it in long double
-    under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny)
+    # (a gap of exactly 0 at a gamma no power gamma^ell with ell < 16 underflows is a linear piece)
+    under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny) & ((dk > 0) | (gamma < 1e-20))
     status[under] = NOT_CONVERGED
     soft = (status == OK) & ~(dk > 0)
     status[soft] = SOFTENED
@@ -1262,7 +1296,13 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         x0 = np.exp(plan.x_table(ldk[i])).astype(s.dtype)
         if math.isfinite(plan.m):
             x0 = np.minimum(x0, plan.m * 0.75)
-        x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        if plan.profile is None:
+            x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        else:
+            x, conv, e = _solve_on_pieces(plan, dk[i], x0, plan.k0 + dk[i])
+            status[i[x < -1.5]] = NOT_INVERTIBLE
+            status[i[(x < 0) & (x > -1.5)]] = BEYOND_KNL
+            x = np.where(x < 0, np.nan, x)
         x_eff[i] = x
         xvar[i] = x
         err_x[i] = e
@@ -1293,6 +1333,32 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         est = _propagate(plan, s, gvar, dk, d2, xvar, feff, dG, err_g, err_x, edge, ok_edge, eps)
         est[bad] = np.inf
     return feff, k_lin, x_eff, status, route, est, np.where(bad, 0.0, err_g + err_x)
+
+
+def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarray):
+    """(f~')^-1 where k_nl is not monotonic: each stiffness on the one piece holding it.
+
+    Returns (x, converged, error) with x = -2 where the preimage is not unique, -1 where
+    there is none (the caller flags them)."""
+    G, dG = plan.k["G"], plan.k["d2odd"]
+    which = plan.profile.index(dk)
+    x = np.where(which == -2, -2.0, -1.0).astype(dk.dtype)
+    conv = np.zeros(dk.size, bool)
+    err = np.full(dk.size, np.inf)
+    for j, piece in enumerate(plan.profile.pieces):
+        sel = np.flatnonzero(which == j)
+        if sel.size == 0:
+            continue
+        a, b = piece.a, piece.b
+        start = np.clip(x0[sel], a + 0.25 * (min(b, 4 * a + 1) - a), None)
+        start = np.minimum(start, a + 0.75 * (b - a)) if math.isfinite(b) else start
+        if piece.rising:
+            xs, cs, es = _newton(G, dG, dk[sel], start, a, b)
+        else:
+            xs, cs, es = _newton(lambda x: -G(x), lambda x: -dG(x), -dk[sel], start, a, b)
+        x[sel], conv[sel], err[sel] = xs, cs, es
+    conv[which < 0] = True     # flagged by the caller, not a convergence failure
+    return x, conv, np.where(which < 0, 0.0, err)
 
 
 def _propagate(plan, s, var, dk, d2, xvar, F, dG, err_g, err_x, edge, xe, eps):

@@ -51,7 +51,11 @@ def test_series_general_json(capsys):
     (["feff", "x - x**3", "--sigma", "1", "--digits", "20"], "not increasing"),
     (["feff", "x + 1", "--sigma", "1", "--digits", "20"], r"f\(0\)"),
     (["feff", "exponential", "--sigma", "-1", "--digits", "20"], ">= 0"),
-    (["feff", "x/(1 + x) + x**3", "--sigma", "1e9", "--digits", "20"], "domain|beyond"),
+    (["feff", "x/(1 + x) + x**3", "--sigma", "1e9", "--digits", "20", "--domain", "-0.5,10"], "beyond"),
+    (["feff", "tan(x)", "--sigma", "1", "--domain", "-1,2"], "pole"),
+    (["feff", "tan(x)", "--sigma", "1", "--domain", "1,2"], "interior"),
+    (["feff", "tan(x)", "--sigma", "1", "--domain", "abc"], "LO,HI"),
+    (["series", "general", "--order", "2", "--domain", "-1,1"], "does not apply"),
     (["feff", "x +", "--sigma", "1", "--digits", "20"], "malformed"),
     (["feff", "__import__('os').system('true')", "--sigma", "1", "--digits", "20"], "not an allowed"),
     (["feff", "exponential", "--param", "mu", "--sigma", "1", "--digits", "5"], "NAME=VALUE"),
@@ -77,3 +81,26 @@ def test_report_writes_the_derivation_documents(tmp_path, capsys):
     assert "si.eq38" in text and "corrected" in text
     png = (tmp_path / "feff_ratio.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+@pytest.mark.parametrize("argv, want", [
+    # the issue's examples: a law typed with a pole gets its natural domain
+    (["feff", "tan(x)", "--sigma", "1", "--json"], {"feff": 1.0, "x_eff": 0.7853981633974483}),
+    (["feff", "x*Abs(x) + x", "--sigma", "1", "--json"], {"feff": 1.0}),
+    (["feff", "cubic", "--sigma", "1e-40", "--digits", "25", "--json"], {"feff": 1e-40}),
+    (["feff", "x + x**3", "--sigma", "1e-60", "--digits", "25", "--json"], {"feff": 1e-60}),
+    (["feff", "tan(x)", "--sigma", "1", "--domain", "-1,1.2", "--json"], {"feff": 1.0}),
+])
+def test_issue_examples_give_the_right_answer(capsys, argv, want):
+    code, out, _ = run(capsys, *argv)
+    assert code == 0
+    row = json.loads(out)[0]
+    for k, v in want.items():
+        assert abs(float(row[k]) / v - 1) < 1e-15, (k, row[k], v)
+
+
+def test_series_of_the_typed_worm_like_chain(capsys):
+    code, out, _ = run(capsys, "series", "1/(4*(1 - x)**2) - 1/4 + x", "--order", "4", "--json")
+    assert code == 0
+    _, ref, _ = run(capsys, "series", "wlc", "--order", "4", "--json")
+    assert json.loads(out) == json.loads(ref)
