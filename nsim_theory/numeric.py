@@ -96,7 +96,8 @@ class FeffArrays:
     ``status`` holds :data:`STATUS_MESSAGES` codes (0 = ok; ``LOW_ACCURACY`` keeps its
     value), ``route`` :data:`ROUTE_NAMES` codes. Values of invalid points are NaN and
     always carry a nonzero status. ``error_estimate`` is the estimated relative error
-    of ``feff`` (None unless asked for).
+    of ``feff`` (None unless asked for). ``notes`` names the symbolic steps that were
+    skipped (time limit, sympy failure) and the numeric fallback taken.
     """
 
     sigma: np.ndarray
@@ -108,6 +109,7 @@ class FeffArrays:
     error_estimate: np.ndarray | None
     law_name: str = ""
     method: str = "auto"
+    notes: tuple[str, ...] = ()     # symbolic steps of the preparation that were skipped, and the fallback
 
     @property
     def ok(self) -> np.ndarray:
@@ -1030,7 +1032,7 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
         status[low] = LOW_ACCURACY
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
-                     None if est is None else est.reshape(shape), law.name, method)
+                     None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes))
     if errors == "raise":
         _raise_first(res, law)
     return res

@@ -15,9 +15,11 @@
   type that building it (``stage="construct"``) or evaluating F_eff on it
   (``stage="evaluate"``) must raise.
 
-Building a :class:`~nsim_theory.laws.Law` does sympy work, so laws are cached by family
-and parameters, and the default parameter strategies sample small sets of exact values
-(repeats then cost nothing); pass ``st.floats(...)`` for a continuous sweep.
+Parameters are drawn from continuous ranges with every float digit (a fitted value
+such as mu = 13.629477828493332), with the round values of the paper and the catalog as
+explicit examples that hypothesis tries first and shrinks towards. The symbolic work of a
+:class:`~nsim_theory.laws.Law` is shared by its family (parameters stay symbols there), and
+laws are cached by family and parameters.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ FAMILIES: dict[str, str] = {
                  "compression branch; with buckling, mu or a2 >= 2/fb (so k_nl rises from k0)",
 }
 
-# default parameter sets: exact decimal values, few enough that laws repeat (and stay cached)
+# round values, drawn as explicit examples beside the continuous ranges below
 _DEFAULTS: dict[str, list[float]] = {
     "k0": [1.0, 0.5, 2.0, 10.0],
     "a2": [0.0, 0.25, 0.5, 1.0, 2.0],
@@ -56,6 +58,11 @@ _DEFAULTS: dict[str, list[float]] = {
     "L": [0.5, 1.0, 2.0],
     "n": [1.5, 2.0, 2.5, 3.0, 4.0],
     "fb": [1.0, 2.0, 4.0, 8.0],
+}
+# default continuous range of each parameter: (lo, hi, log-uniform?)
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "k0": (0.1, 10.0, True), "a2": (0.0, 2.0, False), "a3": (0.1, 2.0, False), "a5": (0.0, 1.0, False),
+    "mu": (0.5, 50.0, True), "L": (0.3, 3.0, True), "n": (1.5, 4.0, False), "fb": (1.0, 8.0, True),
 }
 # (lower bound, inclusive?, upper bound) of each parameter, for eager validation
 _BOUNDS: dict[str, tuple[float, bool, float]] = {
@@ -68,7 +75,7 @@ def _param(name: str, value: Any) -> SearchStrategy[float]:
     """A parameter given as None (default set), a number, or a strategy; checked now."""
     lo, inclusive, hi = _BOUNDS[name]
     if value is None:
-        return st.sampled_from(_DEFAULTS[name])
+        return st.one_of(st.sampled_from(_DEFAULTS[name]), _continuous(name))
     if isinstance(value, SearchStrategy):
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -80,6 +87,14 @@ def _param(name: str, value: Any) -> SearchStrategy[float]:
         raise InvalidArgument(f"{name}={value!r} is out of range: a valid law needs {name} {rel} {lo:g} "
                               f"and {name} <= {hi:g}; pass a value in that range or a strategy")
     return st.just(float(value))
+
+
+def _continuous(name: str) -> SearchStrategy[float]:
+    """Full-precision floats over the parameter's default range (log-uniform for scales)."""
+    lo, hi, log = _RANGES[name]
+    if not log:
+        return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+    return st.floats(math.log(lo), math.log(hi)).map(lambda u: min(max(math.exp(u), lo), hi))
 
 
 _EXPRESSIONS = {
@@ -114,7 +129,8 @@ def laws(*, families: Iterable[str] | None = None, k0: Any = None, a2: Any = Non
          ) -> SearchStrategy[Law]:
     """NSIM-valid laws: f' > f'(0) = k0 for every tension and k_nl unbounded, so F_eff exists.
 
-    Parameters (keyword-only; each a number, a strategy, or None for a small default set)
+    Parameters (keyword-only; each a number, a strategy, or None: the round values as
+    explicit examples, else full-precision floats over a default range)
     ----------
     families
         Names from :data:`FAMILIES` (default all).

@@ -103,3 +103,49 @@ def test_laws_pickle_and_compare():
     assert again == law and hash(again) == hash(law)
     assert law != Law("exponential", mu=21)
     assert float(again.np.f(0.1)) == pytest.approx(math.expm1(2.0))
+
+
+# ---------------------------------------------------------------- bounded symbolic steps (issue 16)
+def test_a_bounded_step_is_cut_off_in_the_main_thread_and_in_others():
+    import threading
+    import time
+
+    from nsim_theory.forms import bounded
+
+    def slow():
+        time.sleep(30)
+        return 1
+
+    t = time.monotonic()
+    got = bounded(slow, seconds=0.2, what="slow step")
+    assert got.value is None and "slow step: skipped" in got.note and time.monotonic() - t < 5
+    box = {}
+    worker = threading.Thread(target=lambda: box.setdefault("got", bounded(slow, seconds=0.2, what="slow step")))
+    t = time.monotonic()
+    worker.start()
+    worker.join(10)
+    assert "abandoned in a helper thread" in box["got"].note and time.monotonic() - t < 5
+    assert bounded(lambda: 1 / 0, what="bad step").note.startswith("bad step: sympy could not")
+    assert bounded(lambda: 7, what="fine").value == 7
+
+
+def test_no_antiderivative_falls_back_to_quadrature_with_a_note():
+    from scipy.integrate import quad
+    law = Law("x + atan(x)**3")
+    assert isinstance(law.energy, sp.Integral)
+    assert any("integrated numerically" in n for n in law.notes)
+    for x in (0.5, -2.0):
+        ref = quad(law.np.f, 0, x, epsabs=0, epsrel=1e-13)[0]
+        assert float(law.np.energy(np.array([x]))[0]) == pytest.approx(ref, rel=1e-12)
+        assert float(law.mp.energy(x)) == pytest.approx(ref, rel=1e-12)
+
+
+def test_parameters_stay_symbols_in_the_shared_form():
+    """Two laws of one expression share one Form; their numbers differ only where evaluated."""
+    a, b = Law("exp(mu*x) - 1", mu=13.629), Law("exp(mu*x) - 1", mu=2.5)
+    assert a._form is b._form
+    assert a._form.df.has(sp.Symbol("mu", real=True))
+    assert a.f == sp.exp(sp.Rational(13629, 1000) * X) - 1          # exact as typed
+    assert float(a.np.df(np.array([0.1]))[0]) == pytest.approx(13.629 * math.exp(1.3629), rel=1e-15)
+    with mpmath.workdps(60):   # the exact value at the working precision, not the float
+        assert abs(a.mp.f(mpmath.mpf(1)) - mpmath.expm1(mpmath.mpf(13629) / 1000)) < mpmath.mpf(10) ** -50
