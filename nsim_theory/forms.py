@@ -210,6 +210,11 @@ class Form:
         return sp.diff(self.expr, X)
 
     @cached_property
+    def df0(self) -> sp.Expr:
+        """f'(0)."""
+        return self.df.subs(X, 0)
+
+    @cached_property
     def d2f(self) -> sp.Expr:
         return sp.diff(self.df, X)
 

@@ -60,6 +60,18 @@ def _is_zero(value: sp.Expr) -> bool:
     return v is not None and abs(v) < mpmath.mpf(10) ** -45
 
 
+@lru_cache(maxsize=256)
+def _sup_limit(piece: sp.Expr, end: sp.Expr, symbols: tuple, signs: tuple):
+    """lim f(x) as x -> end from below, the parameters as symbols of their signs (time limited)."""
+    rep = dict(zip(symbols, signs))
+    back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
+    signed, end_s = piece.xreplace(rep), sp.sympify(end).xreplace(rep)
+    got = bounded(lambda: sp.limit(signed, X, end_s, "-"), seconds=2.0, what="sup f (limit)")
+    if got.ok and got.value.has(sp.Limit):
+        return type(got)(None, "sup f: sympy gave no limit")
+    return got if not got.ok else type(got)(got.value.xreplace(back))
+
+
 class _Callables:
     """``law.np`` / ``law.mp``: each callable compiled on first use (then an attribute)."""
 
@@ -271,7 +283,7 @@ class Law:
 
     @cached_property
     def _k0_symbolic(self) -> sp.Expr:
-        return sp.diff(self._branch_symbolic(+1), X).subs(X, 0)
+        return form_of(self._branch_symbolic(+1), self._symbols).df0
 
     @property
     def odd_domain(self) -> tuple[float, float]:
@@ -286,14 +298,13 @@ class Law:
         The limit is taken by sympy with the parameters as symbols of their signs (time
         limited); failing that, from the values of f near the end (:attr:`notes` says so).
         """
-        end = sp.oo if math.isinf(self.domain[1]) else _exact(self.domain[1])
-        rep = dict(zip(self._symbols, self._signs))
-        piece = self._branch_symbolic(+1).xreplace(rep)
-        back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
-        got = bounded(lambda: sp.limit(piece, X, end, "-"), seconds=2.0, what="sup f (limit)")
-        value = None
-        if got.ok and not got.value.has(sp.Limit):
-            value = self._num(got.value.xreplace(back))
+        hi = self.domain[1]
+        # the end as a parameter when it is one's value (the worm-like chain's L): one limit per family
+        end = sp.oo if math.isinf(hi) else next(
+            (s for s, v in zip(self._symbols, self._floats) if v == hi), None) or _exact(hi)
+        got = _sup_limit(self._branch_symbolic(+1), end, self._symbols, self._signs)
+        if got.ok:
+            value = self._num(got.value)
             if value.is_finite:
                 return float(value)
             if value in (sp.oo, sp.zoo) or value.is_infinite:
@@ -350,7 +361,7 @@ class Law:
             if f0 != 0 and not _is_zero(self._num(f0)):
                 raise LawError(f"f(0) = {self._num(f0)} for f(x) = {self.f}: a force-extension law has "
                                "f(0) = 0 (subtract the constant)")
-        slopes_sym = [sp.diff(self._branch_symbolic(s), X).subs(X, 0) for s in (+1, -1)]
+        slopes_sym = [form_of(self._branch_symbolic(s), self._symbols).df0 for s in (+1, -1)]
         slopes = [self._num(s) for s in slopes_sym]
         with mpmath.workdps(30):
             vals = [_mp_number(s) for s in slopes]

@@ -38,7 +38,7 @@ from sympy.codegen.cfunctions import log1p as _sp_log1p
 from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
-from .forms import abstract_numbers, bind_mpmath, bounded
+from .forms import abstract_numbers, bind_mpmath, bounded, mp_value
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -52,6 +52,7 @@ EPS = float(np.finfo(float).eps)
 TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
 _WIDE = np.longdouble        # condition numbers of the error estimate (range, not digits)
 _KERNEL_SAFETY = 8.0         # measured kernel error (max over the grid) times this enters the estimate
+_CLOSED_MATCH = 64 * EPS     # a closed form must match the root route this well where it is used
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
 # ---------------------------------------------------------------------------- codes
@@ -266,6 +267,44 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
                       np.array(dk_sigma), radius, j0 / p, float(F[j0]))
 
 
+def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
+    """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
+
+    The radius is at most that of the k_lin - k0 series alone, which needs only f^-1 composed
+    with f' (float64 numpy: microseconds, not the 40-digit series algebra), so the series is
+    built only when a stress below this bound is asked for. inf where the float64 series
+    cannot tell (then the series is built whenever it may serve).
+    """
+    a = np.array([float(c) for c in aR])
+    o = np.array([float((aR[i] - (-1) ** i * aL[i]) / 2) for i in range(len(aR))])
+    g = np.concatenate([[0.0], np.arange(2, len(o)) * o[2:]])     # f~' - k0
+    d = np.concatenate([[0.0], np.arange(2, len(a)) * a[2:]])     # f' - k0
+    tiny = 1e-10 * abs(k0)
+    lead = next((i for i in range(1, g.size) if abs(g[i]) > tiny), None)
+    if lead is None or g[lead] <= 0 or a[1] == 0:
+        return math.inf
+    ns = M // lead + 2
+    n = ns + 1
+    mul = lambda x, y: np.convolve(x, y)[:n]  # noqa: E731
+    # gamma(sigma) = f^-1 by Lagrange inversion: [s^k] gamma = [t^(k-1)] (t / f(t))^k / k
+    q = np.zeros(n)
+    q[0] = 1 / a[1]
+    head = a[1:n + 1] if a.size > n else np.pad(a[1:], (0, n + 1 - a.size))
+    for k in range(1, n):
+        q[k] = -np.dot(head[1:k + 1], q[k - 1::-1][:k]) / a[1]
+    gam, qn = np.zeros(n), np.eye(1, n)[0]
+    for k in range(1, n):
+        qn = mul(qn, q)
+        gam[k] = qn[k - 1] / k
+    dk = np.zeros(n)
+    for c in reversed(d[:n]):
+        dk = mul(dk, gam)
+        dk[0] += c
+    if not np.all(np.isfinite(dk)):
+        return math.inf
+    return 4 * _radius(list(dk), 1)
+
+
 def _radius(c: list, p: int) -> float:
     """sigma below which the last two retained terms are below eps of the leading one.
 
@@ -309,14 +348,25 @@ def _eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------- kernels
 @dataclass
 class _Kernel:
-    """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above."""
+    """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above.
+
+    ``error`` (max relative error against 90-digit mpmath on the calibration grid, times a
+    safety factor) is measured on first use: only error estimates need it.
+    """
 
     name: str
     direct: Callable
     taylor: np.ndarray | None
     switch: float
-    error: float          # max relative error measured against mpmath on the grid
     source: str = ""
+    measure: Callable[["_Kernel"], float] | None = None
+    _error: float | None = None
+
+    @property
+    def error(self) -> float:
+        if self._error is None:
+            self._error = self.measure(self) if self.measure is not None else math.inf
+        return self._error
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.taylor is None or self.switch <= 0:
@@ -395,62 +445,103 @@ def _score(e: np.ndarray) -> tuple[int, float]:
     return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
 
 
-def _calibrate(name: str, cands: list[tuple[str, Callable]], mp_fn: Callable, taylor: list | None,
-               grid: np.ndarray) -> _Kernel:
-    """Pick the form (among ``cands``: (source, float64 callable)) and the Taylor switch point
-    of one kernel by measuring them on ``grid`` against ``mp_fn`` at 90 digits."""
-    with mpmath.workdps(90):   # the kernels' own cancellation must not reach the reference
-        ref = []
+def _reference(mp_fn: Callable, grid: np.ndarray) -> np.ndarray:
+    """mp_fn on the grid at 90 digits (the kernels' own cancellation must not reach it); NaN
+    where it cannot be evaluated."""
+    ref = []
+    with mpmath.workdps(90):
         for x in grid:
             try:
                 v = mp_fn(mpmath.mpf(float(x)))
                 ref.append(float(v) if isinstance(v, mpmath.mpf) and mpmath.isfinite(v) else math.nan)
             except (ZeroDivisionError, ValueError, OverflowError, TypeError):
                 ref.append(math.nan)
-    ref = np.array(ref)
+    return np.array(ref)
+
+
+def _rel_error(vals: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """|vals - ref| / |ref| where ref is a usable number (0 elsewhere), inf where vals is not finite."""
     good = np.isfinite(ref) & (ref != 0)
-    scale = np.abs(ref)
+    e = np.full(ref.shape, np.inf)
+    with np.errstate(all="ignore"):
+        e[good] = np.abs(vals[good] - ref[good]) / np.abs(ref[good])
+    e[~good] = 0.0
+    return np.where(np.isfinite(e), e, np.inf)
 
-    def err(vals):
-        e = np.full(grid.shape, np.inf)
-        with np.errstate(all="ignore"):
-            e[good] = np.abs(vals[good] - ref[good]) / scale[good]
-        e[~good] = 0.0
-        return np.where(np.isfinite(e), e, np.inf)
 
-    best = None
-    for cand, fn in cands:
-        try:
-            e = err(fn(grid.copy()))
-        except Exception:
-            continue
-        if best is None or _score(e) < _score(best[2]):
-            best = (cand, fn, e)
-    if best is None:
-        raise LawError(f"the kernel {name} = {cands[0][0]} cannot be evaluated in float64")
-    cand, fn, e_direct = best
-    tc = None
-    switch = 0.0
-    total = e_direct
-    if taylor is not None:
-        tc = np.array([float(c) for c in taylor])
-        e_tay = err(_horner(tc, grid.copy()))
-        # split index i: Taylor on grid[:i], direct on grid[i:]; minimise the worst error
-        ed = np.where(np.isfinite(e_direct), e_direct, 1.0)
-        worst = [(max(np.max(e_tay[:i], initial=0.0), np.max(ed[i:], initial=0.0)),
-                  float(np.sum(e_tay[:i]) + np.sum(ed[i:]))) for i in range(grid.size + 1)]
-        i = min(range(len(worst)), key=worst.__getitem__)
-        worst = [w[0] for w in worst]
-        if i > 0 and (worst[i] < 0.5 * _score(e_direct)[1] or _score(e_direct)[0]):
-            switch = float(grid[i - 1]) if i == grid.size else float(np.sqrt(grid[i - 1] * grid[i]))
-            total = np.concatenate([e_tay[:i], e_direct[i:]])
-        else:
-            tc = None
-    finite = total[np.isfinite(total)]
-    # the grid samples the error; between its points a kernel with cancellation can do a few
-    # times worse, so the estimate carries a safety factor
-    error = _KERNEL_SAFETY * float(np.max(finite)) if finite.size else math.inf
-    return _Kernel(name, fn, tc, switch, max(error, EPS), cand)
+def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """Where the Taylor polynomial should replace the direct form: measured against the
+    polynomial itself (40-digit coefficients, evaluated in long double) where its truncation
+    is negligible, with its own truncation and rounding errors modelled from its terms. No
+    mpmath: this is the part of a kernel's calibration every law pays.
+    """
+    tc = np.array([float(c) for c in taylor])
+    tl = np.array([np.longdouble(mpmath.nstr(c, 24)) for c in taylor])
+    nz = [j for j, c in enumerate(taylor) if c != 0]
+    if not nz:
+        return None, 0.0
+    xl = grid.astype(np.longdouble)
+    with np.errstate(all="ignore"):
+        P = _horner(tl, xl.copy())
+        absP = _horner(np.abs(tl), xl.copy())
+        if nz[-1] < len(taylor) - 3:    # exact zeros at the end: a polynomial, nothing truncated
+            trunc = np.zeros_like(xl)
+        else:                           # the tail is about the size of the last two terms kept
+            trunc = sum(np.abs(tl[j]) * xl ** j for j in nz[-2:]) / np.abs(P)
+        e_tay = (trunc + 2 * EPS * absP / np.abs(P)).astype(float)
+        known = np.isfinite(e_tay) & (trunc < 1e-18) & (P != 0)
+        d = direct(grid.copy())
+        e_dir = np.where(known, np.abs((d - P) / P).astype(float), 0.0)
+        e_dir = np.where(np.isfinite(d) | ~known, e_dir, 1.0)
+    e_tay = np.where(np.isfinite(e_tay), e_tay, 1.0)
+    # split index i: Taylor on grid[:i], direct on grid[i:]; minimise the worst error, then the sum
+    n = grid.size
+    head = np.concatenate([[0.0], np.maximum.accumulate(e_tay)])
+    tail = np.concatenate([np.maximum.accumulate(e_dir[::-1])[::-1], [0.0]])
+    csum = np.concatenate([[0.0], np.cumsum(e_tay)]) + np.concatenate([np.cumsum(e_dir[::-1])[::-1], [0.0]])
+    worst = np.maximum(head, tail)
+    i = int(np.lexsort((csum, worst))[0])
+    if i > 0 and worst[i] < 0.5 * tail[0]:
+        return tc, float(grid[i - 1]) if i == n else float(np.sqrt(grid[i - 1] * grid[i]))
+    return None, 0.0
+
+
+def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylor: list | None,
+               grid: np.ndarray) -> _Kernel:
+    """One kernel of a law: its float64 form, chosen once per law shape (the first law of the
+    family measures every candidate against 90-digit mpmath), and its Taylor switch point,
+    chosen per law without mpmath (:func:`_taylor_switch`). Its error is measured against
+    mpmath when first needed (error estimates)."""
+    mp_fn = bind_mpmath(kf.mp, exact)
+    cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
+    ref_box: dict[str, np.ndarray] = {}
+
+    def ref() -> np.ndarray:
+        if "ref" not in ref_box:
+            ref_box["ref"] = _reference(mp_fn, grid)
+        return ref_box["ref"]
+
+    with kf.lock:
+        if kf.best is None:
+            scores = []
+            for _, fn in cands:
+                try:
+                    scores.append(_score(_rel_error(np.asarray(fn(grid.copy()), dtype=float), ref())))
+                except Exception:  # a form numpy cannot evaluate is not a candidate
+                    scores.append((grid.size + 1, math.inf))
+            kf.best = int(min(range(len(scores)), key=scores.__getitem__)) if scores else -1
+    if kf.best < 0:
+        raise LawError(f"the kernel {name} = {kf.expr} cannot be evaluated in float64")
+    source, direct = cands[kf.best]
+    tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
+
+    def measure(kernel: _Kernel) -> float:
+        e = _rel_error(np.asarray(kernel(grid.copy()), dtype=float), ref())
+        finite = e[np.isfinite(e)]
+        # the grid samples the error; between its points a kernel with cancellation can do a few
+        # times worse, so the estimate carries a safety factor
+        return max(_KERNEL_SAFETY * float(np.max(finite)), EPS) if finite.size else math.inf
+    return _Kernel(name, direct, tc, switch, source, measure)
 
 
 # ---------------------------------------------------------------------------- plan
@@ -523,7 +614,9 @@ class Plan:
     sigma_max: float
     invertible: bool
     k: dict[str, _Kernel] = field(default_factory=dict)
-    series: WeakSeries | None = None
+    series_bound: float = 0.0        # the weak series' radius is below this (it is built on demand)
+    _series_input: tuple | None = None   # (Taylor coefficients of both branches, k0) at 40 digits
+    _series: Any = None                  # WeakSeries | None once built; the string "unbuilt" before
     closed: dict[str, Callable] | None = None
     closed_source: dict[str, str] = field(default_factory=dict)
     closed_trust: tuple[float, float] = (math.inf, -math.inf)
@@ -539,6 +632,18 @@ class Plan:
 
     def trusted_series_radius(self) -> float:
         return self.series.radius if self.series is not None else 0.0
+
+    @property
+    def series(self) -> WeakSeries | None:
+        """The weak-regime series (built on first use: 40-digit series algebra)."""
+        if self._series == "unbuilt":
+            aR, aL, k0 = self._series_input
+            try:
+                with mpmath.workdps(40):
+                    self._series = _weak_series(aR, aL, mpmath.mpf(k0), 22)
+            except (ZeroDivisionError, ValueError):
+                self._series = None
+        return self._series
 
     @property
     def closed_error(self) -> float:
@@ -587,6 +692,8 @@ class _KernelForms:
     candidates: list[tuple[str, Callable]]
     mp: Callable
     notes: list[str]
+    best: int | None = None    # index of the form chosen by the first law of this shape
+    lock: Any = field(default_factory=threading.Lock)
 
 
 @lru_cache(maxsize=512)
@@ -628,6 +735,37 @@ def _taylor(fn: Callable, n: int) -> list | None:
         return None
 
 
+@lru_cache(maxsize=256)
+def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | None, str]:
+    """The first n Taylor coefficients at 0 as one mpmath function of the parameters, from
+    derivatives taken with the parameters as symbols (once per law shape, time limited)."""
+    def derive():
+        coeffs, d = [], expr
+        for k in range(n):
+            coeffs.append(d.subs(X, 0) / sp.factorial(k))
+            d = sp.diff(d, X)
+        if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
+            raise ValueError("not analytic at 0")
+        return sp.lambdify(params, coeffs, modules="mpmath", dummify=True)
+    got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
+    return got.value, got.note
+
+
+def _taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
+    """Taylor coefficients at 0 of a branch of the law (40 digits): from its shape's symbolic
+    program, else by mpmath's numerical differentiation."""
+    program, _ = _taylor_program(expr, law._symbols, n)
+    if program is not None:
+        with mpmath.workdps(40):
+            try:
+                c = [mpmath.mpmathify(v) for v in program(*[mp_value(v) for v in law._exact])]
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                return None
+            return c if all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c) else None
+    fn = bind_mpmath(sp.lambdify((X, *law._symbols), expr, modules="mpmath", dummify=True), law._exact)
+    return _taylor(fn, n - 1)
+
+
 def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
     """The kernels ``names`` in y = end - x, with the parameters they take.
 
@@ -661,12 +799,8 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     params, floats, exact = law._symbols, law._floats, law._exact
     forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
-    aR = _taylor(bind_mpmath(forms["f"].mp, exact), NT + 2)
-    if fL_s != fR_s:
-        fL_mp = bind_mpmath(sp.lambdify((X, *params), fL_s, modules="mpmath", dummify=True), exact)
-        aL = _taylor(fL_mp, NT + 2)
-    else:
-        aL = aR
+    aR = _taylor_of(fR_s, law, NT + 3)
+    aL = _taylor_of(fL_s, law, NT + 3) if fL_s != fR_s else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
     if aR is not None and aL is not None:
         with mpmath.workdps(40):   # at 53 bits, aR[i] - aL[i] of equal branches would leave ~1e-16
@@ -676,10 +810,8 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
             dR[0] = dO[0] = mpmath.mpf(0)
             taylors = {"f": aR[:NT], "D": dR[:NT], "d2f": der(aR, 2)[:NT], "odd": o[:NT], "G": dO[:NT],
                        "d2odd": der(o, 2)[:NT]}
-            try:
-                plan.series = _weak_series(aR, aL, mpmath.mpf(k0), 22)
-            except (ZeroDivisionError, ValueError):
-                plan.series = None
+        plan._series_input, plan._series = (aR, aL, k0), "unbuilt"
+        plan.series_bound = _series_bound(aR, aL, k0, 22)
     # calibration grids: dense near 0, out to the edge of each variable's domain
     def grid_to(end):
         top = min(end, 1e3) if math.isfinite(end) else 1e3
@@ -689,8 +821,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     for k, kf in forms.items():
         grid = gm if k in ("odd", "G", "d2odd") else gx
         plan.notes.extend(kf.notes)
-        cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
-        plan.k[k] = _calibrate(k, cands, bind_mpmath(kf.mp, exact), taylors[k], grid)
+        plan.k[k] = _calibrate(k, kf, floats, exact, taylors[k], grid)
     # edge forms: y = end - x
     for end, names in ((hi, ("f", "D", "d2f")), (m, ("odd", "G", "d2odd"))):
         if not math.isfinite(end):
@@ -700,8 +831,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         for k, ee in eexprs.items():
             kf = _kernel_forms(ee, eparams)
             plan.notes.extend(kf.notes)
-            cands = [(src, _bind(fn, efloats)) for src, fn in kf.candidates]
-            plan.k[k] = _calibrate(k, cands, bind_mpmath(kf.mp, eexact), None, ygrid)
+            plan.k[k] = _calibrate(k, kf, efloats, eexact, None, ygrid)
     _build_tables(plan)
     if want_closed != "none":
         _build_closed(plan, symbolic=want_closed == "symbolic")
@@ -840,15 +970,15 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     if math.isfinite(plan.sigma_max):
         sg = sg[sg < plan.sigma_max * (1 - 1e-9)]
     with np.errstate(all="ignore"):
-        f_, k_, x_, st, _, e_ = _root(plan, sg, True)
-    # the root route's estimate carries its kernels' worst error (exp(mu x) near overflow), so a
-    # reference within 1e-10 is used; the closed form must match it to 64 eps + twice that
-    keep = (st == OK) & (e_ < 1e-10)
+        f_, k_, x_, st, _, _ = _root(plan, sg, False)
+    # a closed form is trusted where it matches the root route to _CLOSED_MATCH (its own error
+    # against mpmath is measured when an error estimate first asks for it: Plan.closed_error)
+    keep = st == OK
     if keep.sum() < 5:
         return
     sg = sg[keep]
     ref = np.stack([f_[keep], k_[keep], x_[keep]], axis=1)
-    tol = 64 * EPS + 2 * e_[keep]
+    tol = _CLOSED_MATCH
     for source, fns, texts in cands:
         try:
             vals = np.stack([fns["feff"](sg.copy()), fns["k_lin"](sg.copy()), fns["x_eff"](sg.copy())], axis=1)
@@ -1092,7 +1222,8 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         lo_t, hi_t = plan.closed_trust
         use_closed = valid & (s >= lo_t) & (s <= hi_t) if plan.closed is not None else np.zeros_like(valid)
         rest = valid & ~use_closed
-        use_series = rest & (s <= plan.trusted_series_radius())
+        near0 = rest & (s <= plan.series_bound)   # only then can the series serve: build it
+        use_series = rest & (s <= plan.trusted_series_radius()) if near0.any() else np.zeros_like(rest)
         use_root = rest & ~use_series
     else:
         use_series = valid if method == "series" else np.zeros_like(valid)
