@@ -358,15 +358,29 @@ class _Kernel:
     direct: Callable
     taylor: np.ndarray | None
     switch: float
+    _error: float | None = None       # given, or measured by ``measure`` on first use
     source: str = ""
     measure: Callable[["_Kernel"], float] | None = None
-    _error: float | None = None
+
+    grid: np.ndarray | None = None    # where the error was measured, and the error there
+    _local: np.ndarray | None = None
 
     @property
     def error(self) -> float:
         if self._error is None:
-            self._error = self.measure(self) if self.measure is not None else math.inf
+            self._error, self._local = self.measure(self) if self.measure is not None else (math.inf, None)
         return self._error
+
+    def error_at(self, x: np.ndarray) -> np.ndarray:
+        """The kernel's error bound for arguments x: the largest (safety-scaled) error measured
+        on the grid up to 4x (so exp(mu x) near overflow does not count against small x; an
+        error near 0 counts everywhere above it)."""
+        worst = self.error
+        if self._local is None or self.grid is None:
+            return np.full(np.shape(x), worst)
+        env = np.maximum.accumulate(self._local)
+        i = np.searchsorted(self.grid, 4 * np.asarray(x, dtype=float), side="right") - 1
+        return np.where(i >= 0, env[np.clip(i, 0, env.size - 1)], env[0])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.taylor is None or self.switch <= 0:
@@ -535,13 +549,14 @@ def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylo
     source, direct = cands[kf.best]
     tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
 
-    def measure(kernel: _Kernel) -> float:
+    def measure(kernel: _Kernel) -> tuple[float, np.ndarray]:
         e = _rel_error(np.asarray(kernel(grid.copy()), dtype=float), ref())
-        finite = e[np.isfinite(e)]
         # the grid samples the error; between its points a kernel with cancellation can do a few
-        # times worse, so the estimate carries a safety factor
-        return max(_KERNEL_SAFETY * float(np.max(finite)), EPS) if finite.size else math.inf
-    return _Kernel(name, direct, tc, switch, source, measure)
+        # times worse, so the estimate carries a safety factor (inf where it was not finite)
+        local = np.maximum(_KERNEL_SAFETY * e, EPS)
+        finite = local[np.isfinite(local)]
+        return (float(np.max(finite)) if finite.size else math.inf), local
+    return _Kernel(name, direct, tc, switch, None, source, measure, grid)
 
 
 # ---------------------------------------------------------------------------- plan
@@ -1416,12 +1431,12 @@ def _propagate(plan, s, var, dk, d2, xvar, F, dG, err_g, err_x, edge, xe, eps):
     s, var, dk, xvar, F = (np.asarray(a, dtype=_WIDE) for a in (s, var, dk, xvar, F))
     with np.errstate(all="ignore"):
         kl = plan.k0 + dk
-        kf = np.where(edge, k.get("f_e", k["f"]).error, k["f"].error)
-        kd = np.where(edge, k.get("D_e", k["D"]).error, k["D"].error)
+        kf = np.where(edge, k.get("f_e", k["f"]).error_at(var), k["f"].error_at(var))
+        kd = np.where(edge, k.get("D_e", k["D"]).error_at(var), k["D"].error_at(var))
         rel_var = err_g + (kf + 2 * eps) * s / (kl * var)
         rel_dk = kd + np.abs(d2 * var / dk) * rel_var
-        kg = np.where(xe, k.get("G_e", k["G"]).error, k["G"].error)
-        ko = np.where(xe, k.get("odd_e", k["odd"]).error, k["odd"].error)
+        kg = np.where(xe, k.get("G_e", k["G"]).error_at(xvar), k["G"].error_at(xvar))
+        ko = np.where(xe, k.get("odd_e", k["odd"]).error_at(xvar), k["odd"].error_at(xvar))
         rel_x = err_x + np.abs(dk / (dG * xvar)) * (rel_dk + kg + 2 * eps)
         slope = plan.k0 + dk   # f~'(x_eff) = k_lin
         est = ko + 2 * eps + np.abs(slope * xvar / F) * rel_x

@@ -159,7 +159,8 @@ def _naive_root(law: Law, s: np.ndarray):
         "D": lambda x: law.np.df(x) - k0, "G": lambda x: law.np.dodd(x) - k0,
     }
     kernels = {k: N._Kernel(k, fn, None, 0.0, N.EPS) for k, fn in raw.items()}
-    naive = replace(plan, k=kernels, sigma_edge=math.inf, dk_edge=math.inf, series=None, closed=None)
+    naive = replace(plan, k=kernels, sigma_edge=math.inf, dk_edge=math.inf, _series=None,
+                    series_bound=0.0, closed=None)
     naive.gamma_table, naive.x_table = plan.gamma_table, plan.x_table
     with np.errstate(all="ignore"):
         f_, k_, x_, st, _, _ = N._root(naive, s, False)

@@ -253,3 +253,23 @@ def test_shape_scalar_and_result_object():
         evaluate("wlc", [1.0], method="magic")
     with pytest.raises(NotInvertibleError, match="closed form"):
         evaluate("quintic", [1.0], method="closed")
+
+
+@pytest.mark.parametrize("family", ["exponential", "wlc", "polynomial", "powerlaw_buckling"])
+def test_a_family_plan_gives_the_values_of_a_law_prepared_on_its_own(family):
+    """A law whose shape was prepared for another law of its family (forms, compiled kernels,
+    the choice of forms shared) against the same law prepared from a cold start."""
+    from nsim_theory.bench_laws import FAMILY_DRAWS, clear_shape_caches
+    from nsim_theory.strategies import law_from_family
+    rng = np.random.default_rng(7)
+    first, second = FAMILY_DRAWS[family](rng), FAMILY_DRAWS[family](rng)
+    sigma = np.logspace(-10, 6, 33)
+    clear_shape_caches()
+    evaluate(law_from_family(family, **first), [1.0])
+    shared = evaluate(law_from_family(family, **second), sigma, errors="flag", estimate_error=True)
+    clear_shape_caches()
+    own = evaluate(law_from_family(family, **second), sigma, errors="flag", estimate_error=True)
+    assert np.array_equal(shared.status, own.status)
+    ok = own.usable
+    tol = np.maximum(shared.error_estimate[ok] + own.error_estimate[ok], 4 * np.finfo(float).eps)
+    assert np.all(np.abs(shared.feff[ok] - own.feff[ok]) <= tol * own.feff[ok])
