@@ -28,7 +28,7 @@ import sympy as sp
 from .errors import LawError
 from .parsing import X
 
-__all__ = ["NUMPY_MODULES", "NaturalDomain", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
+__all__ = ["NUMPY_MODULES", "NaturalDomain", "one_sided", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
 
 _REACH = 1e8          # guards are scanned out to |x| = _REACH (beyond it a law is taken as defined)
 _SCAN = np.logspace(-10, math.log10(_REACH), 1600)
@@ -57,6 +57,31 @@ def _lambertw_real(z, k=0):
 
 #: ``modules=`` for a numpy lambdify: numpy plus the whitelisted functions numpy lacks
 NUMPY_MODULES = [{"LambertW": _lambertw_real}, "numpy"]
+
+
+def one_sided(expr: sp.Expr, side: int) -> sp.Expr:
+    """expr as it is just right (side=+1) or left (-1) of x = 0: each Abs(u), sign(u),
+    Heaviside(u) whose argument vanishes at 0 replaced by its smooth form on that side
+    (x*Abs(x) -> x**2 on the right, -x**2 on the left), so Taylor coefficients at 0 are
+    those of the branch, not of sympy's average at the kink."""
+    probe = sp.Rational(side, 10**30)
+
+    def side_sign(u):
+        if u.subs(X, 0) != 0:
+            return None
+        v = u.subs(X, probe)
+        return 1 if v.is_positive else (-1 if v.is_negative else None)
+
+    def fix(e):
+        s = side_sign(e.args[0])
+        if s is None:
+            return e
+        if isinstance(e, sp.Abs):
+            return s * e.args[0]
+        if isinstance(e, sp.sign):
+            return sp.Integer(s)
+        return sp.Integer(1 if s > 0 else 0)
+    return expr.replace(lambda e: isinstance(e, (sp.Abs, sp.sign, sp.Heaviside)) and e.args[0].has(X), fix)
 
 
 @dataclass(frozen=True)

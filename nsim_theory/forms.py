@@ -211,6 +211,11 @@ class Form:
         return classical_diff(self.expr)
 
     @cached_property
+    def df0(self) -> sp.Expr:
+        """f'(0)."""
+        return self.df.subs(X, 0)
+
+    @cached_property
     def d2f(self) -> sp.Expr:
         return classical_diff(self.df)
 
