@@ -51,7 +51,7 @@ class Piece:
     def rising(self) -> bool:
         return self.k_b > self.k_a
 
-    def holds(self, d: float) -> bool:
+    def holds(self, d) -> bool:
         """Whether the excess stiffness d = k - k0 is inside this piece's range."""
         lo, hi = sorted((self.d_a, self.d_b))
         return lo < d < hi
@@ -79,7 +79,7 @@ class KnlProfile:
     def piece_for(self, d, k_lin, *, what: str = "k_lin") -> Piece:
         """The one piece whose range holds the excess stiffness d = k_lin - k0 (> 0);
         DomainError (none) or NotInvertibleError (several)."""
-        hits = [p for p in self.pieces if p.holds(float(d))]
+        hits = [p for p in self.pieces if p.holds(d)]     # d as given (an mpf of 1e-600 stays > 0)
         if len(hits) == 1:
             return hits[0]
         if not hits:
