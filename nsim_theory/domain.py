@@ -92,6 +92,7 @@ class NaturalDomain:
     hi: float
     why_lo: str = ""      # what happens at lo ("" for -inf)
     why_hi: str = ""
+    breaks: tuple = (mpmath.ninf, mpmath.inf)   # the ends at 30 digits (lo, hi rounded inside)
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -180,7 +181,9 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
                         break
             ends.append(best)
     (hi, why_hi), (lo, why_lo) = ends
-    return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi)
+    return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi,
+                         (-mpmath.mpf(lo) if math.isfinite(lo) else mpmath.ninf,
+                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf))
 
 
 @lru_cache(maxsize=512)
@@ -357,11 +360,15 @@ def _inside(t: float) -> float:
 def check_domain(given: tuple[float, float], natural: NaturalDomain, expr: sp.Expr) -> None:
     """Raise LawError unless the given domain lies inside the natural one."""
     lo, hi = given
-    if hi > natural.hi:
+    # compared with the break at 30 digits: an end given at the break itself (the worm-like
+    # chain's L) is accepted even where its float lies an ulp beyond the rounded-inside hi
+    b_lo, b_hi = natural.breaks
+    tol = mpmath.mpf(10) ** -25
+    if mpmath.mpf(hi) > b_hi * (1 + tol):
         raise LawError(f"f(x) = {expr} is not defined on the whole domain ({lo:g}, {hi:g}): "
                        f"at x = {natural.hi:.17g} {natural.why_hi}; use a domain inside "
                        f"({natural.lo:.17g}, {natural.hi:.17g})")
-    if lo < natural.lo:
+    if mpmath.mpf(lo) < b_lo * (1 + tol):
         raise LawError(f"f(x) = {expr} is not defined on the whole domain ({lo:g}, {hi:g}): "
                        f"at x = {natural.lo:.17g} {natural.why_lo}; use a domain inside "
                        f"({natural.lo:.17g}, {natural.hi:.17g})")
