@@ -61,7 +61,9 @@ def test_odd_law_has_feff_equal_sigma_float64_route(text, sigmas):
 
 
 _K0 = st.sampled_from([0.5, 2.0, 10.0, 1e3])
-_SCALED_FAMILIES = laws(families=["polynomial", "exponential", "wlc"], k0=1.0)
+# a2 = 0 and odd polynomials are where k_lin - k0 ~ sigma^2 cancels: drawn on purpose
+_SCALED_FAMILIES = st.one_of(laws(families=["polynomial", "exponential", "wlc"], k0=1.0),
+                             laws(families=["polynomial"], k0=1.0, a2=0.0))
 
 
 @_SLOW
@@ -99,15 +101,19 @@ _A4 = st.sampled_from([0.1, 1.0, 5.0])
 @_SLOW
 @given(_A3, _A4, st.floats(-300, -6))
 def test_weak_prefactor_with_a2_zero_exact_route(a3, a4, e):
-    """x + a3/3 x^3 + a4/4 x^4: F_eff = sigma (1 + a4/(2 a3) sigma + O(sigma^2))."""
+    """x + a3/3 x^3 + a4/4 x^4: F_eff = sigma (1 + a4/(2 a3) sigma + O(sigma^2)), to 30 digits."""
     law = _law(f"x + {a3}/3*x**3 + {a4}/4*x**4")
     sigma = 10.0 ** e
-    digits = int(-e) + 12          # F_eff/sigma - 1 ~ sigma: the digits must reach it
-    p = feff_exact(law, sigma, digits)
+    p = feff_exact(law, sigma, 30)
     with mpmath.workdps(p.working_dps):
-        c = (p.feff / p.sigma - 1) / p.sigma
-        want = mpmath.mpf(a4) / (2 * mpmath.mpf(a3))
-        assert abs(c / want - 1) < 1e-4 + 100 * sigma, (a3, a4, sigma, c)
+        c = mpmath.mpf(a4) / (2 * mpmath.mpf(a3))
+        rel = abs(p.feff / (p.sigma * (1 + c * p.sigma)) - 1)
+        assert rel < mpmath.mpf("1e-28") + 10 * (c * p.sigma) ** 2, (a3, a4, sigma, p.feff)
+    if e > -14:   # where c sigma is above 1e-16 the prefactor itself is resolved
+        p = feff_exact(law, sigma, int(-e) + 12)
+        with mpmath.workdps(p.working_dps):
+            got = (p.feff / p.sigma - 1) / p.sigma
+            assert abs(got / c - 1) < 1e-4 + 100 * sigma, (a3, a4, sigma, got)
 
 
 @settings(max_examples=60, deadline=None)
