@@ -86,6 +86,9 @@ def test_k0_scaling_of_eq17_both_routes(base, k0, data):
         fb = evaluate(scaled, np.array([float(s_scaled)]), errors="flag")
         if fa.ok[0] and fb.ok[0]:
             assert abs(fb.feff[0] / (k0 * fa.feff[0]) - 1) < 1e-12, (base, k0, s_base, fa.feff, fb.feff)
+            # and the two routes give the same law the same value (an identity alone cannot see
+            # a route that is wrong the same way at both scales)
+            assert abs(float(a.feff) / fa.feff[0] - 1) < 1e-11, (base, s_base, a.feff, fa.feff)
         assert fa.ok[0] == fb.ok[0], (base, k0, s_base, fa.message, fb.message)
 
 
