@@ -19,6 +19,7 @@ import sympy as sp
 from .errors import ConvergenceError, DomainError, NotInvertibleError
 from .domain import classical_diff
 from .existence import knl_profile
+from .forms import mp_value
 from .laws import Law, X, as_law
 
 __all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
@@ -137,14 +138,14 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
     # digits near 0, and f~(x_eff) to about half of that: pay for it up front.
     with mpmath.workdps(20):
         s = abs(mpmath.mpmathify(sigma))
-        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mpmath.mpmathify(law._k0))))))
+        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mp_value(law._k0))))))
     dps = digits + _GUARD + small
     while True:
         with mpmath.workdps(dps):
             point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
             if point.sigma == 0:
                 return point
-            gap = abs(point.k_lin - mpmath.mpmathify(law._k0))
+            gap = abs(point.k_lin - mp_value(law._k0))
             # k_lin - k0 can vanish faster than sigma (like sigma^2 when the quadratic
             # coefficient is 0): a gap of 0 or at the rounding level means every digit of
             # it was lost, so the precision is at least doubled and the gap measured again
@@ -185,7 +186,7 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
     if not mpmath.isfinite(sigma) or sigma < 0:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: NSIM infers tensile stress, sigma must be >= 0")
     zero = mpmath.mpf(0)
-    k0 = mpmath.mpmathify(law._k0)
+    k0 = mp_value(law._k0)
     if sigma == 0:
         return ExactPoint(sigma, zero, k0, zero, zero, digits, dps)
     lo, hi = law.domain

@@ -24,6 +24,7 @@ import mpmath
 import numpy as np
 
 from .errors import DomainError, NotInvertibleError
+from .forms import mp_value
 
 __all__ = ["FEFF_EXISTS", "Piece", "KnlProfile", "knl_profile"]
 
@@ -147,7 +148,7 @@ def knl_profile(law) -> KnlProfile:
                 breaks.append((a + b) / 2)
         ends = [mpmath.mpf(0)] + breaks + [mpmath.mpf(m) if math.isfinite(m) else mpmath.inf]
 
-        k0 = mpmath.mpmathify(law._k0)
+        k0 = mp_value(law._k0)
 
         def k_at(x):
             """k_nl(x) - k0 at 30 digits (inf where k_nl is unbounded at the end)."""
