@@ -81,7 +81,10 @@ def _bounded_alarm(fn, seconds: float, what: str) -> Bounded:
         raise _OutOfTime()
 
     old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, limit)
+    # re-fire every 50 ms after the limit: an _OutOfTime raised inside a gc callback or a
+    # __del__ is swallowed by Python ("Exception ignored in ..."), and a one-shot timer
+    # would then leave the step unbounded (seen: sympy.diff of tan(x) 31 times)
+    signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
     try:
         return Bounded(fn())
     except _OutOfTime:
