@@ -8,6 +8,9 @@ command can collect it as a suite:
   parameter sets drawn with every float digit;
 * ``own_ms`` — the same laws, each prepared on its own: every per-shape cache cleared first,
   so it pays the shape's symbolic work too (what every law paid before plans were shared);
+* ``disk_ms`` — the same laws in a process that has seen no law but finds the shape's
+  symbolic results in the disk cache (:mod:`nsim_theory.shape_cache`; the other columns are
+  measured with the disk cache off);
 * ``max_rel_error`` — of those first F_eff values against 30-digit mpmath (``feff_exact``);
 * ``property_test_s`` — a property test of ``examples`` laws from
   :func:`nsim_theory.strategies.laws` (derandomized), one F_eff each.
@@ -64,9 +67,45 @@ def _first_feff(family: str, params: dict) -> tuple[float, float, Any]:
 
 def run(quick: bool = False, seed: int = 0) -> dict:
     """Per family: new law to first F_eff, shared shape vs on its own; and a property test."""
+    import os
+    import tempfile
+
+    from . import shape_cache
     from .exact import feff_exact
     rng = np.random.default_rng(seed)
-    per_family = 3 if quick else 8
+    was = shape_cache.enabled()
+    shape_cache.enabled(False)
+    try:
+        rows = _rows(rng, 3 if quick else 8, feff_exact)
+        with tempfile.TemporaryDirectory() as tmp:
+            old_env = os.environ.get("NSIM_CACHE_DIR")
+            os.environ["NSIM_CACHE_DIR"] = tmp
+            shape_cache.enabled(True)
+            try:
+                for family, draw in FAMILY_DRAWS.items():
+                    p = rows[family].pop("_sets")
+                    clear_shape_caches()
+                    _first_feff(family, p[0])           # fills the disk cache
+                    times = []
+                    for q in p[1:]:
+                        clear_shape_caches()
+                        times.append(_first_feff(family, q)[1])
+                    rows[family]["disk_ms"] = 1e3 * statistics.median(times)
+            finally:
+                shape_cache.enabled(False)
+                if old_env is None:
+                    os.environ.pop("NSIM_CACHE_DIR", None)
+                else:
+                    os.environ["NSIM_CACHE_DIR"] = old_env
+        examples = 20 if quick else 100
+        prop = _property_test(examples)
+    finally:
+        shape_cache.enabled(was)
+    return {"families": rows, "property_test_s": prop, "examples": examples,
+            "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "quick": quick}
+
+
+def _rows(rng: np.random.Generator, per_family: int, feff_exact) -> dict:
     rows = {}
     for family, draw in FAMILY_DRAWS.items():
         sets = [draw(rng) for _ in range(per_family + 1)]
@@ -88,10 +127,8 @@ def run(quick: bool = False, seed: int = 0) -> dict:
         rows[family] = {"laws": per_family, "own_ms": 1e3 * statistics.median(own),
                         "own_law_ms": 1e3 * statistics.median(own_law),
                         "new_law_ms": 1e3 * statistics.median(new), "new_law_construct_ms": 1e3 * statistics.median(new_law),
-                        "max_rel_error": worst}
-    examples = 20 if quick else 100
-    return {"families": rows, "property_test_s": _property_test(examples), "examples": examples,
-            "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "quick": quick}
+                        "max_rel_error": worst, "_sets": sets}
+    return rows
 
 
 def _property_test(examples: int) -> float:

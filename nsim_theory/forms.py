@@ -251,8 +251,12 @@ class Form:
         df = self.df.xreplace(rep)
         if sp.count_ops(df) > 80:
             return False, "proof that f' > 0: skipped (expression too large)"
-        out = bounded(lambda: bool(sp.simplify(df).is_positive), seconds=2.0, what="proof that f' > 0")
-        return bool(out.value), out.note
+        from .shape_cache import cached_step
+
+        def compute():
+            out = bounded(lambda: bool(sp.simplify(df).is_positive), seconds=2.0, what="proof that f' > 0")
+            return (bool(out.value), out.note), out.ok
+        return cached_step("proof", (df,), compute)
 
     @lru_cache(maxsize=32)
     def antiderivative(self, signs: tuple) -> Bounded:
@@ -265,7 +269,12 @@ class Form:
             if anti.has(sp.Integral):
                 raise ValueError("no closed-form antiderivative")
             return anti
-        return bounded(integrate, what="symbolic energy")
+        from .shape_cache import cached_step
+
+        def compute():
+            got = bounded(integrate, what="symbolic energy")
+            return got, got.ok or "sympy could not" in got.note
+        return cached_step("antiderivative", (e,), compute)
 
 
 @lru_cache(maxsize=512)

@@ -66,7 +66,12 @@ def _sup_limit(piece: sp.Expr, end: sp.Expr, symbols: tuple, signs: tuple):
     rep = dict(zip(symbols, signs))
     back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
     signed, end_s = piece.xreplace(rep), sp.sympify(end).xreplace(rep)
-    got = bounded(lambda: sp.limit(signed, X, end_s, "-"), seconds=2.0, what="sup f (limit)")
+    from .shape_cache import cached_step
+
+    def compute():
+        got = bounded(lambda: sp.limit(signed, X, end_s, "-"), seconds=2.0, what="sup f (limit)")
+        return got, got.ok
+    got = cached_step("sup", (signed, end_s), compute)
     if got.ok and got.value.has(sp.Limit):
         return type(got)(None, "sup f: sympy gave no limit")
     return got if not got.ok else type(got)(got.value.xreplace(back))

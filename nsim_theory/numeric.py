@@ -40,6 +40,7 @@ from sympy.codegen.rewriting import optimize, optims_c99
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
 from .forms import abstract_numbers, bind_mpmath, bounded, mp_value
 from .laws import Law, X, as_law
+from .shape_cache import cached_step
 
 __all__ = [
     "evaluate", "FeffArrays", "prepare", "Plan",
@@ -414,6 +415,14 @@ def _bind(fn: Callable, values: tuple) -> Callable:
 
 
 def _candidates(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """:func:`_rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
+    def compute():
+        forms, notes = _rewrites(expr)
+        return (forms, notes), not notes
+    return cached_step("rewrites", (expr,), compute)
+
+
+def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
     """Algebraically equal forms of expr, cheapest first, to be tried against mpmath; and
     notes on the rewrites skipped.
 
@@ -761,9 +770,15 @@ def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | No
             d = sp.diff(d, X)
         if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
             raise ValueError("not analytic at 0")
-        return sp.lambdify(params, coeffs, modules="mpmath", dummify=True)
-    got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
-    return got.value, got.note
+        return coeffs
+
+    def compute():
+        got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
+        return (got.value, got.note), got.ok
+    coeffs, note = cached_step("taylor", (expr, params, n), compute)
+    if coeffs is None:
+        return None, note
+    return sp.lambdify(params, coeffs, modules="mpmath", dummify=True), note
 
 
 def _taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
@@ -950,10 +965,15 @@ def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> 
         oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
         feff = sp.simplify(oddf.subs(X, x_eff))
         exprs = {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
-        return {k: (str(v.xreplace(back)), _lambdify(_stable_rewrite(v).subs(SIGMA, X).xreplace(back), params))
-                for k, v in exprs.items()}
-    got = bounded(derive, what="closed form (tree inversion)")
-    return got.value, got.note
+        return {k: (v.xreplace(back), _stable_rewrite(v).subs(SIGMA, X).xreplace(back)) for k, v in exprs.items()}
+
+    def compute():
+        got = bounded(derive, what="closed form (tree inversion)")
+        return (got.value, got.note), got.ok
+    exprs, note = cached_step("closed", (fR, fL, params, signs), compute)
+    if exprs is None:
+        return None, note
+    return {k: (str(text), _lambdify(form, params)) for k, (text, form) in exprs.items()}, note
 
 
 def _build_closed(plan: Plan, symbolic: bool = False) -> None:

@@ -1,0 +1,73 @@
+"""The disk cache of symbolic results per law shape: used across processes, keyed, switchable."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from nsim_theory import numeric as N
+from nsim_theory import shape_cache
+from nsim_theory.laws import X
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("NSIM_CACHE_DIR", str(tmp_path))
+    was = shape_cache.enabled()
+    shape_cache.enabled(True)
+    yield tmp_path
+    shape_cache.enabled(was)
+
+
+def test_a_step_is_stored_and_then_read_instead_of_computed(cache, monkeypatch):
+    mu = sp.Symbol("mu", real=True)
+    expr = sp.exp(mu * X) - 1 + X ** 3          # a shape no other test uses
+    first = N._candidates(expr)
+    files = list(cache.rglob("rewrites-*.pickle"))
+    assert len(files) == 1 and pickle.loads(files[0].read_bytes()) == first
+
+    def fail(_):
+        raise AssertionError("computed again although stored")
+    monkeypatch.setattr(N, "_rewrites", fail)
+    assert N._candidates(expr) == first
+    assert any("expm1" in str(e) for e in first[0])
+
+
+def test_a_changed_library_or_an_empty_dir_setting_starts_afresh(cache, monkeypatch):
+    expr = sp.sinh(sp.Symbol("a", positive=True) * X) + X
+    N._candidates(expr)
+    assert list(cache.rglob("rewrites-*.pickle"))
+    monkeypatch.setattr(shape_cache, "_fingerprint", lambda: "another-version")
+    calls = []
+    real = N._rewrites
+    monkeypatch.setattr(N, "_rewrites", lambda e: calls.append(e) or real(e))
+    N._candidates(expr)
+    assert calls == [expr] and (cache / "another-version").is_dir()
+    monkeypatch.setenv("NSIM_CACHE_DIR", "")
+    assert not shape_cache.enabled() and shape_cache.cache_dir() is None
+    N._candidates(expr)
+    assert len(calls) == 2
+
+
+def test_an_unreadable_entry_is_recomputed(cache):
+    expr = sp.cosh(sp.Symbol("b", positive=True) * X) - 1 + X
+    first = N._candidates(expr)
+    (path,) = cache.rglob("rewrites-*.pickle")
+    path.write_bytes(b"not a pickle")
+    assert N._candidates(expr) == first
+
+
+def test_laws_prepared_from_the_disk_cache_give_the_same_values(cache):
+    """A cold process state (in-memory caches cleared) served from disk, against the first build."""
+    from nsim_theory.bench_laws import clear_shape_caches
+    from nsim_theory.strategies import law_from_family
+    sigma = np.logspace(-8, 4, 13)
+    clear_shape_caches()
+    built = N.evaluate(law_from_family("exponential", k0=1.7, mu=13.629), sigma).feff
+    assert list(cache.rglob("*.pickle"))
+    clear_shape_caches()
+    served = N.evaluate(law_from_family("exponential", k0=1.7, mu=13.629), sigma).feff
+    np.testing.assert_array_equal(built, served)
