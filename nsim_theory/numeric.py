@@ -767,7 +767,7 @@ def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | No
         coeffs, d = [], expr
         for k in range(n):
             coeffs.append(d.subs(X, 0) / sp.factorial(k))
-            d = sp.diff(d, X)
+            d = sp.factor_terms(sp.diff(d, X))   # keeps (1 + x)^(n - k) n (n - 1)... from swelling
         if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
             raise ValueError("not analytic at 0")
         return coeffs
