@@ -1461,7 +1461,8 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     dG = np.empty(n, _WIDE) if want_est else None
     if ok_near.any():
         i = np.flatnonzero(ok_near)
-        x0 = np.exp(plan.x_table(ldk[i])).astype(s.dtype)
+        # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling)
+        x0 = (np.exp(plan.x_table(ldk[i])) if plan.x_table is not None else np.ones(i.size)).astype(s.dtype)
         if math.isfinite(plan.m):
             x0 = np.minimum(x0, plan.m * 0.75)
         if plan.profile is None:
