@@ -17,6 +17,10 @@ import numpy as np
 
 from nsim_theory.errors import DomainError
 
+from pathlib import Path
+
+from nsim_theory.errors import NsimError
+
 from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
@@ -26,7 +30,7 @@ from .solver import ContinuationResult, IterationInfo, MinimizeResult, continuat
 from .stress import local_stress, project
 
 __all__ = ["SceneResult", "BodySceneResult", "homogeneous_prestrain", "homogeneous_prestrain_series",
-           "pinned_sphere", "ellipsoid_cell", "SCENES"]
+           "pinned_sphere", "ellipsoid_cell", "SCENES", "PRESETS", "SceneRun", "run_scene", "preset_params"]
 
 AXIS_111 = np.ones(3) / math.sqrt(3.0)
 
@@ -92,6 +96,17 @@ def _pick(rng: np.random.Generator, candidates: np.ndarray, count: int) -> np.nd
     if count <= 0 or len(candidates) == 0:
         return np.zeros(0, dtype=np.int64)
     return np.sort(rng.choice(candidates, size=min(count, len(candidates)), replace=False))
+
+
+def _pick_log(rng: np.random.Generator, candidates: np.ndarray, r: np.ndarray, count: int) -> np.ndarray:
+    """``count`` distinct candidates with distances ``r`` spread uniformly in log r (SI §3.2):
+    nodes per unit log r grow as r³, so each is drawn with weight r⁻³ (without replacement)."""
+    if count <= 0 or len(candidates) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if count >= len(candidates):
+        return np.sort(candidates)
+    w = r[candidates] ** -3.0
+    return np.sort(rng.choice(candidates, size=count, replace=False, p=w / w.sum()))
 
 
 def _measure(energy, x, fixed, nodes, directions, timings) -> tuple[np.ndarray, np.ndarray]:
@@ -183,13 +198,17 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
                   mu: float = 50.0, fiber_length: int | None = 22, seed: int = 0, steps: int | None = None,
                   probes: int = 20, margin: float = 5.0, rtol: float = 1e-8, law=None,
                   callback: Callable[[float, MinimizeResult], None] | None = None,
-                  network: Network | None = None) -> SceneResult:
+                  network: Network | None = None, probe_spacing: str = "uniform") -> SceneResult:
     """SI §3.2 as a pinned sphere: nodes within ``cell_radius`` held at positions shrunk by
     ``contraction`` (0.55 = 55 %), the shell fixed, the rest relaxed by load continuation
     (``steps`` initial load steps, default one per 15 % of contraction; the first guess is
     the linear-elastic radial field). Probes: ``k_lin`` towards the centre and the local
-    radial stress at random nodes between the cell and ``margin`` from the shell.
+    radial stress at random nodes between the cell and ``margin`` from the shell, drawn
+    uniformly among nodes (``probe_spacing="uniform"``) or with distances uniform in log r
+    (``"log"``, SI §3.2).
     """
+    if probe_spacing not in ("uniform", "log"):
+        raise DomainError(f"probe_spacing must be 'uniform' or 'log', got {probe_spacing!r}")
     _check_common(radius, mu, fiber_length, probes)
     _check_contraction(contraction)
     t0 = time.perf_counter()
@@ -203,13 +222,14 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
     timings["minimize_s"] = round(time.perf_counter() - t1, 3)
     r = np.linalg.norm(net.positions, axis=1)
     rng = np.random.default_rng(seed + 1)
-    nodes = _pick(rng, np.nonzero(~bnd.fixed & (r > cell_radius + 1) & (r < net.radius - margin))[0], probes)
+    cand = np.nonzero(~bnd.fixed & (r > cell_radius + 1) & (r < net.radius - margin))[0]
+    nodes = _pick(rng, cand, probes) if probe_spacing == "uniform" else _pick_log(rng, cand, r, probes)
     dirs = directions_to_center(res.positions, nodes)
     k, sig = _measure(energy, res.positions, bnd.fixed, nodes, dirs, timings) if res.success else \
         (np.full(len(nodes), np.nan), np.full(len(nodes), np.nan))
     params = {"radius": float(net.radius), "contraction": contraction, "cell_radius": cell_radius, "mu": mu,
               "fiber_length": net.fiber_length, "seed": seed, "law": str(energy.law.f), "rtol": rtol,
-              "initial_steps": steps}
+              "initial_steps": steps, "probe_spacing": probe_spacing}
     return SceneResult("pinned-sphere", params, net, res, res.positions, nodes, dirs, k, sig, r[nodes],
                        time.perf_counter() - t0, timings)
 
@@ -259,7 +279,8 @@ class BodySceneResult(SceneResult):
 
 
 def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: float,
-                  normal: np.ndarray, cone_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+                  normal: np.ndarray, cone_deg: float = 30.0, whole_plane: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Free nodes in the plane through the body centre with ``normal`` (it contains the long
     axis), outside the body and farther than ``margin`` from the shell, within ``cone_deg`` of
     the long axis ("along") or of the perpendicular in that plane ("perpendicular"); ``count``
@@ -280,7 +301,11 @@ def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: floa
             cand = cand[np.unique(np.round(np.linspace(0, len(cand) - 1, count)).astype(int))] if count else cand[:0]
         nodes.append(cand)
         classes.append(np.full(len(cand), name))
-    return np.concatenate(nodes).astype(np.int64), np.concatenate(classes)
+    if whole_plane:     # every other plane node too (Fig. 3a's 352 points), class "oblique"
+        rest = np.setdiff1d(np.nonzero(ok)[0], np.concatenate(nodes))
+        nodes.append(rest)
+        classes.append(np.full(len(rest), "oblique"))
+    return np.concatenate(nodes).astype(np.int64), np.concatenate(classes).astype("<U13")
 
 
 def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=(7.1, 1.4, 1.4),
@@ -288,7 +313,7 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
                    steps: int | None = None, probes: int = 4, margin: float = 5.0, rtol: float = 1e-8,
                    baseline: bool = False, law=None,
                    callback: Callable[[float, MinimizeResult], None] | None = None,
-                   network: Network | None = None) -> BodySceneResult:
+                   network: Network | None = None, whole_plane: bool = False) -> BodySceneResult:
     """Fig. 3: a rigid ellipsoidal cell contracted along its long axis, force and torque balanced.
 
     The nodes inside the ellipsoid (``semi_axes``, long axis along ``axis``; the paper's cell
@@ -299,7 +324,8 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     rotated into that plane; (1,-1,0)/sqrt 2 for the (111) axis), along the axis and
     perpendicular to it, ``k_lin`` towards the cell centre; ``baseline`` also measures them
     with no contraction (Fig. 3c's non-contracting cell). The paper's system is
-    ``radius=25.5``; the default 15.5 runs in well under a minute.
+    ``radius=25.5``; the default 15.5 runs in well under a minute. ``whole_plane`` also probes
+    every other node of that plane (class ``"oblique"``): Fig. 3a's full set.
     """
     _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
     _check_contraction(contraction)
@@ -318,7 +344,7 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
         normal = body.frame[:, 2]
     normal = normal / np.linalg.norm(normal)
     free_nodes = ~rfixed[:net.n_nodes]
-    nodes, classes = _plane_probes(net, body, free_nodes, probes, margin, normal)
+    nodes, classes = _plane_probes(net, body, free_nodes, probes, margin, normal, whole_plane=whole_plane)
     center = body.center + res.translation
     dirs = directions_to_center(res.positions, nodes, center)
     k = np.full(len(nodes), np.nan)
@@ -347,3 +373,494 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
 #: scene name -> function
 SCENES = {"homogeneous-prestrain": homogeneous_prestrain, "pinned-sphere": pinned_sphere,
           "ellipsoid-cell": ellipsoid_cell}
+
+
+# ============================================================================ NSIM scenes with presets
+#: scene -> preset -> parameters. ``paper`` = the SI's; ``default`` = the smallest setting the
+#: convergence study (docs/nsim3d.md) shows still resolves the paper's claims; ``quick`` = tests.
+#: Shared keys: ``mu`` and ``fiber_length`` (the spring law exp(mu x) - 1 and the network),
+#: ``realisations`` and ``reference_radius`` (the reference curve), ``box`` and ``strains``
+#: (the isotropic macro calibration box and its number of strain steps).
+PRESETS: dict[str, dict[str, dict]] = {
+    "reference-curve": {
+        "paper": dict(radius=25.5, mu=50.0, fiber_length=10, realisations=20),
+        "default": dict(radius=12.0, mu=50.0, fiber_length=10, realisations=4),
+        "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2),
+    },
+    "macro-calibration": {
+        "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30),
+        "default": dict(box=8, mu=50.0, fiber_length=10, strains=30),
+        "quick": dict(box=3, mu=50.0, fiber_length=5, strains=16),
+    },
+    "homogeneous-prestrain": {
+        "paper": dict(radius=15.5, mu=100.0, fiber_length=12, prestrains=(0.003, 0.01, 0.02, 0.04, 0.07, 0.1),
+                      probes=40, margin=5.0, realisations=20, reference_radius=15.5, box=40, strains=30),
+        "default": dict(radius=12.0, mu=100.0, fiber_length=12, prestrains=(0.003, 0.01, 0.02, 0.04, 0.07, 0.1),
+                        probes=30, margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30),
+        "quick": dict(radius=6.0, mu=100.0, fiber_length=5, prestrains=(0.01, 0.03, 0.06), probes=10,
+                      margin=2.0, realisations=2, reference_radius=6.0, box=3, strains=16),
+    },
+    "pinned-sphere": {
+        "paper": dict(radius=25.5, contraction=0.55, cell_radius=5.1, mu=50.0, fiber_length=22, probes=1000,
+                      margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30, linear_control=True),
+        "default": dict(radius=16.0, contraction=0.55, cell_radius=5.1, mu=50.0, fiber_length=10, probes=400,
+                        margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30, linear_control=True),
+        "quick": dict(radius=8.0, contraction=0.3, cell_radius=2.6, mu=50.0, fiber_length=6, probes=40,
+                      margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16, linear_control=True),
+    },
+    "ellipsoid-cell": {
+        "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                      probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
+                      baseline=True, linear_control=True),
+        "default": dict(radius=15.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                        probes=-1, margin=3.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+                        baseline=True, linear_control=True),
+        "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
+                      probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
+                      baseline=True, linear_control=True),
+    },
+}
+
+
+@dataclass(frozen=True, repr=False)
+class SceneRun:
+    """One ``nsim scene run``: the scene's parameters, every number it measured (with its
+    uncertainty, nested in ``results``), the arrays behind the figures, and timings.
+    :meth:`to_dict` is the JSON-able summary; :meth:`scalars` its flat scalar part (for sweeps)."""
+
+    scene: str
+    preset: str
+    params: dict
+    seed: int
+    success: bool
+    message: str
+    results: dict
+    arrays: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        import nsim_theory
+        return {"scene": self.scene, "preset": self.preset, "seed": self.seed, "params": _jsonable(self.params),
+                "library_version": nsim_theory.__version__, "success": self.success, "message": self.message,
+                **_jsonable(self.results), "wall_s": round(self.wall_s, 3), "timings": dict(self.timings)}
+
+    def scalars(self) -> dict:
+        """The top-level numbers and flags of :meth:`to_dict` (no lists or nested objects)."""
+        return {k: v for k, v in self.to_dict().items() if isinstance(v, (int, float, str, bool)) or v is None}
+
+    def __repr__(self) -> str:
+        return f"SceneRun(scene={self.scene!r}, preset={self.preset!r}, success={self.success}, wall_s={self.wall_s:.1f})"
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
+def preset_params(scene: str, preset: str = "default", overrides: dict | None = None) -> tuple[dict, dict]:
+    """(scene parameters, law parameters): the preset with ``overrides`` applied; override keys
+    the preset does not know are the spring law's parameters (e.g. ``a`` of ``exp(a*x) - 1``)."""
+    if scene not in PRESETS:
+        raise DomainError(f"unknown scene {scene!r}; scenes: {', '.join(PRESETS)}")
+    if preset not in PRESETS[scene]:
+        raise DomainError(f"unknown preset {preset!r}; presets: {', '.join(PRESETS[scene])}")
+    p = dict(PRESETS[scene][preset])
+    law_params = {}
+    for k, v in (overrides or {}).items():
+        if k in p:
+            old = p[k]
+            if isinstance(old, bool):
+                p[k] = bool(v)
+            elif isinstance(old, int) and float(v) == int(v):
+                p[k] = int(v)
+            elif isinstance(old, (tuple, list)):
+                raise DomainError(f"--param {k} is a list in the preset; it cannot be overridden by one number")
+            else:
+                p[k] = float(v)
+        else:
+            law_params[k] = v
+    return p, law_params
+
+
+def _scene_law(law, mu: float, law_params: dict):
+    from nsim_theory import as_law
+    if law is None:
+        if law_params:
+            raise DomainError(f"unknown parameter(s) {', '.join(law_params)} for the default law exp(mu x) - 1 "
+                              "(its parameter is mu)")
+        return as_law("exponential", mu=mu)
+    return as_law(law, **law_params)
+
+
+# ---------------------------------------------------------------------------- cache
+def _cache_key(kind: str, payload: dict) -> str:
+    import hashlib
+    import json
+    text = json.dumps(_jsonable(payload), sort_keys=True)
+    return f"{kind}-{hashlib.sha1(text.encode()).hexdigest()[:16]}"
+
+
+def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, executor=None):
+    from .nsim3d import Reference3D, reference_curve
+    payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
+    t0 = time.perf_counter()
+    path = None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
+    if path is not None and path.exists():
+        with np.load(path) as z:
+            ref = Reference3D.from_arrays(dict(z), payload)
+        timings["reference_s"] = round(time.perf_counter() - t0, 3)
+        timings["reference_cached"] = True
+        return ref
+    ref = reference_curve(law, radius, fiber_length, seeds, executor=executor)
+    if path is not None:
+        _save_npz(path, ref.arrays())
+    timings["reference_s"] = round(time.perf_counter() - t0, 3)
+    timings["reference_cached"] = False
+    return ref
+
+
+def _cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timings, key="macro"):
+    import json
+    from .nsim3d import MacroRheology, macro_rheology
+    g = np.geomspace(1e-5, 0.46, int(strains))
+    payload = {"law": str(law.f), "n": int(n), "fiber_length": fiber_length, "strains": int(strains),
+               "geometry": geometry, "seed": int(seed)}
+    t0 = time.perf_counter()
+    base = None if cache_dir is None else Path(cache_dir) / _cache_key(f"macro-{geometry}", payload)
+    if base is not None and base.with_suffix(".npz").exists() and base.with_suffix(".json").exists():
+        with np.load(base.with_suffix(".npz")) as z:
+            mac = MacroRheology.from_arrays(dict(z), json.loads(base.with_suffix(".json").read_text()))
+        timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
+        timings[f"{key}_cached"] = True
+        return mac
+    mac = macro_rheology(law, n, geometry, strains=g, fiber_length=fiber_length, seed=seed)
+    if base is not None:
+        _save_npz(base.with_suffix(".npz"), mac.arrays())
+        from nsim_theory.atomic import write_atomic
+        write_atomic(base.with_suffix(".json"), json.dumps(_jsonable(mac.to_dict())))
+    timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
+    timings[f"{key}_cached"] = False
+    return mac
+
+
+def _save_npz(path: Path, arrays: dict) -> None:
+    import io
+    from nsim_theory.atomic import write_atomic
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    write_atomic(path, buf.getvalue())
+
+
+# ---------------------------------------------------------------------------- runners
+def _calibrations(law, p, seed, cache_dir, timings, executor=None):
+    from .nsim3d import calibrate_3d, theory_reference
+    seeds = tuple(range(1000, 1000 + int(p["realisations"])))
+    ref = _cached_reference(law, p.get("reference_radius", p.get("radius")), p["fiber_length"], seeds, cache_dir,
+                            timings, executor)
+    mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], "isotropic", 0, cache_dir, timings)
+    cal = calibrate_3d(ref, mac)
+    cal_t = calibrate_3d(theory_reference(law, ref.k0), mac)
+    return ref, mac, cal, cal_t
+
+
+def _calibration_dict(c) -> dict:
+    return {"success": c.success, "message": c.message, "a": c.a_Pa_per_pN, "a_err": c.a_err_Pa_per_pN,
+            "ln_a_err": c.ln_a_err, "stiffening_range": list(c.stiffening_range),
+            "exponent_macro": c.exponent_macro, "exponent_micro": c.exponent_micro}
+
+
+def _solver_dict(solve) -> dict:
+    res = solve.result if isinstance(solve, ContinuationResult) else solve
+    out = solve.summary()
+    out.pop("timings", None)
+    out.update({"max_residual": res.max_residual, "max_bond_force": res.max_bond_force,
+                "relative_residual": res.relative_residual})
+    return _jsonable(out)
+
+
+def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_t, local_residual) -> dict:
+    res = scene_res.solve.result if isinstance(scene_res.solve, ContinuationResult) else scene_res.solve
+    reg, dec = metrics["regression"], metrics.get("decay_true", {})
+    return {
+        "success_solver": scene_res.success, "max_local_residual": local_residual,
+        "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
+        "regression_exponent": reg["exponent"], "regression_exponent_err": reg["exponent_err"],
+        "regression_prefactor": reg["prefactor"], "regression_prefactor_log_err": reg["prefactor_log_err"],
+        "rho_klin_r": metrics["rho_klin_r"]["rho"], "rho_sigma_r": metrics["rho_sigma_r"]["rho"],
+        "rho_klin_sigma": metrics["rho_klin_sigma"]["rho"],
+        "within_factor_2": metrics["within_factor_2"]["value"],
+        "calibration_a": cal.a_Pa_per_pN, "calibration_a_err": cal.a_err_Pa_per_pN,
+        "calibration_a_theory": cal_t.a_Pa_per_pN, "outside_nsim": metrics["outside_nsim"],
+        "probes": metrics["probes"], "k0": ref.k0, "k0_err": ref.k0_err,
+        "metrics": metrics, "calibration": _calibration_dict(cal), "calibration_theory": _calibration_dict(cal_t),
+        "reference": ref.to_dict(), "macro": mac.to_dict(), "solver": _solver_dict(scene_res.solve),
+        "scene_summary": _jsonable(scene_res.summary()),
+    }
+
+
+def _probe_arrays(scene_res, probes, r_eq) -> dict:
+    out = {f"probe_{k}": v for k, v in probes.arrays().items()}
+    out.update({"probe_nodes": scene_res.probe_nodes, "probe_r_equilibrium": r_eq,
+                "probe_positions": np.asarray(scene_res.positions)[scene_res.probe_nodes],
+                "probe_reference_positions": scene_res.network.positions[scene_res.probe_nodes]})
+    return out
+
+
+def _decay_fields(metrics, lame_decay, linear_decay) -> dict:
+    d = metrics["decay_true"]
+    return {"decay_exponent": d["p"], "decay_exponent_ci": d["p_ci"],
+            "decay_exponent_power_plus_constant": d["p_power_plus_constant"],
+            "decay_exponent_power_plus_constant_ci": d["p_power_plus_constant_ci"],
+            "decay_exponent_nsim": metrics["decay_nsim"]["p"], "decay_exponent_nsim_ci": metrics["decay_nsim"]["p_ci"],
+            "decay_exponent_equilibrium_frame": metrics.get("decay_true_equilibrium", {}).get("p"),
+            "decay_exponent_lame": lame_decay["p"],
+            "decay_exponent_lame_power_plus_constant": lame_decay["p_power_plus_constant"],
+            "decay_exponent_linear_control": None if linear_decay is None else linear_decay["p"],
+            "decay_exponent_linear_control_ci": None if linear_decay is None else linear_decay["p_ci"],
+            "frame": "reference positions for r (equilibrium-frame exponent beside it); stress projected on the "
+                     "probe direction towards the centre in the equilibrium configuration"}
+
+
+def _lame_decay(r, cell_radius, radius, contraction, k0, edges):
+    from .nsim3d import binned_decay, lame_sphere
+    lame = lame_sphere(cell_radius, radius, contraction, k0=k0)
+    d = binned_decay(r, lame.sigma_rr(r), bins=edges, n_boot=0)
+    out = d.to_dict()
+    out["lame"] = lame.to_dict()
+    return out
+
+
+def _edges(r, bins=8):
+    return np.geomspace(float(np.nanmin(r)), float(np.nanmax(r)) * (1 + 1e-9), bins + 1)
+
+
+def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+    from .nsim3d import infer_probes, log_regression, max_local_residual, nsim_metrics, within_factor
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    t0 = time.perf_counter()
+    series = homogeneous_prestrain_series(list(p["prestrains"]), radius=p["radius"], law=law,
+                                          fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
+                                          margin=p["margin"])
+    timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    ok_runs = [s for s in series if s.success]
+    k = np.concatenate([s.k_lin for s in ok_runs]) if ok_runs else np.zeros(0)
+    sig = np.concatenate([s.stress for s in ok_runs]) if ok_runs else np.zeros(0)
+    r = np.concatenate([s.distance for s in ok_runs]) if ok_runs else np.zeros(0)
+    strain = np.concatenate([np.full(len(s.k_lin), s.params["strain"]) for s in ok_runs]) if ok_runs else np.zeros(0)
+    if not ok_runs:
+        return False, "no prestrain converged", {"solver": [_solver_dict(s.solve) for s in series]}, {}
+    probes = infer_probes(r, k, sig, ref, cal, law=law, theory_calibration=cal_t)
+    metrics = nsim_metrics(probes, decay=False)
+    ok = (probes.flag == "ok") & (sig > 0)
+    # SI Fig. 6d: proportionality at large stress -- the upper half of the true stresses carrying NSIM
+    big = ok & (sig >= np.median(sig[ok])) if ok.any() else ok
+    ratio = probes.sigma_nsim[big] / sig[big]
+    pref = float(np.exp(np.mean(np.log(ratio)))) if big.sum() else math.nan
+    pref_err = float(np.std(np.log(ratio), ddof=1) / math.sqrt(big.sum())) if big.sum() > 1 else math.nan
+    reg_big = log_regression(sig[big], probes.sigma_nsim[big]).to_dict()
+    loc = []
+    for s in ok_runs:
+        bnd_fixed = s.network.shell
+        e = SpringEnergy(s.network, law)
+        loc.append(max_local_residual(e, s.positions, bnd_fixed))
+    res = _common_results(ok_runs[-1], probes, metrics, ref, mac, cal, cal_t, float(max(loc)))
+    res["solver"] = [_solver_dict(s.solve) for s in series]
+    res["scene_summary"] = [_jsonable(s.summary()) for s in series]
+    res["max_bond_force"] = float(max(s.solve.max_bond_force for s in ok_runs))
+    res.update({"proportionality_prefactor": pref, "proportionality_prefactor_log_err": pref_err,
+                "regression_large_stress": reg_big, "within_factor_2_large_stress":
+                within_factor(probes.sigma_nsim[big], sig[big]).to_dict(),
+                "prestrains_converged": int(len(ok_runs)), "prestrains": list(p["prestrains"])})
+    for key in ("decay_exponent", "decay_exponent_ci", "decay_exponent_lame", "decay_exponent_power_plus_constant"):
+        res[key] = None
+    arrays = {f"probe_{k_}": v for k_, v in probes.arrays().items()}
+    arrays["probe_strain"] = strain
+    success = len(ok_runs) == len(series) and cal.success
+    msg = (f"{len(ok_runs)}/{len(series)} prestrains converged; a = {cal.a_Pa_per_pN:.3g}; "
+           f"NSIM/true at large stress {pref:.3g}")
+    return success, msg, res, arrays
+
+
+def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+    from nsim_theory import as_law
+    from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    t0 = time.perf_counter()
+    net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
+    kw = dict(cell_radius=p["cell_radius"], fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
+              margin=p["margin"], network=net, probe_spacing="log")
+    sc = pinned_sphere(p["radius"], p["contraction"], law=law, **kw)
+    timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    x = np.asarray(sc.positions)
+    r_eq = np.linalg.norm(x[sc.probe_nodes], axis=1)
+    probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
+    metrics = nsim_metrics(probes, r_eq=r_eq)
+    edges = _edges(sc.distance)
+    lame = _lame_decay(sc.distance, p["cell_radius"], net.radius, p["contraction"], law.k0, edges)
+    fixed = contracted_ball(net, p["cell_radius"], p["contraction"]).fixed
+    loc = max_local_residual(SpringEnergy(net, law), x, fixed)
+    lin, lin_dict = None, None
+    if p.get("linear_control"):
+        t1 = time.perf_counter()
+        lin = pinned_sphere(p["radius"], p["contraction"], law=as_law(f"{law.k0!r}*x"), **kw)
+        timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
+        lin_dict = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
+        if lin.success:
+            lin_dict["decay"] = binned_decay(lin.distance, lin.stress, bins=edges).to_dict()
+    res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
+    res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
+    res["lame"] = lame
+    res["linear_control"] = lin_dict
+    arrays = _probe_arrays(sc, probes, r_eq)
+    if lin is not None and lin.success:
+        arrays["linear_stress"] = lin.stress
+        arrays["linear_r"] = lin.distance
+    success = sc.success and cal.success
+    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
+    return success, msg, res, arrays
+
+
+def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+    from nsim_theory import as_law
+    from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    t0 = time.perf_counter()
+    net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
+    count = int(p["probes"])
+    kw = dict(semi_axes=tuple(p["semi_axes"]), fiber_length=p["fiber_length"], seed=seed,
+              probes=count if count >= 0 else -1, margin=p["margin"], network=net, whole_plane=count < 0)
+    sc = ellipsoid_cell(p["radius"], p["contraction"], law=law, baseline=bool(p.get("baseline")), **kw)
+    timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    x = np.asarray(sc.positions)
+    center = sc.body.translation + np.zeros(3)
+    r_eq = np.linalg.norm(x[sc.probe_nodes] - center, axis=1)
+    probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
+    metrics = nsim_metrics(probes, r_eq=r_eq)
+    edges = _edges(sc.distance)
+    # Lamé of the same clamped shell: the shape of A + B/r^3 over these bins depends only on R, K/G
+    lame = _lame_decay(sc.distance, float(np.prod(p["semi_axes"]) ** (1 / 3)), net.radius,
+                       p["contraction"] / 3.0, law.k0, edges)
+    fixed = net.shell.copy()
+    fixed[sc.body_index] = True
+    be_inner = BodyEnergy(SpringEnergy(net, law), ellipsoid_body(net, p["semi_axes"],
+                                                                  contraction=p["contraction"])).inner
+    loc = max_local_residual(be_inner, x, fixed)
+    lin_dict, lin = None, None
+    if p.get("linear_control"):
+        t1 = time.perf_counter()
+        lin = ellipsoid_cell(p["radius"], p["contraction"], law=as_law(f"{law.k0!r}*x"), **kw)
+        timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
+        lin_dict = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
+        if lin.success:
+            lin_dict["decay"] = binned_decay(lin.distance, lin.stress, bins=edges).to_dict()
+    res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
+    res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
+    res["lame"] = lame
+    res["linear_control"] = lin_dict
+    # Fig. 3c: stiffening k_lin / k0 at the probes nearest the cell, along and across its axis
+    for name, key in (("along", "stiffening_parallel"), ("perpendicular", "stiffening_perpendicular")):
+        sel = np.nonzero((sc.probe_class == name) & np.isfinite(sc.k_lin))[0]
+        near = sel[np.argsort(sc.distance[sel])[:3]]
+        res[key] = float(np.median(sc.k_lin[near]) / ref.k0) if len(near) else None
+        if sc.k_lin_baseline is not None and len(near):
+            res[key + "_control"] = float(np.median(sc.k_lin_baseline[near]) / ref.k0)
+        res[key + "_distance"] = [float(v) for v in sc.distance[near]]
+        dec = binned_decay(sc.distance[sel], sc.stress[sel], bins=6, n_boot=200).to_dict() if len(sel) >= 6 else None
+        res[f"decay_{name}"] = dec
+    b = sc.body
+    res.update({"body_force_residual": b.relative_force, "body_torque_residual": b.relative_torque})
+    arrays = _probe_arrays(sc, probes, r_eq)
+    arrays["probe_class"] = sc.probe_class
+    if sc.k_lin_baseline is not None:
+        arrays["probe_k_lin_baseline"] = sc.k_lin_baseline
+    if lin is not None and lin.success:
+        arrays["linear_stress"] = lin.stress
+        arrays["linear_r"] = lin.distance
+    success = sc.success and cal.success
+    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
+    return success, msg, res, arrays
+
+
+def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+    from .nsim3d import theory_reference
+    seeds = tuple(range(1000, 1000 + int(p["realisations"])))
+    ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings)
+    th = theory_reference(law, ref.k0)
+    res = {"reference": ref.to_dict(), "k0": ref.k0, "k0_err": ref.k0_err, "k0_spread": ref.k0_spread,
+           "forces_reached_by_all": int(np.sum(ref.n_curves == len(seeds))),
+           "max_log_spread": float(np.nanmax(ref.log_spread)) if np.isfinite(ref.log_spread).any() else None}
+    arrays = {f"reference_{k}": v for k, v in ref.arrays().items()}
+    arrays["theory_force"], arrays["theory_k_nl"] = th.force_pN, th.k_nl_pN_per_um
+    return ref.success, ref.message, res, arrays
+
+
+def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+    from .nsim3d import GEOMETRIES, calibrate_3d
+    from .stress import fcc_affine_stress, project_strain
+    from .nsim3d import strain_tensor
+    res, arrays, ok = {"geometries": {}}, {}, True
+    ref = None
+    if p.get("realisations"):
+        seeds = tuple(range(1000, 1000 + int(p["realisations"])))
+        ref = _cached_reference(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings)
+    for geo in GEOMETRIES:
+        mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
+                            key=f"macro_{geo}")
+        d = mac.to_dict()
+        aff = np.array([project_strain(fcc_affine_stress(law, np.eye(3) + strain_tensor(geo, g)),
+                                       strain_tensor(geo)) for g in mac.strains])
+        d["affine_undiluted_stress"] = aff.tolist()
+        if ref is not None:
+            c = calibrate_3d(ref, mac)
+            d["calibration"] = _calibration_dict(c)
+        res["geometries"][geo] = d
+        ok &= mac.success
+        arrays[f"{geo}_strain"], arrays[f"{geo}_stress"] = mac.strains, mac.stress
+        arrays[f"{geo}_affine"] = aff
+        try:
+            m = mac.to_macro_curve()
+            arrays[f"{geo}_K"], arrays[f"{geo}_K_stress"] = m.K_Pa, m.stress_Pa
+        except NsimError:
+            pass
+    if ref is not None:
+        res["calibration_a"] = {g: res["geometries"][g].get("calibration", {}).get("a") for g in GEOMETRIES}
+        arrays["reference_forces"], arrays["reference_k_nl"] = ref.forces, ref.k_nl
+        arrays["reference_k0"] = np.array([ref.k0])
+    res["K0"] = {g: res["geometries"][g].get("K0") for g in GEOMETRIES}
+    return ok, "; ".join(res["geometries"][g]["message"] for g in GEOMETRIES), res, arrays
+
+
+RUNNERS = {"homogeneous-prestrain": run_homogeneous_prestrain, "pinned-sphere": run_pinned_sphere,
+           "ellipsoid-cell": run_ellipsoid_cell, "reference-curve": run_reference_curve,
+           "macro-calibration": run_macro_calibration}
+
+
+def run_scene(name: str, preset: str = "default", *, law=None, params: dict | None = None, seed: int = 0,
+              cache_dir: str | Path | None = None) -> SceneRun:
+    """Run one NSIM scene at a preset: build, relax, probe, infer, compare with the truth and
+    the controls. ``law``: a Law, catalog name or expression (default exp(mu x) - 1);
+    ``params`` override preset keys (others are the law's parameters); reference curves and
+    calibrations are read from / written to ``cache_dir`` (keyed by law, parameters, seeds)."""
+    if name not in RUNNERS:
+        raise DomainError(f"unknown scene {name!r}; scenes: {', '.join(RUNNERS)}")
+    t0 = time.perf_counter()
+    p, law_params = preset_params(name, preset, params)
+    the_law = _scene_law(law, p.get("mu", 50.0), law_params)
+    timings: dict = {}
+    success, message, results, arrays = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)
+    p = dict(p, law=str(the_law.f), law_name=the_law.name)
+    return SceneRun(name, preset, p, int(seed), bool(success), message, results, arrays,
+                    time.perf_counter() - t0, timings)
