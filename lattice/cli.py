@@ -37,123 +37,141 @@ def _positive(kind):
 
 
 # ----------------------------------------------------------------------------- scene
+_SCENE_HELP = {
+    "homogeneous-prestrain": "SI §3.1 / Fig. 6: shell held at strain diag(g,-g/2,-g/2) along (111), a series of g",
+    "pinned-sphere": "SI §3.2 / Fig. 7: a pinned ball shrunk inside a clamped sphere",
+    "ellipsoid-cell": "Fig. 3: a rigid ellipsoidal cell contracted along (111), force and torque balanced",
+    "reference-curve": "SI §2: the remote k_nl(F) of an unstressed network over realisations",
+    "macro-calibration": "SI §3.4 / Fig. 8: a periodic box under isotropic, uniaxial, volume-conserving strain",
+}
+
+
 def register_scene(subparsers) -> None:
-    p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments (SI §3)",
-                              description="Run a lattice scene end to end: build, minimise, probe.")
+    from .scenes import PRESETS
+    p = subparsers.add_parser("scene", help="run the paper's 3D lattice experiments and check NSIM on them (SI §2-3)",
+                              description="Run a lattice scene end to end: build, relax, probe, infer the "
+                                          "stress with NSIM and compare it with the true stress and the controls.")
     sub = p.add_subparsers(dest="scene_command", metavar="ACTION")
-    lst = sub.add_parser("list", help="list the scenes")
+    lst = sub.add_parser("list", help="list the scenes and their presets")
+    lst.add_argument("--json", action="store_true", help="print one JSON object")
     lst.set_defaults(handler=_scene_list)
-    run = sub.add_parser("run", help="run one scene")
-    run_sub = run.add_subparsers(dest="scene", metavar="SCENE")
-    h = run_sub.add_parser("homogeneous-prestrain", help="SI §3.1: shell at strain diag(g,-g/2,-g/2) along (111)")
-    h.add_argument("--radius", type=float, default=15.5)
-    h.add_argument("--strain", type=float, default=0.1)
-    h.add_argument("--mu", type=float, default=100.0)
-    h.add_argument("--fiber-length", type=int, default=12)
-    _common(h)
-    ps = run_sub.add_parser("pinned-sphere", help="SI §3.2: nodes within 5.1 of the centre shrunk, shell fixed")
-    ps.add_argument("--radius", type=float, default=25.5)
-    ps.add_argument("--contraction", type=float, default=0.55)
-    ps.add_argument("--cell-radius", type=float, default=5.1)
-    ps.add_argument("--mu", type=float, default=50.0)
-    ps.add_argument("--fiber-length", type=int, default=22)
-    ps.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
-    _common(ps)
-    ec = run_sub.add_parser(
-        "ellipsoid-cell", help="Fig. 3: rigid ellipsoidal cell contracted along (111), force and torque balanced",
-        description="A rigid ellipsoidal cell (the paper's 14.2 x 2.8 x 2.8, long axis along (111)) contracted "
-                    "along its long axis; its six rigid degrees of freedom are minimised with the network, so "
-                    "the net force and torque on it vanish. Default --radius 15.5 (about 40 s on a 2-core VM); the "
-                    "paper's system is --radius 25.5 (several times longer).")
-    ec.add_argument("--radius", type=float, default=15.5, help="system radius (paper: 25.5; default scaled down)")
-    ec.add_argument("--contraction", type=float, default=0.5, help="fractional contraction along the long axis")
-    ec.add_argument("--semi-axes", type=float, nargs=3, default=[7.1, 1.4, 1.4], metavar=("A", "B", "C"),
-                    help="ellipsoid semi-axes, the first along --axis (default the paper's 7.1 1.4 1.4)")
-    ec.add_argument("--axis", type=float, nargs=3, default=[1.0, 1.0, 1.0], metavar=("X", "Y", "Z"))
-    ec.add_argument("--mu", type=float, default=50.0)
-    ec.add_argument("--fiber-length", type=int, default=10)
-    ec.add_argument("--steps", type=int, default=None, help="initial load steps (default: one per 15%%)")
-    ec.add_argument("--baseline", action="store_true",
-                    help="also measure k_lin at the same probes with a non-contracting cell")
-    _common(ec, probes=4, probes_help="probe nodes per class (along / perpendicular to the axis, in the plane "
-                                      "containing it); -1 for all")
-    for q in (p, run):
+    run = sub.add_parser("run", help="run one scene at a preset",
+                         description="Scenes: " + ", ".join(PRESETS) + ". Reference curves and calibrations "
+                                     "are computed once per (law, parameters, seeds) and reused from the cache.")
+    run.add_argument("scene", nargs="?", metavar="NAME", help="the scene (see `nsim scene list`)")
+    run.add_argument("--preset", default="default", choices=["paper", "default", "quick"],
+                     help="paper = the SI's parameters; default = the smallest that resolves the claims "
+                          "(docs/nsim3d.md); quick = for tests")
+    run.add_argument("--law", default=None, metavar="NAME|EXPR",
+                     help="spring law (catalog name or expression in x; default exp(mu*x) - 1)")
+    run.add_argument("--param", action="append", metavar="K=V",
+                     help="override a preset parameter (radius=20.5, probes=100; lists as 0.01,0.05) or set a "
+                          "law parameter; repeatable")
+    run.add_argument("--seed", type=int, default=0, help="network seed of the scene (reference seeds are fixed)")
+    run.add_argument("--out", type=Path, default=None,
+                     help="directory for NAME.json (every number with its uncertainty), NAME.npz, figures")
+    run.add_argument("--cache", type=Path, default=None,
+                     help="cache of reference curves and calibrations (default OUT/cache, else $NSIM_CACHE or "
+                          "~/.cache/nsim/lattice)")
+    run.add_argument("--no-cache", action="store_true", help="compute the reference and calibration afresh, store nothing")
+    run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
+    run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    for q in (p,):
         q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
-    h.set_defaults(handler=_scene_run)
-    ps.set_defaults(handler=_scene_run)
-    ec.set_defaults(handler=_scene_run)
-
-
-def _common(p: argparse.ArgumentParser, probes: int = 20,
-            probes_help: str = "interior nodes to probe (k_lin, local stress)") -> None:
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--probes", type=int, default=probes, help=probes_help)
-    p.add_argument("--rtol", type=float, default=1e-8, help="residual tolerance relative to the largest bond force")
-    p.add_argument("--out", type=Path, default=None, help="directory for scene.json and scene.npz")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--progress", action="store_true", help="show Newton progress on stderr")
+    run.set_defaults(handler=_scene_run)
 
 
 def _scene_list(args) -> int:
-    from .scenes import SCENES
-    for name, fn in SCENES.items():
-        print(f"{name:24s} {fn.__doc__.strip().splitlines()[0]}")
+    from .scenes import PRESETS
+    if args.json:
+        from nsim_theory.cli import dump_json
+        dump_json({name: {"help": _SCENE_HELP[name], "presets": PRESETS[name]} for name in PRESETS})
+        return 0
+    for name in PRESETS:
+        print(f"{name:24s} {_SCENE_HELP[name]}  [presets: {', '.join(PRESETS[name])}]")
     return 0
 
 
-def _scene_run(args) -> int:
-    from .scenes import ellipsoid_cell, homogeneous_prestrain, pinned_sphere
-    if args.scene is None:
-        raise NsimError("name a scene: homogeneous-prestrain, pinned-sphere or ellipsoid-cell")
-    if not args.radius >= 2:
-        raise NsimError(f"--radius must be >= 2, got {args.radius}")
-    progress = None
-    if args.progress:
-        def progress(*a):
-            info = a[-1]
-            print(f"  {info!r}", file=sys.stderr, flush=True)
-    if args.scene == "homogeneous-prestrain":
-        result = homogeneous_prestrain(args.radius, args.strain, mu=args.mu, fiber_length=args.fiber_length,
-                                       seed=args.seed, probes=args.probes, rtol=args.rtol, callback=progress)
-    elif args.scene == "ellipsoid-cell":
-        result = ellipsoid_cell(args.radius, args.contraction, semi_axes=tuple(args.semi_axes), axis=tuple(args.axis),
-                                mu=args.mu, fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
-                                probes=args.probes, rtol=args.rtol, baseline=args.baseline, callback=progress)
-    else:
-        result = pinned_sphere(args.radius, args.contraction, cell_radius=args.cell_radius, mu=args.mu,
-                               fiber_length=args.fiber_length, seed=args.seed, steps=args.steps,
-                               probes=args.probes, rtol=args.rtol, callback=progress)
-    summary = result.summary()
-    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+def _scene_params(pairs) -> dict:
+    out: dict = {}
+    for pair in pairs or ():
+        name, sep, value = pair.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            vals = tuple(float(v) for v in value.split(","))
+        except ValueError:
+            raise NsimError(f"--param expects NAME=VALUE with a number (or numbers separated by commas), "
+                            f"got {pair!r}") from None
+        out[name.strip()] = vals[0] if len(vals) == 1 else vals
+    return out
+
+
+def _cache_dir(args) -> Path | None:
+    if args.no_cache:
+        if args.cache is not None:
+            raise NsimError("--cache and --no-cache exclude each other")
+        return None
+    if args.cache is not None:
+        return args.cache
     if args.out is not None:
-        _atomic_write(args.out / "scene.json", json.dumps(summary, indent=2, default=str).encode())
+        return args.out / "cache"
+    return Path(os.environ.get("NSIM_CACHE", Path.home() / ".cache" / "nsim" / "lattice"))
+
+
+_SUMMARY_KEYS = ("success", "message", "decay_exponent", "decay_exponent_ci", "decay_exponent_lame",
+                 "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control",
+                 "decay_exponent_equilibrium_frame", "regression_exponent", "regression_prefactor", "rho_klin_r",
+                 "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "calibration_a_err",
+                 "outside_nsim", "probes", "k0", "max_local_residual", "max_bond_force", "body_force_residual",
+                 "body_torque_residual", "stiffening_parallel", "stiffening_parallel_control",
+                 "stiffening_perpendicular", "stiffening_perpendicular_control", "proportionality_prefactor",
+                 "k0_err", "K0", "calibration_a_theory", "nodes", "bonds", "iterations", "energy", "max_residual",
+                 "status", "frame")
+
+
+def _scene_run(args) -> int:
+    from .scenes import PRESETS, run_scene
+    if args.scene is None:
+        raise NsimError("name a scene: " + ", ".join(PRESETS))
+    if args.scene not in PRESETS:
+        raise NsimError(f"unknown scene {args.scene!r}; scenes: {', '.join(PRESETS)}")
+    if args.figures and args.out is None:
+        raise NsimError("--figures needs --out DIR")
+    params = _scene_params(args.param)
+    run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args))
+    full = run.to_dict()
+    full["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}
+    summary.update({k: full[k] for k in _SUMMARY_KEYS if k in full})
+    summary.update({"wall_s": full["wall_s"], "timings": full["timings"]})
+    if args.out is not None:
         import io
+        _atomic_write(args.out / f"{run.scene}.json", json.dumps(full, indent=1, default=str).encode())
         buf = io.BytesIO()
-        np.savez_compressed(buf, **result.arrays())
-        _atomic_write(args.out / "scene.npz", buf.getvalue())
+        np.savez_compressed(buf, **run.arrays)
+        _atomic_write(args.out / f"{run.scene}.npz", buf.getvalue())
+        if args.figures:
+            from .scene_figures import write_figures
+            summary["figures"] = [str(p) for p in write_figures(run, args.out)]
     if args.json:
         from nsim_theory.cli import dump_json
         dump_json(summary)
     else:
-        print(f"{summary['scene']}: {summary['message']}")
-        print(f"  nodes {summary['nodes']}, bonds {summary['bonds']}, iterations {summary['iterations']}, "
-              f"wall {summary['wall_s']:.2f} s")
-        print(f"  max residual {summary['max_residual']:.3e} (relative {summary['relative_residual']:.2e}), "
-              f"max bond force {summary['max_bond_force']:.4g}, energy {summary['energy']:.10g}")
-        if "net_force" in summary:
-            print(f"  body {summary['body_nodes']} nodes: |net force| / sum|f| {summary['relative_force']:.2e}, "
-                  f"|net torque| / sum|r||f| {summary['relative_torque']:.2e}, "
-                  f"rotation {summary['body_rotation_rad']:.4g} rad")
-        for name, g in summary.get("k_lin_by_direction", {}).items():
-            base = f", non-contracting {g['baseline_median']:.4g}" if "baseline_median" in g else ""
-            print(f"  k_lin {name}: median {g['median']:.4g} [{g['min']:.4g}, {g['max']:.4g}] ({g['n']} probes){base}")
-        if "k_lin" in summary:
-            k, s = summary["k_lin"], summary["stress"]
-            print(f"  {summary['probes']} probes: k_lin median {k['median']:.4g} [{k['min']:.4g}, {k['max']:.4g}], "
-                  f"local stress median {s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]")
+        print(f"{run.scene} ({run.preset}, seed {run.seed}): {run.message}")
+        for k in _SUMMARY_KEYS[2:]:
+            v = summary.get(k)
+            if v is not None and not isinstance(v, (dict, list)) and k != "frame":
+                print(f"  {k:36s} {v:.4g}" if isinstance(v, float) else f"  {k:36s} {v}")
+            elif isinstance(v, list):
+                print(f"  {k:36s} [{', '.join(f'{x:.4g}' if isinstance(x, float) else str(x) for x in v)}]")
+            elif isinstance(v, dict):
+                print(f"  {k:36s} " + ", ".join(f"{a}: {b:.4g}" if isinstance(b, float) else f"{a}: {b}"
+                                                  for a, b in v.items()))
+        print(f"  wall {run.wall_s:.1f} s; timings {run.timings}")
         if args.out is not None:
-            print(f"  wrote {args.out / 'scene.json'} and {args.out / 'scene.npz'}")
-    return 0 if result.success else 1
+            print(f"  wrote {args.out / (run.scene + '.json')} and {args.out / (run.scene + '.npz')}")
+    return 0 if run.success else 1
 
 
 # ----------------------------------------------------------------------------- bench

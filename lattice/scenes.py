@@ -487,7 +487,12 @@ def preset_params(scene: str, preset: str = "default", overrides: dict | None = 
             elif isinstance(old, int) and float(v) == int(v):
                 p[k] = int(v)
             elif isinstance(old, (tuple, list)):
-                raise DomainError(f"--param {k} is a list in the preset; it cannot be overridden by one number")
+                vals = tuple(float(x) for x in (v if isinstance(v, (tuple, list)) else (v,)))
+                if k == "semi_axes" and len(vals) != 3:
+                    raise DomainError(f"semi_axes needs three numbers (a,b,c), got {len(vals)}")
+                p[k] = vals
+            elif isinstance(v, (tuple, list)):
+                raise DomainError(f"parameter {k} takes one number, got {len(v)}")
             else:
                 p[k] = float(v)
         else:
@@ -594,7 +599,10 @@ def _solver_dict(solve) -> dict:
 def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_t, local_residual) -> dict:
     res = scene_res.solve.result if isinstance(scene_res.solve, ContinuationResult) else scene_res.solve
     reg, dec = metrics["regression"], metrics.get("decay_true", {})
+    s = scene_res.summary()
     return {
+        "nodes": s["nodes"], "bonds": s["bonds"], "iterations": s["iterations"], "energy": s["energy"],
+        "max_residual": s["max_residual"], "status": s["status"],
         "success_solver": scene_res.success, "max_local_residual": local_residual,
         "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
         "regression_exponent": reg["exponent"], "regression_exponent_err": reg["exponent_err"],
@@ -843,6 +851,22 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple[
     return ok, "; ".join(res["geometries"][g]["message"] for g in GEOMETRIES), res, arrays
 
 
+def _validate(p: dict) -> None:
+    """Refuse bad parameters before the (long) reference and calibration run."""
+    if "contraction" in p:
+        _check_contraction(p["contraction"])
+    for key in ("radius", "reference_radius"):
+        if key in p and not p[key] >= 2:
+            raise DomainError(f"{key} must be >= 2 lattice units, got {p[key]!r}")
+    if "cell_radius" in p and not 0 < p["cell_radius"] < p["radius"] - 1:
+        raise DomainError(f"cell_radius must lie in (0, radius - 1), got {p['cell_radius']!r}")
+    for key in ("box", "realisations", "strains"):
+        if key in p and not (int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
+            raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")
+    if "mu" in p and not p["mu"] > 0:
+        raise DomainError(f"mu must be positive, got {p['mu']!r}")
+
+
 RUNNERS = {"homogeneous-prestrain": run_homogeneous_prestrain, "pinned-sphere": run_pinned_sphere,
            "ellipsoid-cell": run_ellipsoid_cell, "reference-curve": run_reference_curve,
            "macro-calibration": run_macro_calibration}
@@ -858,6 +882,7 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
         raise DomainError(f"unknown scene {name!r}; scenes: {', '.join(RUNNERS)}")
     t0 = time.perf_counter()
     p, law_params = preset_params(name, preset, params)
+    _validate(p)
     the_law = _scene_law(law, p.get("mu", 50.0), law_params)
     timings: dict = {}
     success, message, results, arrays = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)

@@ -43,22 +43,41 @@ def test_scene_bad_input():
         homogeneous_prestrain(6.0, 0.05, mu=-1)
 
 
-def test_cli_json_prints_one_object(capsys, tmp_path):
-    rc = main(["scene", "run", "homogeneous-prestrain", "--radius", "5", "--strain", "0.03", "--mu", "50",
-               "--fiber-length", "4", "--seed", "3", "--probes", "2", "--json", "--out", str(tmp_path)])
+def test_cli_list(capsys):
+    assert main(["scene", "list"]) == 0
     out = capsys.readouterr().out
-    obj = json.loads(out)
-    assert rc == 0 and all(k in obj for k in KEYS) and obj["success"] is True
-    assert (tmp_path / "scene.json").exists() and (tmp_path / "scene.npz").exists()
-    saved = np.load(tmp_path / "scene.npz")
-    assert saved["positions"].shape == (obj["nodes"], 3)
+    for name in ("homogeneous-prestrain", "pinned-sphere", "ellipsoid-cell", "reference-curve", "macro-calibration"):
+        assert name in out
+    assert main(["scene", "list", "--json"]) == 0
+    assert "paper" in json.loads(capsys.readouterr().out)["pinned-sphere"]["presets"]
 
 
-def test_cli_pinned_and_bad_input(capsys):
-    rc = main(["scene", "run", "pinned-sphere", "--radius", "7", "--contraction", "0.1", "--cell-radius", "2.5",
-               "--probes", "0", "--json"])
+RUN_KEYS = ("success", "message", "decay_exponent", "decay_exponent_ci", "decay_exponent_lame",
+            "decay_exponent_power_plus_constant", "regression_exponent", "regression_prefactor", "rho_klin_r",
+            "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "outside_nsim",
+            "max_local_residual", "max_bond_force", "wall_s", "timings")
+
+
+def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
+    rc = main(["scene", "run", "pinned-sphere", "--preset", "quick", "--param", "linear_control=0",
+               "--param", "probes=20", "--json", "--out", str(tmp_path)])
     obj = json.loads(capsys.readouterr().out)
-    assert rc == 0 and obj["success"] and obj["scene"] == "pinned-sphere"
-    assert main(["scene", "run", "pinned-sphere", "--radius", "1"]) == 2
-    assert main(["scene", "run", "pinned-sphere", "--radius", "8", "--contraction", "1.5"]) == 2
-    assert "error" in capsys.readouterr().err
+    assert rc == 0 and all(k in obj for k in RUN_KEYS) and obj["success"] is True
+    full = json.loads((tmp_path / "pinned-sphere.json").read_text())
+    assert full["params"]["probes"] == 20 and full["library_version"] and full["seed"] == 0
+    assert "ci" in full["metrics"]["within_factor_2"] and full["calibration"]["a_err"] > 0
+    saved = np.load(tmp_path / "pinned-sphere.npz")
+    assert saved["probe_k_lin"].shape == (20,)
+    assert any((tmp_path / "cache").iterdir())          # reference and calibration cached
+
+
+def test_cli_bad_input(capsys):
+    assert main(["scene", "run"]) == 2
+    assert main(["scene", "run", "no-such-scene"]) == 2
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--param", "radius"]) == 2
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--param", "contraction=1.5",
+                 "--no-cache"]) == 2
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--figures"]) == 2
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--no-cache", "--cache", "x"]) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and "Traceback" not in err
