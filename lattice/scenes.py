@@ -388,9 +388,9 @@ PRESETS: dict[str, dict[str, dict]] = {
         "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2),
     },
     "macro-calibration": {
-        "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30),
-        "default": dict(box=8, mu=50.0, fiber_length=10, strains=30),
-        "quick": dict(box=3, mu=50.0, fiber_length=5, strains=16),
+        "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30, realisations=20, reference_radius=25.5),
+        "default": dict(box=8, mu=50.0, fiber_length=10, strains=30, realisations=4, reference_radius=12.0),
+        "quick": dict(box=3, mu=50.0, fiber_length=5, strains=16, realisations=2, reference_radius=6.0),
     },
     "homogeneous-prestrain": {
         "paper": dict(radius=15.5, mu=100.0, fiber_length=12, prestrains=(0.003, 0.01, 0.02, 0.04, 0.07, 0.1),
