@@ -123,6 +123,7 @@ _SUMMARY_KEYS = ("success", "message", "decay_exponent", "decay_exponent_ci", "d
                  "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control",
                  "decay_exponent_equilibrium_frame", "regression_exponent", "regression_prefactor", "rho_klin_r",
                  "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "calibration_a_err",
+                 "regression_true_on_nsim_exponent", "regression_true_on_nsim_prefactor",
                  "outside_nsim", "probes", "k0", "max_local_residual", "max_bond_force", "body_force_residual",
                  "body_torque_residual", "stiffening_parallel", "stiffening_parallel_control",
                  "stiffening_perpendicular", "stiffening_perpendicular_control", "proportionality_prefactor",

@@ -665,7 +665,10 @@ def nsim_metrics(probes: NsimProbes, *, r_eq: np.ndarray | None = None, bins: in
     reg_t = log_regression(st, probes.sigma_theory)
     w2 = within_factor(sn[ok], st[ok], 2.0)
     w2t = within_factor(probes.sigma_theory, st, 2.0)
+    # SI §3.3 regresses the other way: σ_loc (true) on σ_NSIM
+    reg_inv = log_regression(sn[ok], st[ok])
     out = {"regression": reg.to_dict(), "regression_theory": reg_t.to_dict(),
+           "regression_true_on_nsim": reg_inv.to_dict(),
            "rho_klin_r": log_pearson(probes.k_lin, probes.r).to_dict(),
            "rho_sigma_r": log_pearson(st, probes.r).to_dict(),
            "rho_klin_sigma": log_pearson(probes.k_lin, st).to_dict(),
@@ -673,6 +676,10 @@ def nsim_metrics(probes: NsimProbes, *, r_eq: np.ndarray | None = None, bins: in
            "outside_nsim": int(probes.outside.sum()), "flags": probes.flag_counts(),
            "probes": int(len(probes.k_lin)), "negative_true_stress": int(np.sum(st <= 0))}
     if not decay:
+        return out
+    if np.sum(np.isfinite(probes.r) & (probes.r > 0)) < 6:      # too few probes for a decay
+        empty = binned_decay(np.zeros(0), np.zeros(0)).to_dict()
+        out.update(decay_true=empty, decay_nsim=empty, decay_true_equilibrium=empty)
         return out
     lo, hi = float(np.nanmin(probes.r)), float(np.nanmax(probes.r)) * (1 + 1e-9)
     edges = np.geomspace(lo, hi, bins + 1)

@@ -607,6 +607,8 @@ def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_
         "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
         "regression_exponent": reg["exponent"], "regression_exponent_err": reg["exponent_err"],
         "regression_prefactor": reg["prefactor"], "regression_prefactor_log_err": reg["prefactor_log_err"],
+        "regression_true_on_nsim_exponent": metrics["regression_true_on_nsim"]["exponent"],
+        "regression_true_on_nsim_prefactor": metrics["regression_true_on_nsim"]["prefactor"],
         "rho_klin_r": metrics["rho_klin_r"]["rho"], "rho_sigma_r": metrics["rho_sigma_r"]["rho"],
         "rho_klin_sigma": metrics["rho_klin_sigma"]["rho"],
         "within_factor_2": metrics["within_factor_2"]["value"],
@@ -652,7 +654,11 @@ def _lame_decay(r, cell_radius, radius, contraction, k0, edges):
 
 
 def _edges(r, bins=8):
-    return np.geomspace(float(np.nanmin(r)), float(np.nanmax(r)) * (1 + 1e-9), bins + 1)
+    r = np.asarray(r, dtype=float)
+    r = r[np.isfinite(r) & (r > 0)]
+    if len(r) < 2:
+        return np.array([1.0, 2.0])
+    return np.geomspace(float(np.min(r)), float(np.max(r)) * (1 + 1e-9), bins + 1)
 
 
 def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:

@@ -197,10 +197,14 @@ def test_scene_and_cli_json(capsys, tmp_path):
     assert s["relative_force"] < 1e-8 and s["relative_torque"] < 1e-8
     assert set(s["k_lin_by_direction"]) == {"along", "perpendicular"}
     assert np.all(res.k_lin > 0) and np.all(res.k_lin_baseline > 0)
-    rc = main(["scene", "run", "ellipsoid-cell", "--radius", "7", "--contraction", "0.2", "--semi-axes", "3", "1.4",
-               "1.4", "--mu", "20", "--fiber-length", "5", "--probes", "0", "--json", "--out", str(tmp_path)])
+    rc = main(["scene", "run", "ellipsoid-cell", "--preset", "quick", "--param", "radius=7", "--param",
+               "contraction=0.2", "--param", "semi_axes=3,1.4,1.4", "--param", "mu=20", "--param", "fiber_length=5",
+               "--param", "probes=0", "--param", "linear_control=0", "--param", "realisations=2",
+               "--param", "reference_radius=5", "--json", "--out", str(tmp_path)])
     obj = json.loads(capsys.readouterr().out)
-    assert rc == 0 and all(k in obj for k in KEYS) and obj["success"] is True
-    assert len(obj["net_force"]) == 3 and obj["body_nodes"] > 0
-    saved = np.load(tmp_path / "scene.npz")
-    assert saved["positions"].shape == (obj["nodes"], 3) and len(saved["body_nodes"]) == obj["body_nodes"]
+    assert rc == 0 and obj["success"] is True and obj["nodes"] > 0
+    assert obj["body_force_residual"] < 1e-8 and obj["body_torque_residual"] < 1e-8
+    full = json.loads((tmp_path / "ellipsoid-cell.json").read_text())
+    assert len(full["scene_summary"]["net_force"]) == 3 and full["scene_summary"]["body_nodes"] > 0
+    saved = np.load(tmp_path / "ellipsoid-cell.npz")
+    assert saved["probe_k_lin"].shape == (0,)
