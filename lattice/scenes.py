@@ -762,10 +762,22 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple[boo
     center = sc.body.translation + np.zeros(3)
     r_eq = np.linalg.norm(x[sc.probe_nodes] - center, axis=1)
     probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
-    metrics = nsim_metrics(probes, r_eq=r_eq)
-    edges = _edges(sc.distance)
+    metrics = nsim_metrics(probes, decay=False)
+    # Fig. 3f: the decay along the contraction axis (the "along" cone, where the stress is tensile);
+    # the whole plane mixes compressed (perpendicular) and stretched probes
+    along = sc.probe_class == "along"
+    if along.sum() < 6:
+        along = np.ones(len(sc.probe_class), dtype=bool)
+    ok = probes.flag == "ok"
+    edges = _edges(sc.distance[along])
+    metrics["decay_true"] = binned_decay(sc.distance[along], sc.stress[along], bins=edges).to_dict()
+    metrics["decay_nsim"] = binned_decay(sc.distance[along & ok], probes.sigma_nsim[along & ok], bins=edges).to_dict()
+    metrics["decay_true_equilibrium"] = binned_decay(r_eq[along], sc.stress[along],
+                                                     bins=_edges(r_eq[along])).to_dict()
+    metrics["decay_whole_plane"] = binned_decay(sc.distance, sc.stress, bins=_edges(sc.distance)).to_dict()
+    metrics["decay_probes"] = "along the long axis (30 degree cone)" if along.sum() < len(along) else "all"
     # Lamé of the same clamped shell: the shape of A + B/r^3 over these bins depends only on R, K/G
-    lame = _lame_decay(sc.distance, float(np.prod(p["semi_axes"]) ** (1 / 3)), net.radius,
+    lame = _lame_decay(sc.distance[along], float(np.prod(p["semi_axes"]) ** (1 / 3)), net.radius,
                        p["contraction"] / 3.0, law.k0, edges)
     fixed = net.shell.copy()
     fixed[sc.body_index] = True
@@ -779,9 +791,10 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple[boo
         timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
         lin_dict = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
         if lin.success:
-            lin_dict["decay"] = binned_decay(lin.distance, lin.stress, bins=edges).to_dict()
+            lin_dict["decay"] = binned_decay(lin.distance[along], lin.stress[along], bins=edges).to_dict()
     res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
+    res["decay_exponent_whole_plane"] = metrics["decay_whole_plane"]["p"]
     res["lame"] = lame
     res["linear_control"] = lin_dict
     # Fig. 3c: stiffening k_lin / k0 at the probes nearest the cell, along and across its axis
