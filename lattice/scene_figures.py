@@ -21,8 +21,12 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
+    from matplotlib.ticker import NullFormatter
     from nsim_theory.atomic import write_atomic
     import io
+    for ax in fig.axes:                 # short log axes: the minor labels overlap
+        if ax.get_xscale() == "log":
+            ax.xaxis.set_minor_formatter(NullFormatter())
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     _plt().close(fig)
