@@ -434,7 +434,8 @@ class NsimProbes:
 
     @property
     def outside(self) -> np.ndarray:
-        return ~(self.k_lin > self.k0)
+        """Probes with a k_lin at or below k0 (compressed or buckled: NSIM has no answer)."""
+        return np.isfinite(self.k_lin) & (self.k_lin <= self.k0)
 
     def flag_counts(self) -> dict[str, int]:
         vals, counts = np.unique(self.flag.astype(str), return_counts=True)
@@ -673,7 +674,8 @@ def nsim_metrics(probes: NsimProbes, *, r_eq: np.ndarray | None = None, bins: in
            "rho_sigma_r": log_pearson(st, probes.r).to_dict(),
            "rho_klin_sigma": log_pearson(probes.k_lin, st).to_dict(),
            "within_factor_2": w2.to_dict(), "within_factor_2_theory": w2t.to_dict(),
-           "outside_nsim": int(probes.outside.sum()), "flags": probes.flag_counts(),
+           "outside_nsim": int(probes.outside.sum()), "no_k_lin": int(np.sum(~np.isfinite(probes.k_lin))),
+           "flags": probes.flag_counts(),
            "probes": int(len(probes.k_lin)), "negative_true_stress": int(np.sum(st <= 0))}
     if not decay:
         return out

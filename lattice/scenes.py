@@ -109,11 +109,38 @@ def _pick_log(rng: np.random.Generator, candidates: np.ndarray, r: np.ndarray, c
     return np.sort(rng.choice(candidates, size=count, replace=False, p=w / w.sum()))
 
 
+def _stiffness(energy, x, fixed, nodes, directions, timings) -> np.ndarray:
+    """k_lin at every probe. Where the batch solve meets negative curvature (AMG-CG sees it
+    anywhere in the network: the equilibrium is not a strict minimum somewhere), the probes are
+    redone with one sparse LU, and a batch holding a probe whose compliance e.H^-1.e is not
+    positive is halved until that probe stands alone; it gets NaN (counted in
+    ``timings["probes_failed"]``), so one buckled region does not void every probe."""
+    from nsim_theory.errors import ConvergenceError
+    try:
+        return linear_stiffness(energy, x, fixed, nodes, directions).k
+    except ConvergenceError as exc:
+        timings["probes_batch_error"] = str(exc)
+    dirs = np.array(np.broadcast_to(np.asarray(directions, dtype=float), (len(nodes), 3)))
+    k = np.full(len(nodes), np.nan)
+
+    def solve(idx: np.ndarray) -> None:
+        try:
+            k[idx] = linear_stiffness(energy, x, fixed, nodes[idx], dirs[idx], method="direct").k
+        except ConvergenceError:
+            if len(idx) > 1:
+                solve(idx[:len(idx) // 2])
+                solve(idx[len(idx) // 2:])
+
+    solve(np.arange(len(nodes)))
+    timings["probes_failed"] = int(np.sum(~np.isfinite(k)))
+    return k
+
+
 def _measure(energy, x, fixed, nodes, directions, timings) -> tuple[np.ndarray, np.ndarray]:
     if len(nodes) == 0:
         return np.zeros(0), np.zeros(0)
     t0 = time.perf_counter()
-    k = linear_stiffness(energy, x, fixed, nodes, directions).k
+    k = _stiffness(energy, x, fixed, nodes, directions, timings)
     timings["probes_s"] = round(time.perf_counter() - t0, 3)
     sig = project(local_stress(energy, x)[nodes], directions)
     return k, sig
@@ -352,7 +379,7 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     k_base = None
     if res.success and len(nodes):
         t2 = time.perf_counter()
-        k = linear_stiffness(be, res.state, rfixed, nodes, dirs).k
+        k = _stiffness(be, res.state, rfixed, nodes, dirs, timings)
         timings["probes_s"] = round(time.perf_counter() - t2, 3)
         sig = project(local_stress(be.inner, res.positions)[nodes], dirs)
     if baseline and len(nodes):
