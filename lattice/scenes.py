@@ -929,6 +929,8 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     t0 = time.perf_counter()
     p, law_params = preset_params(name, preset, params)
     _validate(p)
+    if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
+        law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params)
     timings: dict = {}
     success, message, results, arrays = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)

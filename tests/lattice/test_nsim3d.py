@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nsim_theory import as_law
-from nsim_theory.errors import DomainError
+from nsim_theory.errors import DomainError, NsimError
 from lattice import SpringEnergy, fcc_box, fcc_sphere
 from lattice.nsim3d import (GEOMETRIES, binned_decay, isotropic_moduli, lame_sphere, log_pearson,
                             log_regression, macro_rheology, max_local_residual, reference_curve, strain_tensor,
@@ -198,3 +198,5 @@ def test_presets_and_bad_input():
         run_scene("reference-curve", "quick", params={"bogus": 1.0})
     with pytest.raises(DomainError):
         macro_rheology(EXP, 2, "shear")
+    with pytest.raises(NsimError):          # mu given with a law that has no mu: refused, not ignored
+        run_scene("reference-curve", "quick", law="wlc", params={"mu": 3.0})
