@@ -430,8 +430,10 @@ PRESETS: dict[str, dict[str, dict]] = {
     "pinned-sphere": {
         "paper": dict(radius=25.5, contraction=0.55, cell_radius=5.1, mu=50.0, fiber_length=22, probes=1000,
                       margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30, linear_control=True),
-        "default": dict(radius=16.0, contraction=0.55, cell_radius=5.1, mu=50.0, fiber_length=10, probes=400,
-                        margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30, linear_control=True),
+        # the paper's geometry scaled by R/25.5 (cell 5.1 -> 2.4, margin 5 -> 2.4): with the paper's
+        # 5.1 cell at R = 12 bonds reach 1e10 and 397 of 400 probes leave the reference curve
+        "default": dict(radius=12.0, contraction=0.55, cell_radius=2.4, mu=50.0, fiber_length=10, probes=150,
+                        margin=2.4, realisations=4, reference_radius=12.0, box=8, strains=30, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, cell_radius=2.6, mu=50.0, fiber_length=6, probes=40,
                       margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16, linear_control=True),
     },
@@ -439,8 +441,8 @@ PRESETS: dict[str, dict[str, dict]] = {
         "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
                       probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
                       baseline=True, linear_control=True),
-        "default": dict(radius=15.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                        probes=-1, margin=3.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+        "default": dict(radius=12.0, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                        probes=-1, margin=2.0, realisations=4, reference_radius=12.0, box=8, strains=30,
                         baseline=True, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
                       probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
