@@ -21,12 +21,17 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    from matplotlib.ticker import NullFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     from nsim_theory.atomic import write_atomic
     import io
-    for ax in fig.axes:                 # short log axes: the minor labels overlap
+    for ax in fig.axes:        # log axes: a few plain minor labels on a short axis, none on a long one
         if ax.get_xscale() == "log":
-            ax.xaxis.set_minor_formatter(NullFormatter())
+            lo, hi = ax.get_xlim()
+            if hi < 10 * lo:
+                ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+                ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            else:
+                ax.xaxis.set_minor_formatter(NullFormatter())
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     _plt().close(fig)
