@@ -467,6 +467,8 @@ class SceneRun:
     arrays: dict = field(default_factory=dict)
     wall_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    #: the relaxed scene (a SceneResult; the last prestrain of a series) for VTK export, or None
+    scene_result: object = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         import nsim_theory
@@ -690,7 +692,7 @@ def _edges(r, bins=8):
     return np.geomspace(float(np.min(r)), float(np.max(r)) * (1 + 1e-9), bins + 1)
 
 
-def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from .nsim3d import infer_probes, log_regression, max_local_residual, nsim_metrics, within_factor
     ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
     t0 = time.perf_counter()
@@ -704,7 +706,7 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
     r = np.concatenate([s.distance for s in ok_runs]) if ok_runs else np.zeros(0)
     strain = np.concatenate([np.full(len(s.k_lin), s.params["strain"]) for s in ok_runs]) if ok_runs else np.zeros(0)
     if not ok_runs:
-        return False, "no prestrain converged", {"solver": [_solver_dict(s.solve) for s in series]}, {}
+        return False, "no prestrain converged", {"solver": [_solver_dict(s.solve) for s in series]}, {}, None
     probes = infer_probes(r, k, sig, ref, cal, law=law, theory_calibration=cal_t)
     metrics = nsim_metrics(probes, decay=False)
     ok = (probes.flag == "ok") & (sig > 0)
@@ -734,10 +736,10 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
     success = len(ok_runs) == len(series) and cal.success
     msg = (f"{len(ok_runs)}/{len(series)} prestrains converged; a = {cal.a_Pa_per_pN:.3g}; "
            f"NSIM/true at large stress {pref:.3g}")
-    return success, msg, res, arrays
+    return success, msg, res, arrays, ok_runs[-1]
 
 
-def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from nsim_theory import as_law
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
     ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
@@ -773,10 +775,10 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool
         arrays["linear_r"] = lin.distance
     success = sc.success and cal.success
     msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return success, msg, res, arrays
+    return success, msg, res, arrays, sc
 
 
-def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from nsim_theory import as_law
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
     ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
@@ -847,10 +849,10 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple[boo
         arrays["linear_r"] = lin.distance
     success = sc.success and cal.success
     msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return success, msg, res, arrays
+    return success, msg, res, arrays, sc
 
 
-def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from .nsim3d import theory_reference
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
     ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings)
@@ -860,10 +862,10 @@ def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple[bo
            "max_log_spread": float(np.nanmax(ref.log_spread)) if np.isfinite(ref.log_spread).any() else None}
     arrays = {f"reference_{k}": v for k, v in ref.arrays().items()}
     arrays["theory_force"], arrays["theory_k_nl"] = th.force_pN, th.k_nl_pN_per_um
-    return ref.success, ref.message, res, arrays
+    return ref.success, ref.message, res, arrays, None
 
 
-def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple[bool, str, dict, dict]:
+def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from .nsim3d import GEOMETRIES, calibrate_3d
     from .stress import fcc_affine_stress, project_strain
     from .nsim3d import strain_tensor
@@ -896,7 +898,7 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple[
         arrays["reference_forces"], arrays["reference_k_nl"] = ref.forces, ref.k_nl
         arrays["reference_k0"] = np.array([ref.k0])
     res["K0"] = {g: res["geometries"][g].get("K0") for g in GEOMETRIES}
-    return ok, "; ".join(res["geometries"][g]["message"] for g in GEOMETRIES), res, arrays
+    return ok, "; ".join(res["geometries"][g]["message"] for g in GEOMETRIES), res, arrays, None
 
 
 def _validate(p: dict) -> None:
@@ -935,7 +937,7 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
         law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params)
     timings: dict = {}
-    success, message, results, arrays = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)
+    success, message, results, arrays, scene = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)
     p = dict(p, law=str(the_law.f), law_name=the_law.name)
     return SceneRun(name, preset, p, int(seed), bool(success), message, results, arrays,
-                    time.perf_counter() - t0, timings)
+                    time.perf_counter() - t0, timings, scene)

@@ -69,6 +69,7 @@ def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
     saved = np.load(tmp_path / "pinned-sphere.npz")
     assert saved["probe_k_lin"].shape == (20,)
     assert any((tmp_path / "cache").iterdir())          # reference and calibration cached
+    assert (tmp_path / "pinned-sphere.vtu").exists() and obj["vtk"].endswith("pinned-sphere.vtu")
 
 
 def test_cli_bad_input(capsys):
