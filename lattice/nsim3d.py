@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -37,7 +38,7 @@ from scipy import stats
 from scipy.optimize import brentq, least_squares
 
 from nsim_theory import Law, as_law
-from nsim_theory.errors import DataError, DomainError, NsimError
+from nsim_theory.errors import DomainError, NsimError
 from nsim_theory.inference import (Calibration, MacroCurve, ReferenceCurve, StressMap, calibrate, infer_stress,
                                    macro_modulus)
 from nsim_theory.inference._reference import isotonic_increasing
@@ -194,14 +195,12 @@ def _reference_job(job) -> dict:
 
 
 def _combine(fs, k_each, d_each, k0e, seeds, params, wall_s) -> Reference3D:
-    logk = np.log(np.where(k_each > 0, k_each, np.nan))
-    n = np.sum(np.isfinite(logk), axis=0)
-    with np.errstate(all="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(logk, axis=0)
-            spread = np.where(n > 1, np.nanstd(logk, axis=0, ddof=1), 0.0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)          # forces no realisation reached
+        logk = np.log(np.where(k_each > 0, k_each, np.nan))
+        n = np.sum(np.isfinite(logk), axis=0)
+        mean = np.nanmean(logk, axis=0)
+        spread = np.where(n > 1, np.nanstd(logk, axis=0, ddof=1), 0.0)
     sem = np.where(n > 0, spread / np.sqrt(np.maximum(n, 1)), np.nan)
     ok = n >= 1
     k_nl = np.full(len(fs), np.nan)

@@ -8,7 +8,7 @@ import pytest
 
 from nsim_theory import as_law
 from nsim_theory.errors import DomainError, NsimError
-from lattice import SpringEnergy, fcc_box, fcc_sphere
+from lattice import SpringEnergy, fcc_sphere
 from lattice.nsim3d import (GEOMETRIES, binned_decay, isotropic_moduli, lame_sphere, log_pearson,
                             log_regression, macro_rheology, max_local_residual, reference_curve, strain_tensor,
                             theory_feff, theory_reference, within_factor)
