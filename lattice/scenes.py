@@ -441,8 +441,10 @@ PRESETS: dict[str, dict[str, dict]] = {
         "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
                       probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
                       baseline=True, linear_control=True),
-        "default": dict(radius=12.0, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                        probes=-1, margin=2.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+        # not set by a study: at R = 12 the paper's 14.2-long cell drives bonds to 1.5e9 and the stress
+        # grows towards the shell (docs/nsim3d.md); 15.5 is the scene's earlier default
+        "default": dict(radius=15.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                        probes=-1, margin=3.0, realisations=4, reference_radius=12.0, box=8, strains=30,
                         baseline=True, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
                       probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
