@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from importlib.metadata import entry_points
 from typing import Sequence
@@ -19,8 +20,20 @@ from .errors import NsimError
 __all__ = ["main", "build_parser"]
 
 
+#: Exit status of ``nsim`` (README, "Command line"): 0 done, 1 a check ran and failed,
+#: 2 bad input (one line on stderr), 130 interrupted, 141 stdout closed early (``| head``).
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit 2), like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="nsim", description="Check and apply Nonlinear Stress Inference Microscopy (NSIM).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for ep in sorted(entry_points(group="nsim.commands"), key=lambda e: e.name):
@@ -33,20 +46,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``nsim``; return the exit status (0 ok, 1 a check failed, 2 bad input)."""
+    """Run ``nsim``; return the exit status (``EXIT_*``: 0 ok, 1 a check failed, 2 bad input)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:           # --help (0) or a usage error (2, one line already printed)
+        return int(exc.code or 0)
     if getattr(args, "handler", None) is None:
         parser.print_help()
-        return 2
+        return EXIT_BAD_INPUT
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        sys.stdout.flush()              # a closed pipe shows here, not at interpreter exit
+        return code
     except NsimError as exc:
         print(f"nsim {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"nsim {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader (e.g. `head`) has gone: say nothing more, and keep the interpreter's
+        # final flush from raising again (the recipe of Python's signal documentation)
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout without a file descriptor (captured)
+            pass
+        return EXIT_BROKEN_PIPE
 
 
 def dump_json(obj: object) -> None:

@@ -77,3 +77,26 @@ def test_report_writes_the_derivation_documents(tmp_path, capsys):
     assert "si.eq38" in text and "corrected" in text
     png = (tmp_path / "feff_ratio.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_output_piped_into_a_reader_that_stops_early_ends_quietly():
+    """`nsim ... --json | head -1`: exit 141 (stdout closed), no BrokenPipeError traceback."""
+    sigmas = [str(i) for i in range(1, 4001)]          # ~400 kB of JSON, far beyond a pipe buffer
+    proc = subprocess.Popen([sys.executable, "-m", "nsim_theory", "feff", "exponential", "--sigma", *sigmas,
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.read(1) == b"["
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and "Traceback" not in err and "Exception" not in err, err
+
+
+@pytest.mark.parametrize("argv, code", [
+    (["--help"], 0), (["verify", "--help"], 0), ([], 2), (["no-such-command"], 2),
+    (["feff", "exponential"], 2), (["feff", "exponential", "--sigma", "1", "--digits", "x"], 2),
+    (["laws", "--json"], 0),
+])
+def test_exit_codes_as_documented(capsys, argv, code):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    if code == 2 and argv:
+        assert err.count("\n") == 1 and "error:" in err, err

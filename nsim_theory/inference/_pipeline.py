@@ -140,12 +140,17 @@ class PipelineResult:
 def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.ndarray, np.ndarray]],
                  macro: tuple[np.ndarray, np.ndarray, str] | None = None, *,
                  calibration: Calibration | None = None, confidence: float = 0.95, n_boot: int = 4000,
-                 seed: int = 0, trace_options: dict | None = None) -> PipelineResult:
+                 calibration_boot: int = 200, seed: int = 0,
+                 trace_options: dict | None = None) -> PipelineResult:
     """Traces -> curves -> remote reference -> a -> stress map -> decay and master curve.
 
     Give ``macro`` (strain, stress_Pa, file name) to calibrate a, or ``calibration``
-    (e.g. ``Calibration.given(2.0, 0.5)``) to use a known factor.
+    (e.g. ``Calibration.given(2.0, 0.5)``) to use a known factor, not both. ``n_boot``
+    replicates bootstrap the decay fit, ``calibration_boot`` the calibration of a; ``seed``
+    seeds both.
     """
+    if macro is not None and calibration is not None:
+        raise DataError("pass a bulk strain ramp (macro) or a known factor a (calibration), not both")
     if macro is None and calibration is None:
         raise DataError("pass a bulk strain ramp (macro) or a known factor a (calibration)")
     opts = trace_options or {}
@@ -169,7 +174,7 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
     mac = None
     if calibration is None:
         mac = macro_modulus(macro[0], macro[1], file=macro[2])
-        calibration = calibrate(reference, mac)
+        calibration = calibrate(reference, mac, n_boot=calibration_boot, rng=seed)
         if not calibration.success:
             raise DataError(f"calibration failed ({calibration.status}): {calibration.message}; pass a "
                             "known factor (--a) instead", file=macro[2])

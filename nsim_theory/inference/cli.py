@@ -17,58 +17,115 @@ from ._synthetic import make_synthetic, power_law_field
 __all__ = ["register", "run_infer"]
 
 
+#: Defaults of the options (None in the parser, so a flag typed on the command line can be told apart
+#: from one left alone: a flag that the chosen mode does not use is refused, never ignored).
+DEFAULTS = {"law": "exponential", "a_err": 0.0, "seeds": 3, "points": 12, "workers": 1, "model": "spline",
+            "confidence": 0.95, "n_boot": 4000, "calibration_boot": 200, "seed": 0}
+
+#: The options each mode uses (argparse dests); any other option given is an error.
+MODE_OPTIONS = {
+    "analyse": {"traces", "locations", "macro", "a", "a_err", "out", "stage_speed", "beta", "trap_stiffness",
+                "model", "confidence", "n_boot", "calibration_boot", "seed", "no_figures", "json"},
+    "example": {"example", "out", "confidence", "n_boot", "seed", "json"},
+    "make_synthetic": {"make_synthetic", "law", "noise", "seed", "json"},
+    "coverage": {"coverage", "laws", "noise", "seeds", "points", "workers", "confidence", "json"},
+}
+_MODE_FLAG = {"analyse": "--traces/--locations", "example": "--example", "make_synthetic": "--make-synthetic",
+              "coverage": "--coverage"}
+
+
 def register(subparsers) -> None:
     """Add ``infer`` to the ``nsim`` command."""
     p = subparsers.add_parser(
         "infer", help="infer local stress from tweezer traces and bulk rheology (NSIM on data)",
-        description="NSIM on measured data. Either --traces/--locations with --macro (or --a), "
-                    "or --example table1, or --make-synthetic DIR to write a dataset with a known answer.")
+        description="NSIM on measured data, in one of four modes: --traces/--locations with --macro (or --a) "
+                    "analyses measurements; --example table1 fits the paper's Supplementary Table 1; "
+                    "--make-synthetic DIR writes a dataset with a known answer; --coverage measures the "
+                    "intervals' coverage on synthetic data. An option the chosen mode does not use is "
+                    "refused (exit 2).",
+        epilog="exit status: 0 done; 1 --coverage ran and a cell missed its target; 2 bad input "
+               "(a bad file, a conflicting or unused option); 141 stdout closed early (e.g. piped into head).")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--example", choices=["table1"], help="run the paper's Supplementary Table 1")
+    mode.add_argument("--make-synthetic", metavar="DIR", help="write a synthetic dataset with its truth")
+    mode.add_argument("--coverage", action="store_true", default=None,
+                      help="measure how often the stress intervals cover the truth on synthetic data "
+                           "(the acceptance test of the pipeline); see --laws --noise --seeds --points")
     p.add_argument("--traces", help="folder of <trace_id>.csv (time_s, voltage_V) or one CSV with trace_id")
     p.add_argument("--locations", help="locations.csv (location_id, role, trace_id, r_um, ...)")
-    p.add_argument("--macro", help="bulk strain ramp CSV (strain, stress_Pa)")
-    p.add_argument("--a", type=float, help="known factor a in Pa/pN instead of calibrating with --macro")
-    p.add_argument("--a-err", type=float, default=0.0, help="1-sigma error of --a (Pa/pN)")
+    cal = p.add_mutually_exclusive_group()
+    cal.add_argument("--macro", help="bulk strain ramp CSV (strain, stress_Pa) to calibrate a")
+    cal.add_argument("--a", type=float, help="known factor a in Pa/pN instead of calibrating with --macro")
+    p.add_argument("--a-err", type=float, help="1-sigma error of --a (Pa/pN; default 0)")
     p.add_argument("--out", help="output folder (written atomically)")
-    p.add_argument("--example", choices=["table1"], help="run the paper's Supplementary Table 1")
-    p.add_argument("--make-synthetic", metavar="DIR", help="write a synthetic dataset with its truth")
-    p.add_argument("--law", default="exponential", help="law for --make-synthetic (catalog name)")
+    p.add_argument("--law", help="law for --make-synthetic (catalog name; default exponential)")
     p.add_argument("--noise", type=float, nargs="+", default=None,
                    help="QPD noise (fraction of the largest voltage): one value for --make-synthetic "
                         "(default 0.002), one or more for --coverage (default 0.002 0.005)")
-    p.add_argument("--coverage", action="store_true",
-                   help="measure how often the stress intervals cover the truth on synthetic data "
-                        "(the acceptance test of the pipeline); see --laws --noise --seeds --points")
     p.add_argument("--laws", nargs="+", default=None,
                    help="laws for --coverage (default: exponential powerlaw_buckling cubic wlc)")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per law and noise level for --coverage")
-    p.add_argument("--points", type=int, default=12,
-                   help="stressed locations per run for --coverage (plus 1 beyond the reference, 2 controls)")
-    p.add_argument("--workers", type=int, default=1, help="processes for --coverage")
+    p.add_argument("--seeds", type=int, help="seeds per law and noise level for --coverage (default 3)")
+    p.add_argument("--points", type=int,
+                   help="stressed locations per run for --coverage (default 12; plus 1 beyond the "
+                        "reference, 2 controls)")
+    p.add_argument("--workers", type=int, help="processes for --coverage (default 1)")
     p.add_argument("--stage-speed", type=float, help="default v_stage_um_per_s")
     p.add_argument("--beta", type=float, help="default beta_um_per_V")
     p.add_argument("--trap-stiffness", type=float, help="default k_trap_pN_per_um")
-    p.add_argument("--model", default="spline", choices=["spline", "odd", "quadratic", "polynomial"],
-                   help="trace model (quadratic = the paper's V = a t^2 + b t)")
-    p.add_argument("--confidence", type=float, default=0.95)
-    p.add_argument("--n-boot", type=int, default=4000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--model", choices=["spline", "odd", "quadratic", "polynomial"],
+                   help="trace model (default spline; quadratic = the paper's V = a t^2 + b t)")
+    p.add_argument("--confidence", type=float, help="level of the intervals (default 0.95)")
+    p.add_argument("--n-boot", type=int, help="bootstrap replicates of the decay fit (default 4000)")
+    p.add_argument("--calibration-boot", type=int,
+                   help="bootstrap replicates of the calibration of a with --macro (default 200)")
+    p.add_argument("--seed", type=int, help="seed of every bootstrap and of --make-synthetic (default 0)")
+    p.add_argument("--no-figures", action="store_true", default=None, help="write no figures")
+    p.add_argument("--json", action="store_true", default=None, help="print a JSON summary")
     p.set_defaults(handler=run_infer)
 
 
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def _mode_of(args: argparse.Namespace) -> str:
+    """The mode the options select, after refusing every option that mode does not use."""
+    mode = ("coverage" if args.coverage else "example" if args.example
+            else "make_synthetic" if args.make_synthetic else "analyse")
+    given = [d for d, v in vars(args).items() if d not in ("handler", "command") and v is not None]
+    unused = [d for d in given if d not in MODE_OPTIONS[mode]]
+    if unused:
+        users = [_MODE_FLAG[m] for m, opts in MODE_OPTIONS.items() if unused[0] in opts]
+        raise NsimError(f"{_flag(unused[0])} does not apply to {_MODE_FLAG[mode]}"
+                        + (f" (it is used by {' and '.join(users)})" if users else ""))
+    for d, v in DEFAULTS.items():
+        if getattr(args, d, None) is None:
+            setattr(args, d, v)
+    if not 0 < args.confidence < 1:
+        raise NsimError(f"--confidence must lie in (0, 1), got {args.confidence}")
+    for d in ("n_boot", "calibration_boot"):
+        if getattr(args, d) < 0:
+            raise NsimError(f"{_flag(d)} must be >= 0, got {getattr(args, d)}")
+    if args.a_err != 0.0 and args.a is None:
+        raise NsimError("--a-err needs --a (with --macro the error of a is computed)")
+    if args.a is not None and not (args.a > 0 and args.a_err >= 0):
+        raise NsimError(f"--a must be > 0 and --a-err >= 0, got {args.a} and {args.a_err}")
+    return mode
+
+
 def run_infer(args: argparse.Namespace) -> int:
-    if args.coverage:
+    mode = _mode_of(args)
+    if mode == "coverage":
         return _coverage(args)
-    if args.example:
+    if mode == "example":
         return _example(args)
-    if args.make_synthetic:
+    if mode == "make_synthetic":
         return _synthetic(args)
     missing = [o for o, v in (("--traces", args.traces), ("--locations", args.locations),
                               ("--out", args.out)) if not v]
     if missing or (args.macro is None and args.a is None):
         raise NsimError(f"nsim infer needs {', '.join(missing) or '--macro or --a'} "
-                        "(or --example table1, or --make-synthetic DIR)")
+                        "(or --example table1, --make-synthetic DIR, or --coverage)")
     defaults = {k: v for k, v in (("v_stage_um_per_s", args.stage_speed), ("beta_um_per_V", args.beta),
                                   ("k_trap_pN_per_um", args.trap_stiffness)) if v is not None}
     locations = read_locations(args.locations, defaults=defaults)
@@ -77,7 +134,8 @@ def run_infer(args: argparse.Namespace) -> int:
     macro = read_macro(args.macro) if args.macro else None
     cal = Calibration.given(args.a, args.a_err, "--a") if args.a is not None else None
     res = run_pipeline(locations, traces, macro, calibration=cal, confidence=args.confidence,
-                       n_boot=args.n_boot, seed=args.seed, trace_options={"model": args.model})
+                       n_boot=args.n_boot, calibration_boot=args.calibration_boot, seed=args.seed,
+                       trace_options={"model": args.model})
     summary = _summary(res)
     with atomic_directory(args.out) as tmp:
         _write(res, tmp, summary)
@@ -104,6 +162,7 @@ def _summary(res: PipelineResult) -> dict:
         "calibration": {"status": c.status, "a_Pa_per_pN": c.a_Pa_per_pN, "a_err_Pa_per_pN": c.a_err_Pa_per_pN,
                         "stiffening_range": list(c.stiffening_range), "stress_range_Pa": list(c.stress_range_Pa),
                         "force_range_pN": list(c.force_range_pN), "exponent_macro": c.exponent_macro,
+                        "n_boot": c.n_boot, "ln_a_err_boot": c.ln_a_err_boot,
                         "exponent_micro": c.exponent_micro, "message": c.message},
         "stress": {"n_locations": int(res.stress.r_um.size), "n_applies": int(res.stress.applies.sum()),
                    "flags": {f: int(np.sum(res.stress.flag == f)) for f in sorted(set(res.stress.flag))},
@@ -240,8 +299,9 @@ def _synthetic(args: argparse.Namespace) -> int:
 
 def _coverage(args: argparse.Namespace) -> int:
     from ._coverage import DEFAULT_LAWS, measure_coverage
-    if args.seeds < 1 or args.points < 1:
-        raise NsimError(f"--seeds and --points must be >= 1, got {args.seeds} and {args.points}")
+    if args.seeds < 1 or args.points < 1 or args.workers < 1:
+        raise NsimError(f"--seeds, --points and --workers must be >= 1, got {args.seeds}, {args.points} "
+                        f"and {args.workers}")
     laws = args.laws or list(DEFAULT_LAWS)
     noises = args.noise or [0.002, 0.005]
     res = measure_coverage(laws, noises, seeds=args.seeds, points=args.points, confidence=args.confidence,
