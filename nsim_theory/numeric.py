@@ -106,6 +106,7 @@ class FeffArrays:
     error_estimate: np.ndarray | None
     law_name: str = ""
     method: str = "auto"
+    ratio_at_zero: float = math.inf     # lim F_eff/sigma at sigma -> 0 (1 for an odd law)
 
     @property
     def ok(self) -> np.ndarray:
@@ -123,10 +124,10 @@ class FeffArrays:
 
     @property
     def ratio(self) -> np.ndarray:
-        """F_eff / sigma (the NSIM ratio; +inf at sigma = 0 where F_eff ~ sqrt(sigma))."""
+        """F_eff / sigma (the NSIM ratio; at sigma = 0 its limit, +inf where F_eff ~ sqrt(sigma))."""
         with np.errstate(divide="ignore", invalid="ignore"):
             r = self.feff / self.sigma
-        return np.where((self.sigma == 0) & self.usable, np.inf, r)
+        return np.where((self.sigma == 0) & self.usable, self.ratio_at_zero, r)
 
     @property
     def message(self) -> str:
@@ -924,10 +925,17 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
         status[low] = LOW_ACCURACY
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
-                     None if est is None else est.reshape(shape), law.name, method)
+                     None if est is None else est.reshape(shape), law.name, method, _ratio_at_zero(plan.series))
     if errors == "raise":
         _raise_first(res, law)
     return res
+
+
+def _ratio_at_zero(ws: "WeakSeries | None") -> float:
+    """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
+    if ws is None or ws.leading_power < 1:
+        return math.inf
+    return float(ws.leading_coefficient) if ws.leading_power == 1 else 0.0
 
 
 _STRING_LAWS: dict[str, Law] = {}

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from nsim_theory import CATALOG, ConvergenceError, DomainError, Law, NotInvertibleError, X
 from nsim_theory.exact import feff_exact
+from nsim_theory import symbolic
 from nsim_theory import numeric as N
 from nsim_theory.numeric import (CLOSED, LOW_ACCURACY, OK, SERIES, STATUS_MESSAGES, ROUTE_NAMES,
                                  FeffArrays, evaluate, prepare)
@@ -122,19 +123,13 @@ def test_ratio_tends_to_the_strong_regime_limit(family, data):
     assert gaps[-1] <= gaps[0] or gaps[0] < 1e-10
 
 
-def test_strong_limit_matches_the_symbolic_module_where_available():
-    symbolic = pytest.importorskip("nsim_theory.symbolic")
-    if not hasattr(symbolic, "strong_regime"):
-        pytest.skip("nsim_theory.symbolic.strong_regime not there yet")
+def test_strong_limit_matches_the_symbolic_module():
     for name in ("exponential", "wlc", "powerlaw_buckling"):
         b = float(symbolic.strong_regime(name).b)
         assert evaluate(name, [1e15]).ratio[0] == pytest.approx(b, rel=2e-2)
 
 
-def test_series_matches_the_symbolic_weak_series_where_available():
-    symbolic = pytest.importorskip("nsim_theory.symbolic")
-    if not hasattr(symbolic, "weak_series"):
-        pytest.skip("nsim_theory.symbolic.weak_series not there yet")
+def test_series_matches_the_symbolic_weak_series():
     for name in ("exponential", "wlc", "quintic"):
         terms = symbolic.weak_series(Law(name), sp.Rational(5, 2))
         ws = prepare(name).series
@@ -246,7 +241,7 @@ def test_shape_scalar_and_result_object():
     assert isinstance(res, FeffArrays) and res.success and "ok" in res.message
     one = evaluate("wlc", 1.0)
     assert one.feff.shape == () and one.ratio == pytest.approx(one.feff / 1.0)
-    assert evaluate("cubic", [0.0]).ratio[0] == np.inf
+    assert evaluate("cubic", [0.0]).ratio[0] == 1.0 and evaluate("wlc", [0.0]).ratio[0] == np.inf
     with pytest.raises(ValueError, match="errors"):
         evaluate("wlc", [1.0], errors="ignore")
     with pytest.raises(ValueError, match="method"):

@@ -65,15 +65,18 @@ def test_mpmath_at_fixed_precision_loses_digits_like_float64():
     assert r30.trusted == [(SIGMA[0], SIGMA[-1])]
 
 
-def test_closed_forms_exponential_stable_vs_sympy_solve():
-    pytest.importorskip("nsim_theory.symbolic")
+def test_closed_forms_exponential_stable_vs_sympy_solve(monkeypatch):
+    # sympy.solve runs under a wall-clock budget (8 s) that a loaded machine can exhaust; the
+    # budget is not what this test is about, so it is lifted instead of skipping when it runs out
+    from nsim_theory import symbolic
+    chain = symbolic.closed_chain
+    monkeypatch.setattr(symbolic, "closed_chain", lambda law, seconds=8.0: chain(law, seconds=600.0))
     m = stability_map("exponential", sigma=SIGMA, methods={k: v for k, v in FLOATS.items()
                                                            if k.startswith("closed")}, timing_points=100)
     stable = m.methods["closed (stable)"]
     assert stable.trusted == [(SIGMA[0], SIGMA[-1])]
     solved = m.methods["closed (sympy.solve)"]
-    if solved.failure[0] == UNAVAILABLE:
-        pytest.skip(solved.note)
+    assert solved.failure[0] != UNAVAILABLE, solved.note
     # ((s + sqrt(s)sqrt(s+2) + 1)^2 - 1) / (...) cancels at small sigma
     assert solved.failure[0] == LOSES_DIGITS
 

@@ -69,8 +69,15 @@ def test_concrete_series_matches_mpmath(name, params):
 
 
 def test_leading_exponent_is_computed_not_assumed():
-    assert weak_series(Law("x + x**2/2 + x**5/5"), 1)[0].power == sp.Rational(1, 4)
-    assert weak_series(Law("cubic"), 3) == weak_series(Law("cubic"), 3)
+    law = Law("x + x**2/2 + x**5/5")
+    lead = weak_series(law, 1)[0]
+    assert lead.power == sp.Rational(1, 4)
+    # independently: the log-slope and prefactor of F_eff from mpmath root finding
+    with mpmath.workdps(40):
+        s1, s2 = mpmath.mpf("1e-24"), mpmath.mpf("1e-28")
+        f1, f2 = feff_exact(law, s1, 30).feff, feff_exact(law, s2, 30).feff
+        assert abs(mpmath.log(f1 / f2) / mpmath.log(s1 / s2) - mpmath.mpf(1) / 4) < 1e-5
+        assert abs(f2 / s2 ** mpmath.mpf(0.25) / mpmath.mpf(str(sp.N(lead.coefficient, 30))) - 1) < 1e-5
     terms = weak_series(Law("cubic"), 3)
     assert [(t.power, t.coefficient) for t in terms] == [(1, 1)]  # odd law: F_eff = sigma exactly
 

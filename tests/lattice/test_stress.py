@@ -23,20 +23,42 @@ def _periodic_equilibrium(f, n=2, law=LAW):
     return net, energy, res
 
 
+def _stress_from_energy(f, n=2, law=LAW, h=1e-4):
+    """Cauchy stress sigma = (1/det F) dW/dF F^T, W(F) the energy of the affinely deformed periodic
+    box per reference volume, dW/dF by 4th-order central differences: a route through the energy
+    (E = integral of f), never through the bond tensors that macroscopic_stress sums."""
+    net = fcc_box(n)
+    v0 = abs(np.linalg.det(net.box))
+
+    def w(g):
+        return SpringEnergy(net, law, box=deform_box(net, g)).energy(affine(net, g)) / v0
+
+    piola = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            e = np.zeros((3, 3))
+            e[i, j] = h
+            piola[i, j] = (-w(f + 2 * e) + 8 * w(f + e) - 8 * w(f - e) + w(f - 2 * e)) / (12 * h)
+    return piola @ f.T / np.linalg.det(f)
+
+
 @pytest.mark.parametrize("f", [
     np.diag([1.08, 0.97, 0.97]),
     np.array([[1.0, 0.12, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),        # simple shear (Lees-Edwards)
     np.eye(3) * 1.05,
+    np.array([[1.04, 0.05, -0.02], [0.01, 0.98, 0.07], [0.03, 0.0, 1.02]]),  # a general F (not symmetric)
 ])
 def test_periodic_lattice_reproduces_analytic_nonlinear_stress(f):
     net, energy, res = _periodic_equilibrium(f)
     assert np.allclose(res.positions - res.positions[0], affine(net, f) - affine(net, f)[0], atol=1e-8)
     sigma = macroscopic_stress(energy, res.positions)
-    exact = fcc_affine_stress(LAW, f)
-    assert np.allclose(sigma, exact, rtol=1e-9, atol=1e-9 * np.abs(exact).max())
+    exact = _stress_from_energy(f)
+    scale = np.abs(exact).max()
+    assert np.allclose(sigma, exact, rtol=1e-9, atol=1e-9 * scale)
+    assert np.allclose(fcc_affine_stress(LAW, f), exact, rtol=1e-9, atol=1e-9 * scale)
     # the local stress (reference volume) averages to the Cauchy stress times det F
     loc = local_stress(energy, res.positions).mean(axis=0)
-    assert np.allclose(loc, exact * np.linalg.det(f), rtol=1e-9, atol=1e-9 * np.abs(exact).max())
+    assert np.allclose(loc, exact * np.linalg.det(f), rtol=1e-9, atol=1e-9 * scale)
 
 
 def test_hand_derivation_of_the_affine_sum():
