@@ -1,6 +1,6 @@
 import pytest
 
-from nsim_theory.claims import REGISTRY, VERDICTS, Outcome, verdict_from, verify
+from nsim_theory.claims import REGISTRY, VERDICTS, Check, Outcome, verdict_from, verify
 
 
 @pytest.fixture(scope="module")
@@ -36,12 +36,44 @@ def test_eq23_correct_form_has_the_sqrt_a2_over_a3_prefactor(verdicts):
     assert verdicts["si.eq23"].correct_form.startswith("sqrt(a2)*sqrt(sigma)/sqrt(a3)")
 
 
-@pytest.mark.parametrize("printed, corrected, form, expected", [
-    (True, None, None, "holds"), (False, True, "x", "corrected"), (False, True, None, "fails"),
-    (False, False, "x", "fails"), (None, True, "x", "undecided"),
+def test_every_claim_has_a_derivation_and_a_check_by_another_route(verdicts):
+    for v in verdicts.values():
+        kinds = {c.kind for c in v.checks if c.form == "printed"}
+        assert kinds == {"symbolic", "numeric"}, (v.id, kinds)
+        assert all(c.method and c.value for c in v.checks), v.id
+        if v.verdict == "corrected":
+            assert {c.kind for c in v.checks if c.form == "corrected"}, v.id
+
+
+def test_verdicts_follow_from_the_checks(verdicts):
+    for v in verdicts.values():
+        printed = [c.passed for c in v.checks if c.form == "printed"]
+        corrected = [c.passed for c in v.checks if c.form == "corrected"]
+        if v.verdict == "holds":
+            assert all(printed)
+        else:
+            assert v.verdict == "corrected" and not all(printed) and corrected and all(corrected)
+
+
+def _c(passed, form="printed", kind="numeric"):
+    return Check(kind, "m", "v", passed, form)
+
+
+@pytest.mark.parametrize("checks, form, expected", [
+    ([_c(True), _c(True, kind="symbolic")], None, "holds"),
+    ([_c(False), _c(True, "corrected")], "x", "corrected"),
+    ([_c(False), _c(True, "corrected")], None, "fails"),
+    ([_c(False), _c(False, "corrected")], "x", "fails"),
+    ([_c(False)], "x", "fails"),                       # a correct form without checks is not believed
+    ([], "x", "undecided"), ([_c(True, "corrected")], "x", "undecided"),
 ])
-def test_verdict_mapping(printed, corrected, form, expected):
-    assert verdict_from(Outcome(printed, "e", corrected, form)) == expected
+def test_verdict_mapping(checks, form, expected):
+    assert verdict_from(Outcome("e", checks, form)) == expected
+
+
+def test_a_check_is_one_of_two_kinds():
+    with pytest.raises(ValueError):
+        Check("guess", "m", "v", True)
 
 
 def test_a_check_that_crashes_is_undecided_not_hidden(monkeypatch):
@@ -52,3 +84,22 @@ def test_a_check_that_crashes_is_undecided_not_hidden(monkeypatch):
     c = claims.Claim("t", "test", "s", boom)
     v = c.verify()
     assert v.verdict == "undecided" and "no" in v.evidence
+
+
+def test_the_independent_route_uses_nothing_of_the_exact_module(monkeypatch):
+    """The numeric checks' own chain must work with nsim_theory.exact's root finder broken."""
+    import mpmath
+    from nsim_theory import exact
+    from nsim_theory.claims import _tools
+    from nsim_theory.laws import Law
+
+    def broken(*a, **k):
+        raise AssertionError("the independent route called nsim_theory.exact")
+    monkeypatch.setattr(exact, "invert_increasing", broken)
+    monkeypatch.setattr(exact, "feff_exact", broken)
+    with mpmath.workdps(40):
+        p = _tools.chain(Law("exponential", mu=50), "2.5")
+        # F_eff = sqrt(sigma (sigma + 2)) in closed form
+        assert abs(p.feff / mpmath.sqrt(mpmath.mpf("2.5") * mpmath.mpf("4.5")) - 1) < mpmath.mpf("1e-35")
+        s, x = _tools.S(Law("wlc"), 1000)
+        assert abs(mpmath.diff(Law("wlc").mp.f, x) / 1000 - 1) < mpmath.mpf("1e-30")

@@ -21,7 +21,10 @@ def test_verify_json_lists_every_equation(capsys):
     ids = {r["id"] for r in rows}
     assert {f"si.eq{n}" for n in range(3, 39)} | {"main.eq1"} <= ids
     for r in rows:
-        assert {"id", "statement", "verdict", "correct_form", "evidence"} <= set(r)
+        assert {"id", "statement", "verdict", "correct_form", "evidence", "checks"} <= set(r)
+        assert {c["kind"] for c in r["checks"]} == {"symbolic", "numeric"}
+        for c in r["checks"]:
+            assert set(c) == {"kind", "method", "value", "passed", "form"} and isinstance(c["passed"], bool)
 
 
 def test_feff_digits_agrees_with_independent_root_finding(capsys):
