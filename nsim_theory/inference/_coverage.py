@@ -9,9 +9,18 @@ It runs traces → reference → calibration → stress map and counts
 
 * **applicable points**: where NSIM applies to the true field (``truth["applies_true"]``);
 * **covered**: applicable points carrying a stress whose interval holds the truth. The
-  truth is the *exact-NSIM* stress a_exact · F_eff_true, a_exact being the same
-  calibration on noise-free curves; this tests the pipeline, not NSIM's own weak-regime
-  error. Coverage of the input σ is reported too, for information;
+  truth is the *exact-NSIM* stress a_model · F_eff_true, where a_model is the generator's
+  exact a(R) = (S/F_s)·S(R k0)/S̃(R k0) (:func:`~nsim_theory.inference._synthetic.model_a`,
+  derived from its bulk and probe models, never from :func:`calibrate`) averaged in ln
+  over the stiffening range the calibration used; this tests the pipeline, not NSIM's
+  own weak-regime error;
+* **covered (input)** where NSIM's assumption holds: a location at stiffening ratio R has
+  exactly σ_in = a(R)·F_eff, so NSIM's one constant a is right there when
+  |a(R)/a_model − 1| <= ``assumption_tol``. Coverage of the input stress σ_in over those
+  points is what a user of NSIM gets; over all applicable points it is reported for
+  information (the weak-regime error of NSIM itself, largest where a(R) drifts);
+* **strong regime**: points with |a(R)/a_∞ − 1| <= ``assumption_tol``, a_∞ = (S/F_s)/b
+  from the law's symbolic strong regime;
 * **flag agreement**: the points flagged (not ``ok``) are exactly those where NSIM does not
   apply.
 
@@ -51,7 +60,7 @@ class CoverageRun:
     calibration_status: str
     a_Pa_per_pN: float
     a_err_Pa_per_pN: float
-    a_exact_Pa_per_pN: float
+    a_exact_Pa_per_pN: float    # the generator's exact a over the calibrated range (model_a, not calibrate())
     stiffening_range: tuple[float, float]
     n_points: int               # near-cell locations
     n_applicable: int           # where NSIM applies to the true field
@@ -66,6 +75,12 @@ class CoverageRun:
     stress_Pa: tuple[float, ...] = field(repr=False)
     stress_low_Pa: tuple[float, ...] = field(repr=False)
     stress_high_Pa: tuple[float, ...] = field(repr=False)
+    a_model_Pa_per_pN: float = math.nan   # generator's exact a over the calibrated range (no calibrate())
+    a_strong_Pa_per_pN: float = math.nan  # (S/F_s)/b
+    n_assumption: int = 0       # applicable points where |a(R)/a_model - 1| <= assumption_tol
+    n_covered_assumption: int = 0   # ... whose interval holds the input stress
+    n_strong: int = 0           # applicable points where |a(R)/a_strong - 1| <= assumption_tol
+    n_covered_strong: int = 0   # ... whose interval holds the input stress
 
     @property
     def a_pull(self) -> float:
@@ -92,6 +107,19 @@ class CoverageCell:
     a_ratio_max_dev: float       # largest |a / a_exact − 1|
     a_pull_max: float            # largest |ln a − ln a_exact| / its error
     a_rel_err_mean: float        # mean reported relative error of a
+    n_assumption: int = 0
+    n_covered_assumption: int = 0
+    n_strong: int = 0
+    n_covered_strong: int = 0
+
+    @property
+    def coverage_assumption(self) -> float:
+        """Coverage of the input stress where NSIM's constant-a assumption holds."""
+        return self.n_covered_assumption / self.n_assumption if self.n_assumption else math.nan
+
+    @property
+    def coverage_strong(self) -> float:
+        return self.n_covered_strong / self.n_strong if self.n_strong else math.nan
 
     @property
     def coverage(self) -> float:
@@ -124,14 +152,20 @@ class CoverageResult:
     def passes(self, law: str | None = None) -> bool:
         """Coverage >= ``target`` and exact flag agreement in every cell (of ``law``)."""
         cs = [c for c in self.cells if law is None or c.law == law]
-        return bool(cs) and all(c.coverage >= self.target and c.flags_agree for c in cs)
+        return bool(cs) and all(self._passes(c) for c in cs)
+
+    def _passes(self, c: CoverageCell) -> bool:
+        """Pipeline coverage, flags, and input coverage where NSIM's assumption holds (if any point does)."""
+        return (c.coverage >= self.target and c.flags_agree
+                and (c.n_assumption == 0 or c.coverage_assumption >= self.target))
 
     def to_dict(self) -> dict:
         cells = []
         for c in self.cells:
             d = asdict(c)
             d.update(coverage=c.coverage, coverage_input=c.coverage_input, flags_agree=c.flags_agree,
-                     passes=c.coverage >= self.target and c.flags_agree)
+                     coverage_assumption=c.coverage_assumption, coverage_strong=c.coverage_strong,
+                     passes=self._passes(c))
             cells.append(d)
         runs = []
         for r in self.runs:
@@ -143,15 +177,16 @@ class CoverageResult:
     def table(self) -> str:
         """A plain-text table, one line per law × noise level."""
         head = (f"{'law':18s} {'noise':>6s} {'seeds':>5s} {'appl':>5s} {'cover':>6s} {'(input)':>7s} "
-                f"{'flags':>6s} {'a/a_ex':>7s} {'max|dev|':>8s} {'a err':>6s} {'max pull':>8s}  pass")
+                f"{'assume':>6s} {'cover':>6s} {'strong':>6s} {'cover':>6s} "
+                f"{'flags':>6s} {'a/a_mod':>7s} {'max|dev|':>8s} {'a err':>6s} {'max pull':>8s}  pass")
         lines = [head]
         for c in self.cells:
-            ok = c.coverage >= self.target and c.flags_agree
             lines.append(f"{c.law:18s} {c.noise:6.3g} {len(c.seeds):5d} {c.n_applicable:5d} "
                          f"{c.coverage:6.3f} {c.coverage_input:7.3f} "
+                         f"{c.n_assumption:6d} {c.coverage_assumption:6.3f} {c.n_strong:6d} {c.coverage_strong:6.3f} "
                          f"{'ok' if c.flags_agree else str(c.n_flag_mismatch) + ' bad':>6s} "
                          f"{c.a_ratio_mean:7.4f} {100 * c.a_ratio_max_dev:7.2f}% "
-                         f"{100 * c.a_rel_err_mean:5.2f}% {c.a_pull_max:8.2f}  {'yes' if ok else 'NO'}")
+                         f"{100 * c.a_rel_err_mean:5.2f}% {c.a_pull_max:8.2f}  {'yes' if self._passes(c) else 'NO'}")
         return "\n".join(lines)
 
 
@@ -169,7 +204,7 @@ def _law_key(law: Law) -> int:
 
 def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: tuple[float, float],
              beyond_ratio: float, synthetic_options: dict, trace_options: dict,
-             stress_options: dict) -> CoverageRun:
+             stress_options: dict, assumption_tol: float = 0.02) -> CoverageRun:
     law = as_law(law_name)
     gen = np.random.default_rng([seed, _law_key(law)])
     S = float(synthetic_options.get("stress_scale_Pa", 10.0))
@@ -186,14 +221,23 @@ def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: t
     cal = calibrate(ref, macro_modulus(d.macro["strain"], d.macro["stress_Pa"]))
     truth = d.truth
     applies = np.asarray(truth["applies_true"], dtype=bool)
-    exact = np.asarray(truth["stress_nsim_exact_Pa"], dtype=float)
+    F_true = np.asarray(truth["F_eff_true_pN"], dtype=float)
     n = sig.size
     nan = (math.nan,) * n
+    a_strong = d.a_asymptotic_Pa_per_pN
     if not cal.success:
+        exact = d.a_exact_Pa_per_pN * F_true
         return CoverageRun(law.name, noise, seed, cal.status, math.nan, math.nan, d.a_exact_Pa_per_pN,
                            cal.stiffening_range, n, int(applies.sum()), 0, 0, int(applies.sum()),
                            tuple(ratio), ("calibration_failed",) * n, tuple(bool(x) for x in applies),
-                           tuple(exact), tuple(sig), nan, nan, nan)
+                           tuple(exact), tuple(sig), nan, nan, nan, a_strong_Pa_per_pN=a_strong)
+    # the exact a over the range the calibration picked, from the generator's models (not calibrate())
+    a_model = d.a_over(*cal.stiffening_range)
+    exact = a_model * F_true
+    a_point = np.where(applies, d.a_of_ratio(np.where(applies, ratio, 2.0)), np.nan)
+    with np.errstate(invalid="ignore"):
+        assumed = applies & (np.abs(a_point / a_model - 1) <= assumption_tol)
+        strong = applies & (np.abs(a_point / a_strong - 1) <= assumption_tol)
     cells = [res[f"cell_{i + 1:02d}"] for i in range(n)]
     sm = infer_stress(r, [c.k_lin_pN_per_um for c in cells], [c.k_lin_err_pN_per_um for c in cells],
                       ref, cal, k_lin_windows=[c.k_lin_windows for c in cells], **stress_options)
@@ -202,12 +246,15 @@ def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: t
         cov = ok & applies & (sm.stress_low_Pa <= exact) & (exact <= sm.stress_high_Pa)
         cov_in = ok & applies & (sm.stress_low_Pa <= sig) & (sig <= sm.stress_high_Pa)
     return CoverageRun(law.name, noise, seed, cal.status, cal.a_Pa_per_pN, cal.a_err_Pa_per_pN,
-                       d.a_exact_Pa_per_pN, cal.stiffening_range, n, int(applies.sum()), int(cov.sum()),
+                       a_model, cal.stiffening_range, n, int(applies.sum()), int(cov.sum()),
                        int(cov_in.sum()), int(np.sum(ok != applies)), tuple(float(x) for x in ratio),
                        tuple(str(f) for f in sm.flag), tuple(bool(x) for x in applies),
                        tuple(float(x) for x in exact), tuple(float(x) for x in sig),
                        tuple(float(x) for x in sm.stress_Pa), tuple(float(x) for x in sm.stress_low_Pa),
-                       tuple(float(x) for x in sm.stress_high_Pa))
+                       tuple(float(x) for x in sm.stress_high_Pa), a_model_Pa_per_pN=a_model,
+                       a_strong_Pa_per_pN=a_strong, n_assumption=int(assumed.sum()),
+                       n_covered_assumption=int((cov_in & assumed).sum()), n_strong=int(strong.sum()),
+                       n_covered_strong=int((cov_in & strong).sum()))
 
 
 def _pool(law: str, noise: float, runs: list[CoverageRun]) -> CoverageCell:
@@ -219,7 +266,9 @@ def _pool(law: str, noise: float, runs: list[CoverageRun]) -> CoverageCell:
                         sum(r.n_applicable for r in runs), sum(r.n_covered for r in runs),
                         sum(r.n_covered_input for r in runs), sum(r.n_flag_mismatch for r in runs),
                         len(runs) - len(good), float(np.mean(ratios)), float(np.max(np.abs(ratios - 1))),
-                        float(np.max(pulls)), float(np.mean(rel)))
+                        float(np.max(pulls)), float(np.mean(rel)),
+                        sum(r.n_assumption for r in runs), sum(r.n_covered_assumption for r in runs),
+                        sum(r.n_strong for r in runs), sum(r.n_covered_strong for r in runs))
 
 
 def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float] = (0.002, 0.005), *,
@@ -227,7 +276,7 @@ def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float]
                      ratio_range: tuple[float, float] = (2.0, 20.0), beyond_ratio: float = 100.0,
                      synthetic_options: dict | None = None, trace_options: dict | None = None,
                      stress_options: dict | None = None, confidence: float = 0.95, target: float = 0.9,
-                     workers: int = 1) -> CoverageResult:
+                     assumption_tol: float = 0.02, workers: int = 1) -> CoverageResult:
     """Coverage of the stress intervals and agreement of the flags on synthetic data.
 
     Parameters
@@ -255,7 +304,7 @@ def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float]
     jobs = [(str(law), float(nz), s) for law in laws for nz in noises for s in seed_list]
     common = (int(points), (float(ratio_range[0]), float(ratio_range[1])), float(beyond_ratio),
               dict(synthetic_options or {}), dict(trace_options or {}),
-              {"confidence": float(confidence), **(stress_options or {})})
+              {"confidence": float(confidence), **(stress_options or {})}, float(assumption_tol))
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
             futs = [ex.submit(_one_run, *j, *common) for j in jobs]
@@ -269,5 +318,6 @@ def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float]
             cells.append(_pool(mine[0].law, float(nz), mine))
     settings = {"laws": [str(x) for x in laws], "noises": [float(x) for x in noises], "seeds": seed_list,
                 "points": int(points), "ratio_range": list(common[1]), "beyond_ratio": float(beyond_ratio),
-                "synthetic_options": common[3], "trace_options": common[4], "stress_options": common[5]}
+                "synthetic_options": common[3], "trace_options": common[4], "stress_options": common[5],
+                "assumption_tol": common[6]}
     return CoverageResult(tuple(cells), tuple(runs), settings, float(target))

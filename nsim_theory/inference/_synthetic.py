@@ -24,7 +24,7 @@ from ._io import atomic_directory, write_csv
 from ._reference import ReferenceCurve, reference_from_arrays
 from ._traces import TraceSetup
 
-__all__ = ["SyntheticData", "make_synthetic", "effective_force_law", "power_law_field"]
+__all__ = ["SyntheticData", "make_synthetic", "effective_force_law", "power_law_field", "model_a", "strong_regime_a"]
 
 
 def _solve_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, lo: np.ndarray,
@@ -86,6 +86,35 @@ def effective_force_law(law: Law, sigma: np.ndarray) -> np.ndarray:
     return out
 
 
+def model_a(law: Law, ratio, force_scale_pN: float, stress_scale_Pa: float) -> np.ndarray:
+    """a(R) of the generator, derived from its two models, not from :func:`calibrate`.
+
+    The bulk ramp is σ = S f(γ), so K/K0 = f'(γ)/k0 = R at σ(R) = S·S(R k0) with
+    S(k) = f(f'⁻¹(k)); the remote probe curve is F = F_s f̃(u), k_nl/k0 = f̃'(u)/k0 = R at
+    F(R) = F_s·S̃(R k0). So a(R) = σ(R)/F(R) = (S/F_s)·S(R k0)/S̃(R k0) (SI Eqs. 27-28), which
+    tends to (S/F_s)/b in the strong regime (corrected Eq. 30). A location at local stress
+    σ with k_lin/k0 = R has exactly σ = a(R)·F_eff, so NSIM's constant a is right there
+    to the extent a(R) is flat.
+    """
+    k = np.atleast_1d(np.asarray(ratio, dtype=float)) * law.k0
+    m_odd = min(-law.domain[0], law.domain[1])
+    x = _solve_increasing(law.np.df, k, np.zeros(k.size), _bracket(law.np.df, k, 1.0, law.domain[1]), iters=200)
+    y = _solve_increasing(law.np.dodd, k, np.zeros(k.size), _bracket(law.np.dodd, k, 1.0, m_odd), iters=200)
+    return stress_scale_Pa / force_scale_pN * np.asarray(law.np.f(x), float) / np.asarray(law.np.odd(y), float)
+
+
+def strong_regime_a(law: Law, force_scale_pN: float, stress_scale_Pa: float) -> float:
+    """lim a(R) = (S/F_s)/b with b = q^(1-α) from :func:`nsim_theory.symbolic.strong_regime`."""
+    from ..symbolic import strong_regime
+    try:
+        b = float(strong_regime(law).b)
+    except (TypeError, ValueError, ArithmeticError, TimeoutError, NotImplementedError):
+        b = math.nan
+    if not (math.isfinite(b) and b > 0):
+        return float(model_a(law, 1e6, force_scale_pN, stress_scale_Pa)[0])
+    return stress_scale_Pa / force_scale_pN / b
+
+
 def power_law_field(r_um: np.ndarray, sigma0_Pa: float, r0_um: float, exponent: float) -> np.ndarray:
     """σ(r) = σ0 (r / r0)^(−exponent)."""
     return sigma0_Pa * (np.asarray(r_um, dtype=float) / r0_um) ** (-exponent)
@@ -101,9 +130,22 @@ class SyntheticData:
     locations: dict[str, np.ndarray] = field(repr=False)      # location_id, role, trace_id, r_um
     macro: dict[str, np.ndarray] = field(repr=False)          # strain, stress_Pa
     truth: dict[str, np.ndarray] = field(repr=False)          # per cell location
-    a_exact_Pa_per_pN: float = math.nan      # calibration of noise-free curves (same algorithm)
-    a_asymptotic_Pa_per_pN: float = math.nan  # lim a(R) at large stiffening ratio
+    a_exact_Pa_per_pN: float = math.nan      # the model's a(R), geometric mean over R = 1.5..R_top (no calibrate())
+    a_asymptotic_Pa_per_pN: float = math.nan  # lim a(R) = (S/F_s)/b, b from the law's strong regime
     exact_reference: ReferenceCurve | None = field(default=None, repr=False)
+    a_calibrated_exact_Pa_per_pN: float = math.nan  # calibrate() on the noise-free curves, for comparison
+    force_scale_pN: float = 5.0
+    stress_scale_Pa: float = 10.0
+    ratio_top: float = math.nan               # stiffening ratio the drags and the bulk ramp reach
+
+    def a_of_ratio(self, ratio) -> np.ndarray:
+        """The generator's exact a(R) = σ(R)/F(R) at equal stiffening ratio R (see :func:`model_a`)."""
+        return model_a(self.law, ratio, self.force_scale_pN, self.stress_scale_Pa)
+
+    def a_over(self, lo: float, hi: float, points: int = 200) -> float:
+        """exp(mean ln a(R)) over R log-uniform in [lo, hi]: the exact a a calibration over that range finds."""
+        R = np.geomspace(lo, hi, points)
+        return float(np.exp(np.mean(np.log(self.a_of_ratio(R)))))
 
     def write(self, directory: str | Path) -> Path:
         """Write ``traces/<id>.csv``, ``locations.csv``, ``macro.csv``, ``truth.csv`` atomically."""
@@ -215,20 +257,20 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
     # the answer
     k_true = k0_pN_per_um / hs * law.np.df(x0s) / law.k0
     F_eff = Fs * effective_force_law(law, sig_loc / S)
-    # exact (noise-free) reference and calibration, by the same algorithm
+    # the exact a from the generator's own models (model_a), and, for comparison only, what
+    # calibrate() makes of the noise-free curves
+    a_ex = float(np.exp(np.mean(np.log(model_a(law, np.geomspace(1.5, R_top, 200), Fs, S)))))
+    a_asym = strong_regime_a(law, Fs, S)
     yy = np.concatenate([[0.0], np.geomspace(1e-4, 1.0, 400)]) * u_top(law, Ft / Fs, m_odd)
     ref = reference_from_arrays(Fs * law.np.odd(yy), k0_pN_per_um * law.np.dodd(yy) / law.k0)
     cal_exact = calibrate(ref, macro_modulus(strain, stress), n_boot=0)
-    Rb = np.array([1e6])
-    xb = _solve_increasing(law.np.df, Rb * law.k0, np.zeros(1), _bracket(law.np.df, Rb * law.k0, 1.0, law.domain[1]))
-    yb = _solve_increasing(law.np.dodd, Rb * law.k0, np.zeros(1), _bracket(law.np.dodd, Rb * law.k0, 1.0, m_odd))
-    a_asym = float(S / Fs * law.np.f(xb)[0] / law.np.odd(yb)[0])
-    a_ex = cal_exact.a_Pa_per_pN if cal_exact.success else math.nan
+    a_cal = cal_exact.a_Pa_per_pN if cal_exact.success else math.nan
     applies = (sig_loc > 0) & np.isfinite(F_eff) & (F_eff <= Ft)
+    ratio_true = law.np.df(x0s) / law.k0
     truth = {"location_id": np.array(loc_id[n_remote:], dtype=object), "r_um": r,
-             "stress_true_Pa": sig_loc, "k_lin_true_pN_per_um": k_true,
+             "stress_true_Pa": sig_loc, "k_lin_true_pN_per_um": k_true, "ratio_true": ratio_true,
              "F_eff_true_pN": F_eff, "stress_nsim_exact_Pa": a_ex * F_eff, "applies_true": applies}
-    return SyntheticData(law, traces, setups, locations, macro, truth, a_ex, a_asym, ref)
+    return SyntheticData(law, traces, setups, locations, macro, truth, a_ex, a_asym, ref, a_cal, Fs, S, R_top)
 
 
 def u_top(law: Law, target: float, m_odd: float) -> float:

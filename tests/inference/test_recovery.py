@@ -2,8 +2,10 @@
 
 Each law runs at two QPD noise levels with 16 stressed locations per run (stiffening ratios
 2..20, log-uniform), one beyond the reference and two unstressed controls, so coverage is
-pooled over 32 applicable points per law. The truth is the exact-NSIM stress a_exact·F_eff
-(see ``nsim_theory.inference._coverage``). Cheaper than the documented measurement: one seed,
+pooled over 32 applicable points per law. The truth is the exact-NSIM stress a_model·F_eff, a_model
+the generator's exact a(R) (derived from its bulk and probe models, never from calibrate()) over the
+calibrated range; and where NSIM's constant-a assumption holds (|a(R)/a_model - 1| <= 2 %), the input
+stress itself (see ``nsim_theory.inference._coverage``). Cheaper than the documented measurement: one seed,
 120 spline bins, 8 remote curves.
 """
 
@@ -40,6 +42,30 @@ def test_coverage(law):
     assert all(c.n_calibration_failed == 0 for c in res.cells), res.table()
     assert n_cov / n_app >= 0.9, res.table()
     assert all(c.coverage >= 0.9 for c in res.cells), res.table()     # and per noise level
+
+
+@pytest.mark.parametrize("law", ["exponential", "powerlaw_buckling", "cubic", "wlc"])
+def test_coverage_of_the_input_stress_where_nsim_assumptions_hold(law):
+    res = _coverage(law)
+    n = sum(c.n_assumption for c in res.cells)
+    covered = sum(c.n_covered_assumption for c in res.cells)
+    assert n >= 4, res.table()                     # the measurement has points to judge
+    assert covered / n >= 0.9, res.table()
+
+
+def test_the_generator_a_is_derived_not_calibrated():
+    import math
+
+    from nsim_theory import Law
+    from nsim_theory.inference._synthetic import model_a, strong_regime_a
+    R = np.array([1.5, 2.0, 20.0, 1e4])
+    # exp(50x) - 1: S(k) = k/50 - 1, S~(k) = sqrt(k^2 - 50^2)/50, so a = (S/F_s) sqrt((R-1)/(R+1))
+    assert np.allclose(model_a(Law("exponential"), R, 5.0, 10.0), 2 * np.sqrt((R - 1) / (R + 1)), rtol=1e-12)
+    assert np.allclose(model_a(Law("cubic"), R, 5.0, 10.0), 2.0, rtol=1e-12)       # odd: S = S~
+    # lim a = (S/F_s)/b, b = q^(1-alpha): wlc q = 1/2, alpha = 2/3
+    assert strong_regime_a(Law("wlc"), 5.0, 10.0) == pytest.approx(2 / 0.5 ** (1 / 3), rel=1e-12)
+    assert model_a(Law("wlc"), [1e9], 5.0, 10.0)[0] == pytest.approx(2 / 0.5 ** (1 / 3), rel=1e-3)
+    assert math.isclose(model_a(Law("powerlaw_buckling"), [1e9], 5.0, 10.0)[0], 2 / math.sqrt(2), rel_tol=1e-3)
 
 
 def test_lepski_outlier_window_is_a_false_alarm():
@@ -104,4 +130,4 @@ def test_a_recovered_within_error():
     # cubic: k_nl(F) and K(sigma) have the same shape, so a is exactly S/F_s = 2 Pa/pN
     for r in _coverage("cubic").runs:
         assert abs(r.a_Pa_per_pN - 2.0) <= 2 * r.a_err_Pa_per_pN, (r.noise, r.a_Pa_per_pN, r.a_err_Pa_per_pN)
-        assert abs(r.a_exact_Pa_per_pN - 2.0) < 0.02
+        assert abs(r.a_exact_Pa_per_pN - 2.0) < 1e-9              # derived, not calibrated
