@@ -270,5 +270,9 @@ def _report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     md = write_atomic(out / "claims.md", claims_markdown(verify(), f"nsim report --out {args.out}"))
     png = ratio_figure(out / "feff_ratio.png", ratio_curves())
-    print(f"wrote {md} and {png}")
+    from .report import strong_rates, strong_rates_figure, strong_rates_markdown
+    rates = strong_rates()
+    rate_md = write_atomic(out / "strong_regime.md", strong_rates_markdown(rates, f"nsim report --out {args.out}"))
+    rate_png = strong_rates_figure(out / "strong_rate.png", rates)
+    print(f"wrote {md}, {png}, {rate_md} and {rate_png}")
     return 0

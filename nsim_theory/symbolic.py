@@ -344,7 +344,8 @@ class StrongRegime:
 
     ``c`` is defined by lim f(-x)/f(x) = -c (the corrected Eq. 25), ``q = (1+c)/2``,
     ``alpha = lim dlog S / dlog k = lim f'^2/(f f'')`` and the NSIM constant
-    ``b = lim F_eff/sigma = q^(1-alpha)`` (F_eff = b sigma).
+    ``b = lim F_eff/sigma = q^(1-alpha)`` (F_eff = b sigma), and ``A = lim S(k)/k^alpha``:
+    0 or oo says S carries a slowly varying factor (``notes`` says so; :attr:`power_law`).
     """
 
     x_inf: sp.Expr
@@ -356,6 +357,14 @@ class StrongRegime:
     S: sp.Expr | None = None          # S(k) = f(f'^-1(k)) where closed form exists
     S_odd: sp.Expr | None = None      # S~(k) = f~(f~'^-1(k))
     notes: list[str] = field(default_factory=list)
+    A: sp.Expr | None = None          # lim S(k)/k^alpha = lim f/f'^alpha (None: not determined)
+
+    @property
+    def power_law(self) -> bool | None:
+        """Whether S(k) ~ A k^alpha with 0 < A < oo (None where the limit was not found)."""
+        if self.A is None:
+            return None
+        return bool(self.A.is_positive and self.A.is_finite)
 
 
 def _S_closed(value: sp.Expr, slope: sp.Expr) -> sp.Expr | None:
@@ -394,6 +403,17 @@ def _strong_cached(law: Law, seconds: float) -> StrongRegime:
         else:
             alpha = b = sp.nan
             notes.append("f' stays bounded (Eq. 24 fails): there is no strongly nonlinear regime")
+    A = None
+    if diverges and alpha.is_finite and alpha.is_positive:
+        # S(f'(x)) = f(x), so S(k)/k^alpha -> lim f/f'^alpha: 0 or oo means a slowly varying factor
+        try:
+            with _time_limit(min(3.0, seconds / 2)):
+                A = sp.simplify(sp.limit(fp / dfp**alpha, X, x_inf, direction))
+        except (TimeoutError, NotImplementedError, ValueError):
+            notes.append("A = lim S(k)/k^alpha was not found within the time limit")
+        if A is not None and not (A.is_positive and A.is_finite):
+            notes.append(f"S(k) is not asymptotically A k^alpha: S(k)/k^alpha -> {A} (a slowly varying factor); "
+                         f"F_eff/sigma still tends to b = {b} when S(k)/S(k/q) has a limit, but slowly")
     S = S_odd = None
     try:
         with _time_limit(min(2.0, seconds / 2)):
@@ -406,4 +426,4 @@ def _strong_cached(law: Law, seconds: float) -> StrongRegime:
             S_odd = _S_closed(odd, sp.diff(odd, X))
     except (TimeoutError, NotImplementedError):
         notes.append("S~(k) has no closed form within the time limit")
-    return StrongRegime(x_inf, bool(diverges), c, q, alpha, b, S, S_odd, notes)
+    return StrongRegime(x_inf, bool(diverges), c, q, alpha, b, S, S_odd, notes, A)

@@ -103,3 +103,24 @@ def test_the_independent_route_uses_nothing_of_the_exact_module(monkeypatch):
         assert abs(p.feff / mpmath.sqrt(mpmath.mpf("2.5") * mpmath.mpf("4.5")) - 1) < mpmath.mpf("1e-35")
         s, x = _tools.S(Law("wlc"), 1000)
         assert abs(mpmath.diff(Law("wlc").mp.f, x) / 1000 - 1) < mpmath.mpf("1e-30")
+
+
+def test_the_iff_claim_names_the_whole_class_and_is_checked_on_both_sides(verdicts):
+    v = verdicts["si.4.3.3.iff"]
+    assert v.verdict == "corrected"
+    form = v.correct_form
+    assert "S(k/q)" in form and "L(k/q)/L(k)" in form and "regularly varying" in form and "periodic" in form
+    text = " ".join(c.method + " " + c.value for c in v.checks)
+    assert "log_stiffening" in text and "A = 0" in text                    # a slowly varying factor
+    assert "period log 3" in text                                          # a law without a limit
+    assert all(c.passed for c in v.checks if c.form == "corrected")
+    assert not all(c.passed for c in v.checks if c.form == "printed")
+
+
+def test_strong_regime_reports_a_slowly_varying_factor():
+    from nsim_theory import Law
+    from nsim_theory.symbolic import strong_regime
+    st = strong_regime(Law("log_stiffening"))
+    assert st.A == 0 and st.power_law is False and st.b == 2
+    assert any("not asymptotically A k^alpha" in n for n in st.notes)
+    assert strong_regime(Law("powerlaw_buckling")).power_law is True

@@ -62,33 +62,48 @@ def rel(a, b):
 
 # ---------------------------------------------------------------------------- the independent route
 def diff(fn: Callable) -> Callable:
-    """x -> fn'(x) by mpmath's numerical differentiation (no symbolic derivative)."""
-    return lambda x: mpmath.diff(fn, x)
+    """x -> fn'(x) by mpmath's numerical differentiation (no symbolic derivative); the step is
+    relative to x, so it never crosses a kink at 0 and keeps its digits at x = 1e50."""
+    def d(x):
+        x = mpmath.mpf(x)
+        if x == 0:
+            return mpmath.diff(fn, x)
+        return mpmath.diff(fn, x, h=abs(x) * mpmath.mpf(2) ** (-(mpmath.mp.prec // 2)))
+    return d
 
 
 def root(fn: Callable, target, lo, hi) -> mpmath.mpf:
-    """x in (lo, hi) with fn(x) = target > 0, fn increasing and positive on (lo, hi).
+    """x in (lo, hi) with fn(x) = target > 0, fn increasing and positive on (lo, hi); lo is 0.
 
-    mpmath.findroot (Anderson) on log fn - log target, bracketed by doubling the upper
-    end (or by approaching a finite ``hi``); nothing of :mod:`nsim_theory.exact` is used.
+    mpmath.findroot (Anderson) on log fn - log target in a log variable u: x = e^u on an
+    infinite domain, x = hi/(1 + e^-u) on (0, hi), so both x -> 0 and x -> hi (or 1e50)
+    are a few units of u away; bracketed by stepping u. Nothing of nsim_theory.exact is used.
     """
     target = mpmath.mpf(target)
     lt = mpmath.log(target)
-    lo = mpmath.mpf(lo)
-    a = lo + (mpmath.mpf(1) if math.isinf(hi) else (mpmath.mpf(hi) - lo)) / 2
-    while fn(a) > target:                           # lower end of the bracket
-        a = lo + (a - lo) / 16
-    b = a
-    for j in range(1, 4000):
-        if math.isinf(hi):
-            b = a * mpmath.mpf(2) ** j
-        else:
-            b = mpmath.mpf(hi) - (mpmath.mpf(hi) - a) * mpmath.mpf(2) ** (-j)
-        if fn(b) >= target:
-            break
+    if lo != 0:
+        raise ValueError("root() solves on (0, hi)")
+    if math.isinf(hi):
+        x_of = mpmath.exp
     else:
-        raise ValueError(f"no bracket for fn(x) = {target}")
-    return mpmath.findroot(lambda x: mpmath.log(fn(x)) - lt, (a, b), solver="anderson")
+        top = mpmath.mpf(hi)
+        x_of = lambda u: top / (1 + mpmath.exp(-u))        # noqa: E731
+    g = lambda u: mpmath.log(fn(x_of(u))) - lt              # noqa: E731
+    a = b = mpmath.mpf(0)
+    step = mpmath.mpf(1)
+    while g(a) > 0:
+        a -= step
+        step *= 2
+    step = mpmath.mpf(1)
+    while g(b) < 0:
+        b += step
+        step *= 2
+    if a == b:
+        return x_of(a)
+    while b - a > mpmath.mpf(1) / 4:                     # bisect to a unit-size bracket first
+        m = (a + b) / 2
+        a, b = (m, b) if g(m) < 0 else (a, m)
+    return x_of(mpmath.findroot(g, (a, b), solver="anderson"))
 
 
 class Chain(NamedTuple):
@@ -103,14 +118,17 @@ def chain(lw: Law, sigma, dps: int = DPS) -> Chain:
     """sigma -> gamma -> k_lin -> x_eff -> F_eff by the independent route (SI Eq. 16).
 
     k_lin - k0 is as small as sigma^2 (odd laws), and numerical differentiation loses
-    digits relative to k0, so the working precision grows by 2 log10(1/sigma) digits.
+    digits relative to k0, so the working precision grows by 2 log10(1/sigma) digits (and by
+    log10(sigma) near a finite end of the domain, which x approaches like a power of 1/sigma).
     """
     s = mpmath.mpf(sigma)
     extra = max(0, int(-2 * mpmath.log10(s))) if 0 < s < 1 else 0
+    if s > 1 and not math.isinf(lw.domain[1]):
+        extra += int(mpmath.log10(s))        # the distance to a finite end shrinks like a power of 1/sigma
     with mpmath.workdps(dps + 10 + extra):
         s = mpmath.mpf(sigma)
         gamma = root(lw.mp.f, s, 0, lw.domain[1])
-        k = mpmath.diff(lw.mp.f, gamma)
+        k = diff(lw.mp.f)(gamma)
         x = root(diff(lw.mp.odd), k, 0, lw.odd_domain[1])
         return Chain(s, gamma, k, x, lw.mp.odd(x))
 
