@@ -48,9 +48,10 @@ CATALOG: dict[str, CatalogEntry] = {e.name: e for e in [
                  "Piecewise((((1 + x)**n - 1)/n, x >= 0), (x/(1 - x/fb), True))",
                  {"n": 3.0, "fb": 1.0},
                  description="Power-law stiffening in tension, buckling (force saturating at -fb) in compression."),
-    CatalogEntry("log_stiffening", "Piecewise((x + a*x**2*log(1 + x), x >= 0), (tanh(x), True))", {"a": 1.0},
-                 description="Tension stiffening with a logarithm, S(k) ~ k^2/(4 a log k): not a power law "
-                             "(a slowly varying factor), yet F_eff/sigma -> 2, slowly (issue 12).",
+    CatalogEntry("log_stiffening", "Piecewise((x + x**2 + a*x**2*log(1 + x), x >= 0), (x/(1 - x), True))",
+                 {"a": 1.0},
+                 description="Tension stiffening with a logarithm, buckling in compression: S(k) ~ k^2/(4 a log k) "
+                             "is not a power law (a slowly varying factor), yet F_eff/sigma -> 2, slowly (issue 12).",
                  closed_form_inverse=False),
     CatalogEntry("quintic", "x + a2/2*x**2 + a3/3*x**3 + a5/5*x**5", {"a2": 1.0, "a3": 1.0, "a5": 1.0},
                  description="Quintic polynomial: f^-1 has no closed form.", closed_form_inverse=False),

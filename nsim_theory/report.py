@@ -7,6 +7,7 @@ verdicts and correct forms in ``docs/`` are always the ones the library computes
 from __future__ import annotations
 
 import io
+import math
 import os
 from pathlib import Path
 from typing import Iterable
@@ -27,10 +28,13 @@ def laws_table() -> list[dict]:
     rows = []
     for name, entry in CATALOG.items():
         law = Law(name)
-        st = strong_regime(law)
+        try:
+            st = strong_regime(law, seconds=60.0)
+            consts = {"c": str(st.c), "q": str(st.q), "alpha": str(st.alpha), "b": str(st.b)}
+        except TimeoutError:        # sympy's limits ran past their budget (a loaded machine)
+            consts = {k: "timeout" for k in ("c", "q", "alpha", "b")}
         rows.append({"name": name, "f": str(law.f), "params": entry.defaults, "domain": list(law.domain),
-                     "k0": law.k0, "c": str(st.c), "q": str(st.q), "alpha": str(st.alpha), "b": str(st.b),
-                     "description": entry.description})
+                     "k0": law.k0, **consts, "description": entry.description})
     return rows
 
 
@@ -99,7 +103,7 @@ def ratio_curves(names: Iterable[str] | None = None, sigmas=None, digits: int = 
     out = {}
     for name in names:
         law = Law(name)
-        lead = weak_series(law, sp.Rational(1, 2))[0]
+        lead = weak_series(law, 2)[0]          # the leading term (sigma^(1/2) for most laws, not all)
         ratio = [float(feff_exact(law, float(s), digits).ratio) for s in sigmas]
         out[name] = {"sigma": sigmas, "ratio": np.array(ratio),
                      "weak": float(lead.coefficient) * sigmas ** (float(lead.power) - 1),
@@ -138,9 +142,12 @@ def strong_rates(names: Iterable[str] = RATE_LAWS, decades: Iterable[int] = rang
                  far: Iterable[int] = (200, 300, 1000, 3000)) -> dict[str, dict]:
     """|F_eff/sigma / b - 1| over sigma = 10^d, and the smallest sigma beyond which it stays below 1 %, 0.1 %.
 
-    nsim_theory.exact up to 1e100; beyond (``far``), or where exact fails, the claims' independent
-    route (mpmath.findroot + mpmath.diff). ``b`` is strong_regime's q^(1-alpha). Returns per law:
-    ``sigma`` (log10), ``gap``, ``route``, ``within`` {0.01: log10 sigma or None, 0.001: ...}.
+    Each point by the claims' independent route (mpmath.findroot + mpmath.diff, precision scaled
+    with sigma) and, up to 1e100, by nsim_theory.exact as well: ``exact_departs`` is the first
+    sigma (log10) where the two differ by more than 1e-10 relatively (None: they agree
+    everywhere), ``exact_max_rel`` the largest difference. ``far`` extends log_stiffening.
+    ``b`` is strong_regime's q^(1-alpha). Returns per law: ``sigma_log10``, ``gap``,
+    ``within`` {0.01: log10 sigma or None, 0.001: ...}.
     """
     import mpmath
 
@@ -151,36 +158,35 @@ def strong_rates(names: Iterable[str] = RATE_LAWS, decades: Iterable[int] = rang
     out = {}
     for name in names:
         law = Law(name)
-        b = mpmath.mpf(str(sp.N(strong_regime(law).b, 30)))
-        logs, gaps, routes = [], [], []
+        st = strong_regime(law, seconds=120.0)
+        with mpmath.workdps(30):
+            b = mpmath.mpf(str(sp.N(st.b, 40)))
+        logs, gaps, departs, worst = [], [], None, 0.0
         for d in list(decades) + (list(far) if name == "log_stiffening" else []):
             s = f"1e{d}"
-            try:
-                if d > 100:
-                    raise NsimError("beyond the exact route's tested range")
-                r, how = feff_exact(law, s, 20).ratio, "exact"
-            except (NsimError, ArithmeticError):
-                with mpmath.workdps(30):
+            with mpmath.workdps(30):
+                try:
+                    c = chain(law, s)
+                except (ValueError, ArithmeticError):
+                    continue
+                r = c.feff / c.sigma
+                if d <= 100:
                     try:
-                        c = chain(law, s)
-                    except (ValueError, ArithmeticError):
-                        continue
-                    r, how = c.feff / c.sigma, "independent"
+                        dev = float(abs(feff_exact(law, s, 20).ratio / r - 1))
+                    except (NsimError, ArithmeticError):
+                        dev = math.inf
+                    worst = max(worst, dev)
+                    if dev > 1e-10 and departs is None:
+                        departs = d
             logs.append(d)
-            gaps.append(float(abs(r / b - 1)))
-            routes.append(how)
+            with mpmath.workdps(30):
+                gaps.append(float(abs(r / b - 1)))
         within = {}
         for tol in (1e-2, 1e-3):
-            ok = [g < tol for g in gaps]
-            first = None
-            for i in range(len(ok) - 1, -1, -1):       # the last point where it is not within tol
-                if not ok[i]:
-                    first = logs[i + 1] if i + 1 < len(logs) else None
-                    break
-            else:
-                first = logs[0]
-            within[tol] = first
-        out[name] = {"sigma_log10": logs, "gap": gaps, "route": routes, "within": within, "b": str(strong_regime(law).b)}
+            bad = [i for i, g in enumerate(gaps) if not g < tol]
+            within[tol] = logs[0] if not bad else (logs[bad[-1] + 1] if bad[-1] + 1 < len(logs) else None)
+        out[name] = {"sigma_log10": logs, "gap": gaps, "within": within, "b": str(st.b),
+                     "exact_departs": departs, "exact_max_rel": worst}
     return out
 
 
@@ -188,17 +194,21 @@ def strong_rates_markdown(rates: dict[str, dict], command: str) -> str:
     lines = ["# How far into the strong regime F_eff/sigma reaches b", "",
              f"Generated by `{command}`; do not edit by hand. For each law, the smallest stress sigma (law units,",
              "k0 = f'(0)) beyond which |F_eff/sigma / b - 1| stays below 1 % and 0.1 % on the grid sigma = 10^d",
-             "(d = -2..100 in steps of 2 by `nsim_theory.exact`; for log_stiffening also 1e200..1e3000 by the independent route of",
-             "`nsim_theory.claims._tools`). b = q^(1-alpha) from `strong_regime`. This decides whether Eq. 1's",
+             "(d = -2..100 in steps of 2; log_stiffening also 1e200..1e3000), each by the independent route of",
+             "`nsim_theory.claims._tools` (mpmath.findroot + mpmath.diff) and, up to 1e100, by `nsim_theory.exact`",
+             "too (last column). b = q^(1-alpha) from `strong_regime`. This decides whether Eq. 1's",
              "a = 1/b is a constant over a measured range: a law with a slowly varying factor in S",
              "(log_stiffening, S ~ k^2/(4 log k)) approaches b only like 1 - c/log sigma.", "",
-             "| law | b | within 1 % for sigma >= | within 0.1 % for sigma >= | gap at 1e10 | gap at 1e100 |",
-             "|---|---|---|---|---|---|"]
+             "| law | b | within 1 % for sigma >= | within 0.1 % for sigma >= | gap at 1e10 | gap at 1e100 "
+             "| exact route vs independent (up to 1e100) |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in rates.items():
         def at(d):
             return f"{r['gap'][r['sigma_log10'].index(d)]:.2e}" if d in r["sigma_log10"] else "-"
         w = {t: (f"1e{v}" if v is not None else f"not by 1e{r['sigma_log10'][-1]}") for t, v in r["within"].items()}
-        lines.append(f"| {name} | {r['b']} | {w[0.01]} | {w[0.001]} | {at(10)} | {at(100)} |")
+        agree = ("agree to 1e-10" if r["exact_departs"] is None else
+                 f"**differ from 1e{r['exact_departs']}** (max {r['exact_max_rel']:.2g})")
+        lines.append(f"| {name} | {r['b']} | {w[0.01]} | {w[0.001]} | {at(10)} | {at(100)} | {agree} |")
     lines += ["", "![|F_eff/sigma / b - 1| against sigma](strong_rate.png)", ""]
     return "\n".join(lines)
 
@@ -209,15 +219,16 @@ def strong_rates_figure(path: str | os.PathLike, rates: dict[str, dict]) -> Path
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for name, r in rates.items():
-        gaps = [max(g, 1e-30) for g in r["gap"]]
+        gaps = [max(g, 1e-25) for g in r["gap"]]
         ax.plot(r["sigma_log10"], gaps, lw=1.5, label=f"{name} (b = {r['b']})")
     for tol in (1e-2, 1e-3):
         ax.axhline(tol, color="0.6", ls=":", lw=1)
     ax.set_yscale("log")
-    ax.set_xscale("symlog", linthresh=10)
-    ax.set_ylim(1e-30, 10)
+    ax.set_xscale("symlog", linthresh=100, linscale=2)
+    ax.set_xlim(-2, 3000)
+    ax.set_ylim(1e-25, 10)
     ax.set_xlabel(r"$\log_{10}\sigma$")
-    ax.set_ylabel(r"$|F_\mathrm{eff}/(b\sigma) - 1|$")
+    ax.set_ylabel(r"$|F_\mathrm{eff}/(b\sigma) - 1|$ (floor 1e-25)")
     ax.set_title("approach to the strong-regime limit (dotted: 1 %, 0.1 %)")
     ax.legend(fontsize=7)
     fig.tight_layout()

@@ -44,8 +44,8 @@ FAMILIES: dict[str, str] = {
                          "n > 1, fb >= 2/(n - 1) (so k_nl rises from k0)",
     "piecewise": "exponential (mu) or polynomial (a2, a3) tension branch, cubic or buckling (fb) "
                  "compression branch; with buckling, mu or a2 >= 2/fb (so k_nl rises from k0)",
-    "log_stiffening": "k0 (x + x^2 log(1 + x)) in tension, k0 tanh(x) in compression: S(k) ~ k^2/(4 log k) "
-                      "has a slowly varying factor, F_eff/sigma -> 2 slowly (issue 12)",
+    "log_stiffening": "k0 (x + x^2 + x^2 log(1 + x)) in tension, k0 x/(1 - x) in compression: S(k) ~ "
+                      "k^2/(4 log k) has a slowly varying factor, F_eff/sigma -> 2 slowly (issue 12)",
 }
 
 # default parameter sets: exact decimal values, few enough that laws repeat (and stay cached)
@@ -89,7 +89,7 @@ _EXPRESSIONS = {
     "exponential": "k0*(exp(mu*x) - 1)/mu",
     "wlc": "k0*(2*L/3)*(1/(4*(1 - x/L)**2) - 1/4 + x/L)",
     "powerlaw_buckling": "Piecewise((k0*((1 + x)**n - 1)/n, x >= 0), (k0*x/(1 - x/fb), True))",
-    "log_stiffening": "k0*Piecewise((x + x**2*log(1 + x), x >= 0), (tanh(x), True))",
+    "log_stiffening": "k0*Piecewise((x + x**2 + x**2*log(1 + x), x >= 0), (x/(1 - x), True))",
 }
 
 

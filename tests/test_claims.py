@@ -124,3 +124,14 @@ def test_strong_regime_reports_a_slowly_varying_factor():
     assert st.A == 0 and st.power_law is False and st.b == 2
     assert any("not asymptotically A k^alpha" in n for n in st.notes)
     assert strong_regime(Law("powerlaw_buckling")).power_law is True
+
+
+def test_strong_rate_table_is_computed(tmp_path):
+    from nsim_theory.report import strong_rates, strong_rates_figure, strong_rates_markdown
+    # exp(50x)-1: F_eff/sigma = sqrt(1 + 2/sigma), within 1 % from sigma ~ 100 on: 1e4 on this grid
+    r = strong_rates(["exponential"], decades=range(0, 21, 4), far=())
+    e = r["exponential"]
+    assert e["within"][0.01] == 4 and e["exact_departs"] is None
+    assert abs(e["gap"][0] - (3 ** 0.5 - 1)) < 1e-12                     # sigma = 1: sqrt(3)
+    assert "| exponential | 1 | 1e4 |" in strong_rates_markdown(r, "test")
+    assert strong_rates_figure(tmp_path / "r.png", r).read_bytes()[:4] == b"\x89PNG"

@@ -27,7 +27,7 @@ from ._core import Outcome, numeric, symbolic
 from ._tools import DPS, chain, k_, law, strong
 
 _POWER = ("exponential", "wlc", "powerlaw_buckling", "quintic")
-_SLOW = "log_stiffening"                     # catalog: x + x^2 log(1 + x), S ~ k^2/(4 log k)
+_SLOW = "log_stiffening"                     # catalog: x + x^2 + x^2 log(1 + x), S ~ k^2/(4 log k)
 _EPS = mpmath.mpf("0.01")
 
 
