@@ -334,6 +334,9 @@ def _closed_form_cached(law: Law, seconds: float) -> ClosedForm:
             feff = sp.simplify(odd_plus.subs(X, x_eff))
     except TimeoutError:
         return ClosedForm(None, None, None, None, f"sympy did not finish within {seconds:g} s")
+    except NotImplementedError as exc:      # sympy.solve has no algorithm (e.g. x^2 log(1 + x) = sigma)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "no algorithm"
+        return ClosedForm(None, None, None, None, f"sympy.solve cannot invert it: {first}")
     return ClosedForm(gamma, k_lin, x_eff, feff, "")
 
 

@@ -138,3 +138,9 @@ def test_closed_form_S_and_S_odd_match_root_finding():
             for expr, odd in ((st.S, False), (st.S_odd, True)):
                 closed = mpmath.mpf(str(sp.N(expr.subs(K, sp.Float(k, 40)), 35)))
                 assert abs(closed - _S(law, kk, odd=odd)[0]) <= 1e-20 * abs(closed)
+
+
+def test_closed_form_is_none_with_a_reason_where_sympy_solve_has_no_algorithm():
+    from nsim_theory.symbolic import closed_chain
+    cf = closed_chain(Law("log_stiffening"))
+    assert cf.feff is None and "cannot invert" in cf.note
