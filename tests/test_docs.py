@@ -88,5 +88,7 @@ def test_flags_are_checked_before_any_work(capsys, tmp_path):
                       (["docs", "--check", "--source", str(tmp_path / "none")], "is not a folder")]:
         assert main(argv) == 2
         assert msg in capsys.readouterr().err
-    with pytest.raises(SystemExit):      # the three modes exclude each other (argparse)
-        main(["docs", "--update", "--check"])
+    # the three modes exclude each other (argparse): exit 2 and one line, like every usage error
+    assert main(["docs", "--update", "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "not allowed with" in err and err.count("\n") == 1

@@ -35,8 +35,9 @@ def _eq17() -> Outcome:
             worst = max(worst, rel(a, b))
     return Outcome("the Taylor form has f'(0) = 1, and scaling k0 out is exact", (
         symbolic("sympy: f'(0) of the Eq. 17 form", sp.diff(_gen, X).subs(X, 0), sp.diff(_gen, X).subs(X, 0) == 1),
-        numeric("F_eff[k0 g](sigma) = k0 F_eff[g](sigma/k0) for exp(50x)-1 = 50 g: nsim_theory.exact for the left "
-                "side, the independent route for the right, at sigma = 1e-4, 1, 1e4", fmt(worst, 2), worst < 1e-25)))
+        numeric("F_eff of k0*g at sigma equals k0 times F_eff of g at sigma/k0, for exp(50x)-1 = 50 g: "
+                "nsim_theory.exact for the left side, the independent route for the right, at sigma = 1e-4, 1, 1e4",
+                fmt(worst, 2), worst < 1e-25)))
 
 
 def _taylor(expr: sp.Expr, printed: sp.Expr, order: int, what: str):
