@@ -14,6 +14,8 @@ from nsim_theory.errors import NsimError
 from nsim_theory.reference import FILE_NAME, SCHEMA_FILE, ReferenceFormatError, check, load, schema, validate
 from nsim_theory.reference import theory
 from nsim_theory.reference.theory import law_from_spec
+from nsim_theory import CATALOG, Law
+from nsim_theory.symbolic import strong_regime
 
 
 def run(capsys, *argv):
@@ -127,7 +129,13 @@ def test_strong_limits_agree_with_the_exact_ratio_at_large_stress(ref):
         if "feff" not in last:
             continue
         ratio = float(mpmath.mpf(last["feff"]) / mpmath.mpf(last["sigma"]))
-        assert abs(ratio - float(b)) / float(b) < 5e-3, (c["id"], ratio, float(b))
+        # a slowly varying factor in S (issue 12: log_stiffening) approaches b only like 1 - c/log sigma
+        # (docs/strong_regime.md: within 1 % from 1e60), so at 1e8 it is only on its way there
+        name = c["id"].split("/")[1]
+        slow = name in CATALOG and strong_regime(Law(name)).power_law is False
+        tol = 0.1 if slow else 5e-3
+        assert abs(ratio - float(b)) / float(b) < tol, (c["id"], ratio, float(b))
+        assert not slow or ratio < float(b)
 
 
 def test_generation_refuses_values_the_independent_route_does_not_confirm(monkeypatch):
