@@ -114,6 +114,7 @@ class FeffArrays:
     law_name: str = ""
     method: str = "auto"
     notes: tuple[str, ...] = ()     # symbolic steps of the preparation that were skipped, and the fallback
+    ratio_at_zero: float = math.inf     # lim F_eff/sigma at sigma -> 0 (1 for an odd law)
 
     @property
     def ok(self) -> np.ndarray:
@@ -131,10 +132,10 @@ class FeffArrays:
 
     @property
     def ratio(self) -> np.ndarray:
-        """F_eff / sigma (the NSIM ratio; +inf at sigma = 0 where F_eff ~ sqrt(sigma))."""
+        """F_eff / sigma (the NSIM ratio; at sigma = 0 its limit, +inf where F_eff ~ sqrt(sigma))."""
         with np.errstate(divide="ignore", invalid="ignore"):
             r = self.feff / self.sigma
-        return np.where((self.sigma == 0) & self.usable, np.inf, r)
+        return np.where((self.sigma == 0) & self.usable, self.ratio_at_zero, r)
 
     @property
     def message(self) -> str:
@@ -1235,10 +1236,18 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
         status[low] = LOW_ACCURACY
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
-                     None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes))
+                     None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes),
+                     _ratio_at_zero(plan.series))
     if errors == "raise":
         _raise_first(res, law)
     return res
+
+
+def _ratio_at_zero(ws: "WeakSeries | None") -> float:
+    """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
+    if ws is None or ws.leading_power < 1:
+        return math.inf
+    return float(ws.leading_coefficient) if ws.leading_power == 1 else 0.0
 
 
 _STRING_LAWS: dict[str, Law] = {}

@@ -21,7 +21,10 @@ def test_verify_json_lists_every_equation(capsys):
     ids = {r["id"] for r in rows}
     assert {f"si.eq{n}" for n in range(3, 39)} | {"main.eq1"} <= ids
     for r in rows:
-        assert {"id", "statement", "verdict", "correct_form", "evidence"} <= set(r)
+        assert {"id", "statement", "verdict", "correct_form", "evidence", "checks"} <= set(r)
+        assert {c["kind"] for c in r["checks"]} == {"symbolic", "numeric"}
+        for c in r["checks"]:
+            assert set(c) == {"kind", "method", "value", "passed", "form"} and isinstance(c["passed"], bool)
 
 
 def test_feff_digits_agrees_with_independent_root_finding(capsys):
@@ -104,3 +107,26 @@ def test_series_of_the_typed_worm_like_chain(capsys):
     assert code == 0
     _, ref, _ = run(capsys, "series", "wlc", "--order", "4", "--json")
     assert json.loads(out) == json.loads(ref)
+
+
+def test_output_piped_into_a_reader_that_stops_early_ends_quietly():
+    """`nsim ... --json | head -1`: exit 141 (stdout closed), no BrokenPipeError traceback."""
+    sigmas = [str(i) for i in range(1, 4001)]          # ~400 kB of JSON, far beyond a pipe buffer
+    proc = subprocess.Popen([sys.executable, "-m", "nsim_theory", "feff", "exponential", "--sigma", *sigmas,
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.read(1) == b"["
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and "Traceback" not in err and "Exception" not in err, err
+
+
+@pytest.mark.parametrize("argv, code", [
+    (["--help"], 0), (["verify", "--help"], 0), ([], 2), (["no-such-command"], 2),
+    (["feff", "exponential"], 2), (["feff", "exponential", "--sigma", "1", "--digits", "x"], 2),
+    (["laws", "--json"], 0),
+])
+def test_exit_codes_as_documented(capsys, argv, code):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    if code == 2 and argv:
+        assert err.count("\n") == 1 and "error:" in err, err

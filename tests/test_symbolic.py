@@ -69,8 +69,15 @@ def test_concrete_series_matches_mpmath(name, params):
 
 
 def test_leading_exponent_is_computed_not_assumed():
-    assert weak_series(Law("x + x**2/2 + x**5/5"), 1)[0].power == sp.Rational(1, 4)
-    assert weak_series(Law("cubic"), 3) == weak_series(Law("cubic"), 3)
+    law = Law("x + x**2/2 + x**5/5")
+    lead = weak_series(law, 1)[0]
+    assert lead.power == sp.Rational(1, 4)
+    # independently: the log-slope and prefactor of F_eff from mpmath root finding
+    with mpmath.workdps(40):
+        s1, s2 = mpmath.mpf("1e-24"), mpmath.mpf("1e-28")
+        f1, f2 = feff_exact(law, s1, 30).feff, feff_exact(law, s2, 30).feff
+        assert abs(mpmath.log(f1 / f2) / mpmath.log(s1 / s2) - mpmath.mpf(1) / 4) < 1e-5
+        assert abs(f2 / s2 ** mpmath.mpf(0.25) / mpmath.mpf(str(sp.N(lead.coefficient, 30))) - 1) < 1e-5
     terms = weak_series(Law("cubic"), 3)
     assert [(t.power, t.coefficient) for t in terms] == [(1, 1)]  # odd law: F_eff = sigma exactly
 
@@ -131,3 +138,9 @@ def test_closed_form_S_and_S_odd_match_root_finding():
             for expr, odd in ((st.S, False), (st.S_odd, True)):
                 closed = mpmath.mpf(str(sp.N(expr.subs(K, sp.Float(k, 40)), 35)))
                 assert abs(closed - _S(law, kk, odd=odd)[0]) <= 1e-20 * abs(closed)
+
+
+def test_closed_form_is_none_with_a_reason_where_sympy_solve_has_no_algorithm():
+    from nsim_theory.symbolic import closed_chain
+    cf = closed_chain(Law("log_stiffening"))
+    assert cf.feff is None and "cannot invert" in cf.note
