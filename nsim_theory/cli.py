@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from importlib.metadata import entry_points
 from typing import Sequence
@@ -19,8 +20,20 @@ from .errors import NsimError
 __all__ = ["main", "build_parser"]
 
 
+#: Exit status of ``nsim`` (README, "Command line"): 0 done, 1 a check ran and failed,
+#: 2 bad input (one line on stderr), 130 interrupted, 141 stdout closed early (``| head``).
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit 2), like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="nsim", description="Check and apply Nonlinear Stress Inference Microscopy (NSIM).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for ep in sorted(entry_points(group="nsim.commands"), key=lambda e: e.name):
@@ -33,20 +46,55 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``nsim``; return the exit status (0 ok, 1 a check failed, 2 bad input)."""
+    """Run ``nsim``; return the exit status (``EXIT_*``: 0 ok, 1 a check failed, 2 bad input)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(_glue_negative_values(sys.argv[1:] if argv is None else list(argv)))
+    except SystemExit as exc:           # --help (0) or a usage error (2, one line already printed)
+        return int(exc.code or 0)
     if getattr(args, "handler", None) is None:
         parser.print_help()
-        return 2
+        return EXIT_BAD_INPUT
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        sys.stdout.flush()              # a closed pipe shows here, not at interpreter exit
+        return code
     except NsimError as exc:
         print(f"nsim {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"nsim {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader (e.g. `head`) has gone: say nothing more, and keep the interpreter's
+        # final flush from raising again (the recipe of Python's signal documentation)
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout without a file descriptor (captured)
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+#: options whose value may start with "-" (a domain "-inf,1"), which argparse would take for an option
+_NEGATIVE_VALUED = ("--domain",)
+
+
+def _glue_negative_values(argv: list[str]) -> list[str]:
+    """``--domain -1,1`` -> ``--domain=-1,1``, so argparse reads the value as a value."""
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a in _NEGATIVE_VALUED:
+            nxt = next(it, None)
+            if nxt is not None and nxt.startswith("-") and nxt[1:2] not in ("-", ""):
+                out.append(f"{a}={nxt}")
+                continue
+            out.append(a)
+            if nxt is not None:
+                out.append(nxt)
+            continue
+        out.append(a)
+    return out
 
 
 def dump_json(obj: object) -> None:
@@ -72,7 +120,21 @@ def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
 # ============================================================================ subcommands
 def _law_from_args(args: argparse.Namespace):
     from .laws import Law
-    return Law(args.law, **parse_params(args.param))
+    return Law(args.law, domain=domain_from_args(args), **parse_params(args.param))
+
+
+DOMAIN_HELP = ("open interval LO,HI of extensions where the law is used (inf allowed, e.g. -inf,1); "
+               "default: the natural domain of f (the largest interval around 0 where it is real, "
+               "finite and continuous)")
+
+
+def domain_from_args(args: argparse.Namespace) -> tuple[float, float] | None:
+    """``--domain LO,HI`` as a pair of floats, or None when not given."""
+    text = getattr(args, "domain", None)
+    if text is None:
+        return None
+    from .domain import parse_domain
+    return parse_domain(text)
 
 
 def _stress_strings(values: Sequence[str]) -> list[str]:
@@ -136,6 +198,7 @@ def register_feff(sub) -> None:
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
     p.add_argument("--sigma", nargs="+", required=True, metavar="S", help="stresses to evaluate")
     p.add_argument("--digits", type=int, help="evaluate with mpmath to this many significant digits")
+    p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     p.add_argument("--json", action="store_true", help="emit a JSON list of {sigma, feff, k_lin, x_eff}")
     p.set_defaults(handler=_feff)
 
@@ -178,6 +241,7 @@ def register_series(sub) -> None:
     p.add_argument("--order", required=True, help="highest power of sigma to keep, e.g. 5/2 or 2.5")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
     p.add_argument("--json", action="store_true", help='emit [{"power": "1/2", "coefficient": "..."}, ...]')
+    p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     p.set_defaults(handler=_series)
 
 
@@ -193,6 +257,8 @@ def _series(args: argparse.Namespace) -> int:
     if args.law == "general":
         if args.param:
             raise NsimError("the general law has symbolic coefficients; --param does not apply")
+        if args.domain is not None:
+            raise NsimError("the general law is a power series at 0; --domain does not apply")
         terms = weak_series(None, order)
         label = "general law x + a2/2 x^2 + a3/3 x^3 + ... (a2, a3 > 0)"
     else:
@@ -244,5 +310,9 @@ def _report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     md = write_atomic(out / "claims.md", claims_markdown(verify(), f"nsim report --out {args.out}"))
     png = ratio_figure(out / "feff_ratio.png", ratio_curves())
-    print(f"wrote {md} and {png}")
+    from .report import strong_rates, strong_rates_figure, strong_rates_markdown
+    rates = strong_rates()
+    rate_md = write_atomic(out / "strong_regime.md", strong_rates_markdown(rates, f"nsim report --out {args.out}"))
+    rate_png = strong_rates_figure(out / "strong_rate.png", rates)
+    print(f"wrote {md}, {png}, {rate_md} and {rate_png}")
     return 0

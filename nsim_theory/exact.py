@@ -17,11 +17,15 @@ import mpmath
 import sympy as sp
 
 from .errors import ConvergenceError, DomainError, NotInvertibleError
+from .domain import classical_diff
+from .existence import knl_profile
+from .forms import mp_value
 from .laws import Law, X, as_law
 
 __all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
 
 _GUARD = 12  # guard digits beyond the requested precision
+_MAX_DPS = 20000  # beyond this the cancellation k_lin - k0 is refused (ConvergenceError)
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,24 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         a, b = b, grow(b)
     else:
         raise DomainError(f"{what}: the target {mpmath.nstr(target, 8)} is beyond the range of the map")
+    if a == 0 and b > 0:
+        # a root near 0 (tiny stresses): bracket it in log scale (b -> b^2) and bisect
+        # geometrically, so sigma = 1e-300 costs tens of steps, not a Newton crawl from 1
+        c = min(b, mpmath.mpf("0.5"))
+        for _ in range(24):      # down to 2^(-2^24): far below any root a precision can resolve
+            if g(c) < target:
+                break
+            b, c = c, c * c
+        else:
+            c = 0                # the target is not above g near 0 at this precision
+        if c > 0:
+            a = c
+            while b > 2 * a:
+                mid = mpmath.sqrt(a * b)
+                if g(mid) >= target:
+                    b = mid
+                else:
+                    a = mid
     eps = mpmath.mpf(2) ** (-mpmath.mp.prec + 4)
     x = b
     for _ in range(20 * mpmath.mp.prec):
@@ -86,21 +108,15 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
 
 @lru_cache(maxsize=256)
 def _check_invertible(law: Law) -> None:
-    """Raise NotInvertibleError unless k_nl = f~' is strictly increasing on x > 0 (Eq. 9)."""
-    if not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0:
+    """Raise NotInvertibleError if the odd part of f is linear (k_nl constant: F_eff exists nowhere).
+
+    A k_nl that is not monotonic is allowed: F_eff exists wherever the preimage of k_lin
+    is unique (:data:`nsim_theory.existence.FEFF_EXISTS`), decided per point in :func:`_chain`.
+    """
+    if (not law.d2odd.has(X) and sp.simplify(law.d2odd) == 0) or knl_profile(law).constant:
         raise NotInvertibleError(
             f"the odd part of f(x) = {law.f} is linear (f~(x) = {sp.simplify(law.odd)}): k_nl is constant, "
             "so a probe force cannot reproduce any stiffening and F_eff does not exist")
-    top = law.odd_domain[1]
-    xs = [x for x in (10.0 ** (e / 40) for e in range(-240, 121)) if x < top]
-    if math.isfinite(top):
-        xs += [top * (1 - 10.0 ** -e) for e in range(1, 10)]
-    with mpmath.workdps(30):
-        for x in xs:
-            if law.mp.d2odd(mpmath.mpf(x)) < 0:
-                raise NotInvertibleError(
-                    f"k_nl = f~'(x) of {law.name} decreases at x = {x:.3g} (f~''(x) < 0), so a probe "
-                    "stiffness is reached at more than one displacement and (f~')^-1 is not unique")
 
 
 def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
@@ -122,25 +138,55 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
     # digits near 0, and f~(x_eff) to about half of that: pay for it up front.
     with mpmath.workdps(20):
         s = abs(mpmath.mpmathify(sigma))
-        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mpmath.mpmathify(law._k0))))))
+        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mp_value(law._k0))))))
     dps = digits + _GUARD + small
-    for _ in range(4):
+    while True:
         with mpmath.workdps(dps):
             point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
-            k0 = mpmath.mpmathify(law._k0)
-            gap = abs(point.k_lin - k0)
-            lost = 0 if gap == 0 or point.sigma == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
-        if lost <= dps - digits - small - _GUARD // 2:
+            if point.sigma == 0:
+                return point
+            gap = abs(point.k_lin - mp_value(law._k0))
+            # k_lin - k0 can vanish faster than sigma (like sigma^2 when the quadratic
+            # coefficient is 0): a gap of 0 or at the rounding level means every digit of
+            # it was lost, so the precision is at least doubled and the gap measured again
+            lost = dps if gap == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
+        need = digits + _GUARD + small + lost
+        if dps >= need:
             return point
-        dps = digits + _GUARD + small + lost
-    return point
+        if gap == 0 and dps >= 4 * (digits + _GUARD + small) and _stays_linear(law, point.gamma, dps):
+            raise DomainError(f"sigma = {mpmath.nstr(point.sigma, 8)}: k_lin = k0 (f' - k0 is exactly 0 at "
+                              f"f^-1(sigma) = {mpmath.nstr(point.gamma, 8)}): the spring stays linear under "
+                              "this stress, so no probe force reproduces its stiffness and NSIM has no answer")
+        if dps >= _MAX_DPS:
+            raise ConvergenceError(
+                f"{law.name}: sigma = {mpmath.nstr(point.sigma, 8)}: k_lin - k0 cancels to more than "
+                f"{_MAX_DPS} digits (k_lin - k0 vanishes faster than any power of sigma?), so "
+                f"{digits} digits of F_eff cannot be delivered")
+        dps = min(_MAX_DPS, max(need, 2 * dps) if gap == 0 else need)
+
+
+@lru_cache(maxsize=256)
+def _excess_stiffness(law: Law):
+    """f' - k0 of the tension branch as one mpmath callable (no subtraction of k0 at run time
+    where sympy cancels it: an exactly linear piece gives exactly 0)."""
+    expr = classical_diff(law.branch(+1)) - law._k0
+    return sp.lambdify(X, expr, modules="mpmath")
+
+
+def _stays_linear(law: Law, gamma, dps: int) -> bool:
+    """Whether f' - k0 vanishes exactly at gamma (not only below the working precision)."""
+    with mpmath.workdps(dps):
+        try:
+            return _excess_stiffness(law)(gamma) == 0
+        except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+            return False
 
 
 def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
     if not mpmath.isfinite(sigma) or sigma < 0:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: NSIM infers tensile stress, sigma must be >= 0")
     zero = mpmath.mpf(0)
-    k0 = mpmath.mpmathify(law._k0)
+    k0 = mp_value(law._k0)
     if sigma == 0:
         return ExactPoint(sigma, zero, k0, zero, zero, digits, dps)
     lo, hi = law.domain
@@ -156,9 +202,15 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: k_lin = {mpmath.nstr(k_lin, 8)} < k0 = "
                           f"{mpmath.nstr(k0, 8)} (the spring softens under this stress), so no probe "
                           "force gives the same stiffness and NSIM has no answer")
-    m = min(-lo, hi)
-    x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, 0, mpmath.inf if math.isinf(m) else mpmath.mpf(m),
-                              what=f"(f~')^-1({mpmath.nstr(k_lin, 8)})")
+    if k_lin == k0:   # k_lin - k0 below this precision: provisional, feff_exact raises the precision
+        return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps)
+    piece = knl_profile(law).piece_for(k_lin - k0, k_lin)    # the one monotone piece of k_nl holding k_lin
+    end = mpmath.inf if math.isinf(piece.b) else mpmath.mpf(piece.b)
+    what = f"(f~')^-1({mpmath.nstr(k_lin, 8)})"
+    if piece.rising:
+        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what)
+    else:   # a unique preimage on a falling piece: solve -k_nl(x) = -k_lin
+        x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, piece.a, end, what=what)
     return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps)
 
 

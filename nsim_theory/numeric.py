@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Callable
 
 import mpmath
@@ -37,7 +38,11 @@ from sympy.codegen.cfunctions import log1p as _sp_log1p
 from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
+from .domain import NUMPY_MODULES, classical_diff, one_sided
+from .existence import knl_profile
+from .forms import abstract_numbers, bind_mpmath, bounded, mp_value
 from .laws import Law, X, as_law
+from .shape_cache import cached_step
 
 __all__ = [
     "evaluate", "FeffArrays", "prepare", "Plan",
@@ -50,6 +55,7 @@ EPS = float(np.finfo(float).eps)
 TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
 _WIDE = np.longdouble        # condition numbers of the error estimate (range, not digits)
 _KERNEL_SAFETY = 8.0         # measured kernel error (max over the grid) times this enters the estimate
+_CLOSED_MATCH = 64 * EPS     # a closed form must match the root route this well where it is used
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
 # ---------------------------------------------------------------------------- codes
@@ -94,7 +100,8 @@ class FeffArrays:
     ``status`` holds :data:`STATUS_MESSAGES` codes (0 = ok; ``LOW_ACCURACY`` keeps its
     value), ``route`` :data:`ROUTE_NAMES` codes. Values of invalid points are NaN and
     always carry a nonzero status. ``error_estimate`` is the estimated relative error
-    of ``feff`` (None unless asked for).
+    of ``feff`` (None unless asked for). ``notes`` names the symbolic steps that were
+    skipped (time limit, sympy failure) and the numeric fallback taken.
     """
 
     sigma: np.ndarray
@@ -106,6 +113,8 @@ class FeffArrays:
     error_estimate: np.ndarray | None
     law_name: str = ""
     method: str = "auto"
+    notes: tuple[str, ...] = ()     # symbolic steps of the preparation that were skipped, and the fallback
+    ratio_at_zero: float = math.inf     # lim F_eff/sigma at sigma -> 0 (1 for an odd law)
 
     @property
     def ok(self) -> np.ndarray:
@@ -123,10 +132,10 @@ class FeffArrays:
 
     @property
     def ratio(self) -> np.ndarray:
-        """F_eff / sigma (the NSIM ratio; +inf at sigma = 0 where F_eff ~ sqrt(sigma))."""
+        """F_eff / sigma (the NSIM ratio; at sigma = 0 its limit, +inf where F_eff ~ sqrt(sigma))."""
         with np.errstate(divide="ignore", invalid="ignore"):
             r = self.feff / self.sigma
-        return np.where((self.sigma == 0) & self.usable, np.inf, r)
+        return np.where((self.sigma == 0) & self.usable, self.ratio_at_zero, r)
 
     @property
     def message(self) -> str:
@@ -230,7 +239,12 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
     p = _lead(g, 1, k0)
     if p is None or g[p] <= 0:
         return None
-    ns = M // p + 2
+    ell0 = _lead(d, 1, k0)      # f' - k0 ~ x^ell0: k_lin - k0 starts at sigma^ell0
+    if ell0 is None:
+        return None
+    ns = ell0 + M // p + 2
+    if len(aR) < ns + 1:
+        return None
     gam = _srevert(aR[:ns + 1], ns + 1)
     dk = _scompose(d, gam, ns + 1)
     ell = _lead(dk, 1, k0)
@@ -260,6 +274,44 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
     dk_sigma = [float(dk[j]) for j in range(min(ns + 1, M))]
     return WeakSeries(p, np.array([float(c) for c in F]), np.array([float(c) for c in x]),
                       np.array(dk_sigma), radius, j0 / p, float(F[j0]))
+
+
+def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
+    """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
+
+    The radius is at most that of the k_lin - k0 series alone, which needs only f^-1 composed
+    with f' (float64 numpy: microseconds, not the 40-digit series algebra), so the series is
+    built only when a stress below this bound is asked for. inf where the float64 series
+    cannot tell (then the series is built whenever it may serve).
+    """
+    a = np.array([float(c) for c in aR])
+    o = np.array([float((aR[i] - (-1) ** i * aL[i]) / 2) for i in range(len(aR))])
+    g = np.concatenate([[0.0], np.arange(2, len(o)) * o[2:]])     # f~' - k0
+    d = np.concatenate([[0.0], np.arange(2, len(a)) * a[2:]])     # f' - k0
+    tiny = 1e-10 * abs(k0)
+    lead = next((i for i in range(1, g.size) if abs(g[i]) > tiny), None)
+    if lead is None or g[lead] <= 0 or a[1] == 0:
+        return math.inf
+    ns = M // lead + 2
+    n = ns + 1
+    mul = lambda x, y: np.convolve(x, y)[:n]  # noqa: E731
+    # gamma(sigma) = f^-1 by Lagrange inversion: [s^k] gamma = [t^(k-1)] (t / f(t))^k / k
+    q = np.zeros(n)
+    q[0] = 1 / a[1]
+    head = a[1:n + 1] if a.size > n else np.pad(a[1:], (0, n + 1 - a.size))
+    for k in range(1, n):
+        q[k] = -np.dot(head[1:k + 1], q[k - 1::-1][:k]) / a[1]
+    gam, qn = np.zeros(n), np.eye(1, n)[0]
+    for k in range(1, n):
+        qn = mul(qn, q)
+        gam[k] = qn[k - 1] / k
+    dk = np.zeros(n)
+    for c in reversed(d[:n]):
+        dk = mul(dk, gam)
+        dk[0] += c
+    if not np.all(np.isfinite(dk)):
+        return math.inf
+    return 4 * _radius(list(dk), 1)
 
 
 def _radius(c: list, p: int) -> float:
@@ -305,14 +357,39 @@ def _eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------- kernels
 @dataclass
 class _Kernel:
-    """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above."""
+    """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above.
+
+    ``error`` (max relative error against 90-digit mpmath on the calibration grid, times a
+    safety factor) is measured on first use: only error estimates need it.
+    """
 
     name: str
     direct: Callable
     taylor: np.ndarray | None
     switch: float
-    error: float          # max relative error measured against mpmath on the grid
+    _error: float | None = None       # given, or measured by ``measure`` on first use
     source: str = ""
+    measure: Callable[["_Kernel"], float] | None = None
+
+    grid: np.ndarray | None = None    # where the error was measured, and the error there
+    _local: np.ndarray | None = None
+
+    @property
+    def error(self) -> float:
+        if self._error is None:
+            self._error, self._local = self.measure(self) if self.measure is not None else (math.inf, None)
+        return self._error
+
+    def error_at(self, x: np.ndarray) -> np.ndarray:
+        """The kernel's error bound for arguments x: the largest (safety-scaled) error measured
+        on the grid up to 4x (so exp(mu x) near overflow does not count against small x; an
+        error near 0 counts everywhere above it)."""
+        worst = self.error
+        if self._local is None or self.grid is None:
+            return np.full(np.shape(x), worst)
+        env = np.maximum.accumulate(self._local)
+        i = np.searchsorted(self.grid, 4 * np.asarray(x, dtype=float), side="right") - 1
+        return np.where(i >= 0, env[np.clip(i, 0, env.size - 1)], env[0])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.taylor is None or self.switch <= 0:
@@ -324,36 +401,74 @@ class _Kernel:
         return out
 
 
-def _lambdify(expr: sp.Expr) -> Callable:
-    fn = sp.lambdify(X, expr, modules="numpy")
+def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
+    """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
+    fn = sp.lambdify((X, *params), expr, modules=NUMPY_MODULES, dummify=True)
     if not expr.has(X):
-        c = float(expr)
-        return lambda x, _c=c: np.full(np.shape(x), _c)
-    def wrapped(x, _fn=fn):
-        return np.asarray(_fn(x), dtype=np.result_type(x, float))
+        def const(x, *p, _fn=fn):
+            return np.full(np.shape(x), float(_fn(0.0, *p)))
+        return const
+
+    def wrapped(x, *p, _fn=fn):
+        return np.asarray(_fn(x, *p), dtype=np.result_type(x, float))
     wrapped.__doc__ = f"{expr}"
     return wrapped
 
 
-def _candidates(expr: sp.Expr) -> list[sp.Expr]:
-    """Algebraically equal forms of expr, cheapest first, tried against mpmath."""
+def _bind(fn: Callable, values: tuple) -> Callable:
+    """fn(x, *params) with the parameters fixed."""
+    if not values:
+        return fn
+    return lambda x, _fn=fn, _v=values: _fn(x, *_v)
+
+
+def _candidates(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """:func:`_rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
+    def compute():
+        forms, notes = _rewrites(expr)
+        return (forms, notes), not notes
+    return cached_step("rewrites", (expr,), compute)
+
+
+def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """Algebraically equal forms of expr, cheapest first, to be tried against mpmath; and
+    notes on the rewrites skipped.
+
+    The rewrites see the expression with its numbers replaced by symbols
+    (:func:`~nsim_theory.forms.abstract_numbers`) and each runs under a time limit, so
+    their cost is that of the expression's shape, whatever digits its numbers have.
+    """
     out = [expr]
+    notes: list[str] = []
+    shape, back = abstract_numbers(expr)
+
     def add(e):
-        if e is not None and all(e != o for o in out):
-            out.append(e)
-    try:
-        add(optimize(expr, optims_c99))
-        if expr.is_polynomial(X):
-            add(sp.horner(sp.expand(expr), X))
-        elif sp.count_ops(expr) < 60 and expr.is_rational_function(X):
-            c = sp.cancel(expr)
+        if e is not None:
+            e = e.xreplace(back) if back else e
+            if all(e != o for o in out):
+                out.append(e)
+
+    def rewrite(what, fn):
+        got = bounded(fn, seconds=2.0, what=f"kernel rewrite ({what})")
+        if got.ok:
+            add(got.value)
+        elif "sympy could not" not in got.note:   # a rewrite sympy cannot do is simply not a candidate
+            notes.append(got.note)
+
+    if sp.count_ops(shape) > 200:
+        return out, [f"kernel rewrites of a {sp.count_ops(shape)}-operation expression: skipped"]
+    rewrite("expm1/log1p", lambda: optimize(shape, optims_c99))
+    if shape.is_polynomial(X):
+        rewrite("Horner", lambda: sp.horner(sp.expand(shape), X))
+    elif sp.count_ops(shape) < 60 and shape.is_rational_function(X):
+        def cancelled():
+            c = sp.cancel(shape)
             n, d = sp.fraction(c)
-            add(sp.horner(sp.expand(n), X) / sp.horner(sp.expand(d), X) if n.is_polynomial(X) else c)
-        elif sp.count_ops(expr) < 60:
-            add(optimize(sp.simplify(expr.rewrite(sp.cosh)), optims_c99))
-    except Exception:  # a rewrite sympy cannot do is simply not a candidate
-        pass
-    return out
+            return sp.horner(sp.expand(n), X) / sp.horner(sp.expand(d), X) if n.is_polynomial(X) else c
+        rewrite("cancel", cancelled)
+    elif sp.count_ops(shape) < 60:
+        rewrite("cosh", lambda: optimize(sp.simplify(shape.rewrite(sp.cosh)), optims_c99))
+    return out, notes
 
 
 def _score(e: np.ndarray) -> tuple[int, float]:
@@ -361,62 +476,120 @@ def _score(e: np.ndarray) -> tuple[int, float]:
     return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
 
 
-def _calibrate(name: str, expr: sp.Expr, mp_fn: Callable, taylor: list | None, grid: np.ndarray,
-               relative_to: Callable | None = None) -> _Kernel:
-    """Pick the form and Taylor switch point of one kernel by measuring it on ``grid``."""
-    with mpmath.workdps(90):   # the kernels' own cancellation must not reach the reference
-        ref = []
-        for x in grid:
+def _overflows(fn: Callable, grid: np.ndarray) -> np.ndarray:
+    """Grid points where a float64 callable overflows (inf, or NaN after a value above 1e250)."""
+    with np.errstate(all="ignore"):
+        try:
+            v = np.abs(np.asarray(fn(grid.copy()), dtype=float)) * np.ones(grid.shape)
+        except Exception:   # a form numpy cannot evaluate decides nothing
+            return np.zeros(grid.shape, bool)
+    big = np.maximum.accumulate(np.where(np.isfinite(v), v, 0.0)) > 1e250
+    return np.isinf(v) | (np.isnan(v) & np.concatenate([[False], big[:-1]]))
+
+
+def _reference(mp_fn: Callable, grid: np.ndarray, skip: np.ndarray | None = None) -> np.ndarray:
+    """mp_fn on the grid at 90 digits (the kernels' own cancellation must not reach it); NaN
+    where it cannot be evaluated, and at ``skip`` (where float64 overflows, so would the
+    reference's cost: sinh(exp(x**2)) at x = 1e3 asks mpmath for a 10^434294 exponent)."""
+    ref = []
+    skip = np.zeros(grid.shape, bool) if skip is None else skip
+    with mpmath.workdps(90):
+        for x, sk in zip(grid, skip):
+            if sk:
+                ref.append(math.nan)
+                continue
             try:
                 v = mp_fn(mpmath.mpf(float(x)))
                 ref.append(float(v) if isinstance(v, mpmath.mpf) and mpmath.isfinite(v) else math.nan)
             except (ZeroDivisionError, ValueError, OverflowError, TypeError):
                 ref.append(math.nan)
-    ref = np.array(ref)
+    return np.array(ref)
+
+
+def _rel_error(vals: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """|vals - ref| / |ref| where ref is a usable number (0 elsewhere), inf where vals is not finite."""
     good = np.isfinite(ref) & (ref != 0)
-    scale = np.abs(ref)
+    e = np.full(ref.shape, np.inf)
+    with np.errstate(all="ignore"):
+        e[good] = np.abs(vals[good] - ref[good]) / np.abs(ref[good])
+    e[~good] = 0.0
+    return np.where(np.isfinite(e), e, np.inf)
 
-    def err(vals):
-        e = np.full(grid.shape, np.inf)
-        with np.errstate(all="ignore"):
-            e[good] = np.abs(vals[good] - ref[good]) / scale[good]
-        e[~good] = 0.0
-        return np.where(np.isfinite(e), e, np.inf)
 
-    best = None
-    for cand in _candidates(expr):
-        try:
-            fn = _lambdify(cand)
-            e = err(fn(grid.copy()))
-        except Exception:
-            continue
-        if best is None or _score(e) < _score(best[2]):
-            best = (cand, fn, e)
-    if best is None:
-        raise LawError(f"the kernel {name} = {expr} cannot be evaluated in float64")
-    cand, fn, e_direct = best
-    tc = None
-    switch = 0.0
-    total = e_direct
-    if taylor is not None:
-        tc = np.array([float(c) for c in taylor])
-        e_tay = err(_horner(tc, grid.copy()))
-        # split index i: Taylor on grid[:i], direct on grid[i:]; minimise the worst error
-        ed = np.where(np.isfinite(e_direct), e_direct, 1.0)
-        worst = [(max(np.max(e_tay[:i], initial=0.0), np.max(ed[i:], initial=0.0)),
-                  float(np.sum(e_tay[:i]) + np.sum(ed[i:]))) for i in range(grid.size + 1)]
-        i = min(range(len(worst)), key=worst.__getitem__)
-        worst = [w[0] for w in worst]
-        if i > 0 and (worst[i] < 0.5 * _score(e_direct)[1] or _score(e_direct)[0]):
-            switch = float(grid[i - 1]) if i == grid.size else float(np.sqrt(grid[i - 1] * grid[i]))
-            total = np.concatenate([e_tay[:i], e_direct[i:]])
-        else:
-            tc = None
-    finite = total[np.isfinite(total)]
-    # the grid samples the error; between its points a kernel with cancellation can do a few
-    # times worse, so the estimate carries a safety factor
-    error = _KERNEL_SAFETY * float(np.max(finite)) if finite.size else math.inf
-    return _Kernel(name, fn, tc, switch, max(error, EPS), str(cand))
+def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """Where the Taylor polynomial should replace the direct form: measured against the
+    polynomial itself (40-digit coefficients, evaluated in long double) where its truncation
+    is negligible, with its own truncation and rounding errors modelled from its terms. No
+    mpmath: this is the part of a kernel's calibration every law pays.
+    """
+    tc = np.array([float(c) for c in taylor])
+    tl = np.array([np.longdouble(mpmath.nstr(c, 24)) for c in taylor])
+    nz = [j for j, c in enumerate(taylor) if c != 0]
+    if not nz:
+        return None, 0.0
+    xl = grid.astype(np.longdouble)
+    with np.errstate(all="ignore"):
+        P = _horner(tl, xl.copy())
+        absP = _horner(np.abs(tl), xl.copy())
+        if nz[-1] < len(taylor) - 3:    # exact zeros at the end: a polynomial, nothing truncated
+            trunc = np.zeros_like(xl)
+        else:                           # the tail is about the size of the last two terms kept
+            trunc = sum(np.abs(tl[j]) * xl ** j for j in nz[-2:]) / np.abs(P)
+        e_tay = (trunc + 2 * EPS * absP / np.abs(P)).astype(float)
+        known = np.isfinite(e_tay) & (trunc < 1e-18) & (P != 0)
+        d = direct(grid.copy())
+        e_dir = np.where(known, np.abs((d - P) / P).astype(float), 0.0)
+        e_dir = np.where(np.isfinite(d) | ~known, e_dir, 1.0)
+    e_tay = np.where(np.isfinite(e_tay), e_tay, 1.0)
+    # split index i: Taylor on grid[:i], direct on grid[i:]; minimise the worst error, then the sum
+    n = grid.size
+    head = np.concatenate([[0.0], np.maximum.accumulate(e_tay)])
+    tail = np.concatenate([np.maximum.accumulate(e_dir[::-1])[::-1], [0.0]])
+    csum = np.concatenate([[0.0], np.cumsum(e_tay)]) + np.concatenate([np.cumsum(e_dir[::-1])[::-1], [0.0]])
+    worst = np.maximum(head, tail)
+    i = int(np.lexsort((csum, worst))[0])
+    if i > 0 and worst[i] < 0.5 * tail[0]:
+        return tc, float(grid[i - 1]) if i == n else float(np.sqrt(grid[i - 1] * grid[i]))
+    return None, 0.0
+
+
+def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylor: list | None,
+               grid: np.ndarray) -> _Kernel:
+    """One kernel of a law: its float64 form, chosen once per law shape (the first law of the
+    family measures every candidate against 90-digit mpmath), and its Taylor switch point,
+    chosen per law without mpmath (:func:`_taylor_switch`). Its error is measured against
+    mpmath when first needed (error estimates)."""
+    mp_fn = bind_mpmath(kf.mp, exact)
+    cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
+    ref_box: dict[str, np.ndarray] = {}
+
+    def ref() -> np.ndarray:
+        if "ref" not in ref_box:
+            ref_box["ref"] = _reference(mp_fn, grid, _overflows(cands[0][1], grid) if cands else None)
+        return ref_box["ref"]
+
+    with kf.lock:
+        if kf.best is None:
+            scores = []
+            for _, fn in cands:
+                try:
+                    scores.append(_score(_rel_error(np.asarray(fn(grid.copy()), dtype=float), ref())))
+                except Exception:  # a form numpy cannot evaluate is not a candidate
+                    scores.append((grid.size + 1, math.inf))
+            kf.best = int(min(range(len(scores)), key=scores.__getitem__)) if scores else -1
+    if kf.best < 0:
+        raise LawError(f"the kernel {name} = {kf.expr} cannot be evaluated in float64")
+    source, direct = cands[kf.best]
+    tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
+
+    def measure(kernel: _Kernel) -> tuple[float, np.ndarray]:
+        e = _rel_error(np.asarray(kernel(grid.copy()), dtype=float), ref())
+        # the grid samples the error; between its points a kernel with cancellation can do a few
+        # times worse, so the estimate carries a safety factor (inf where it was not finite)
+        local = np.maximum(_KERNEL_SAFETY * e, EPS)
+        finite = local[np.isfinite(local)]
+        return (float(np.max(finite)) if finite.size else math.inf), local
+    return _Kernel(name, direct, tc, switch, None, source, measure, grid)
 
 
 # ---------------------------------------------------------------------------- plan
@@ -489,11 +662,13 @@ class Plan:
     sigma_max: float
     invertible: bool
     k: dict[str, _Kernel] = field(default_factory=dict)
-    series: WeakSeries | None = None
+    series_bound: float = 0.0        # the weak series' radius is below this (it is built on demand)
+    _series_input: tuple | None = None   # (Taylor coefficients of both branches, k0) at 40 digits
+    _series: Any = None                  # WeakSeries | None once built; the string "unbuilt" before
     closed: dict[str, Callable] | None = None
     closed_source: dict[str, str] = field(default_factory=dict)
     closed_trust: tuple[float, float] = (math.inf, -math.inf)
-    closed_error: float = math.inf
+    _closed_error: float | None = None   # measured against mpmath on first use (closed_error)
     gamma_table: _Table | None = None
     gamma_edge_table: _Table | None = None
     x_table: _Table | None = None
@@ -502,9 +677,32 @@ class Plan:
     dk_edge: float = math.inf      # Delta k above which x_eff is solved in z = m - x_eff
     dk_max: float = math.inf       # sup (f~' - k0) on (0, m)
     notes: list[str] = field(default_factory=list)
+    profile: Any = None            # nsim_theory.existence.KnlProfile: set where k_nl is not monotonic
 
     def trusted_series_radius(self) -> float:
         return self.series.radius if self.series is not None else 0.0
+
+    @property
+    def series(self) -> WeakSeries | None:
+        """The weak-regime series (built on first use: 40-digit series algebra)."""
+        if self._series == "unbuilt":
+            aR, aL, k0 = self._series_input
+            try:
+                with mpmath.workdps(40):
+                    self._series = _weak_series(aR, aL, mpmath.mpf(k0), 22)
+            except (ZeroDivisionError, ValueError):
+                self._series = None
+        return self._series
+
+    @property
+    def closed_error(self) -> float:
+        """Max relative error of the closed forms against 20-digit mpmath on their trusted
+        interval (measured on first use: only error estimates need it)."""
+        if self.closed is None:
+            return math.inf
+        if self._closed_error is None:
+            self._closed_error = _closed_error_vs_mpmath(self, self.closed, *self.closed_trust)
+        return self._closed_error
 
 
 _PLANS: dict[tuple, Plan] = {}
@@ -534,74 +732,175 @@ def prepare(law: Law | str, *, closed_form: str = "cheap") -> Plan:
     return plan
 
 
+@dataclass
+class _KernelForms:
+    """One kernel of a law shape: its float64 candidate forms and its mpmath reference,
+    compiled once as functions of (x, *parameters)."""
+
+    expr: sp.Expr
+    candidates: list[tuple[str, Callable]]
+    mp: Callable
+    notes: list[str]
+    best: int | None = None    # index of the form chosen by the first law of this shape
+    lock: Any = field(default_factory=threading.Lock)
+
+
+@lru_cache(maxsize=512)
+def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+    forms, notes = _candidates(expr)
+    cands = []
+    for c in forms:
+        try:
+            cands.append((str(c), _lambdify(c, params)))
+        except Exception:  # a form numpy cannot print is not a candidate
+            continue
+    mp = sp.lambdify((X, *params), expr, modules="mpmath", dummify=True)
+    return _KernelForms(expr, cands, mp, notes)
+
+
+@lru_cache(maxsize=256)
+def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
+    """The six kernels of the chain from the two branches (parameters as symbols)."""
+    odd = (fR - fL.subs(X, -X)) / 2
+    return {
+        "f": fR, "D": classical_diff(fR) - k0, "d2f": classical_diff(fR, 2),
+        "odd": odd, "G": classical_diff(odd) - k0, "d2odd": classical_diff(odd, 2),
+    }
+
+
 def _odd_plus(law: Law) -> sp.Expr:
     return (law.branch(+1) - law.branch(-1).subs(X, -X)) / 2
 
 
-def _taylor(expr: sp.Expr, n: int) -> list | None:
-    """Taylor coefficients at 0 (mpmath, 40 digits), None where the expression is not smooth there."""
-    fn = sp.lambdify(X, expr, modules="mpmath")
+def _taylor(fn: Callable, n: int) -> list | None:
+    """Taylor coefficients at 0 of an mpmath callable, None where it is not smooth there.
+
+    mpmath at 60 digits, with coefficients at the rounding level of the differentiation
+    (below 1e-48 of the largest) set to 0: such noise in, say, the x^2 coefficient of
+    f' - k0 would swamp a true x^24 term at tiny x.
+    """
     try:
-        with mpmath.workdps(40):
+        with mpmath.workdps(60):
             c = mpmath.taylor(fn, 0, n)
             if not all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c):
                 return None
-            return [mpmath.mpf(v) for v in c]
+            tiny = max(abs(v) for v in c) * mpmath.mpf(10) ** -48
+            return [mpmath.mpf(v) if abs(v) > tiny else mpmath.mpf(0) for v in c]
     except (ZeroDivisionError, ValueError, TypeError, OverflowError):
         return None
 
 
+@lru_cache(maxsize=256)
+def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | None, str]:
+    """The first n Taylor coefficients at 0 as one mpmath function of the parameters, from
+    derivatives taken with the parameters as symbols (once per law shape, time limited)."""
+    def derive():
+        coeffs, d = [], expr
+        for k in range(n):
+            coeffs.append(d.subs(X, 0) / sp.factorial(k))
+            d = sp.factor_terms(sp.diff(d, X))   # keeps (1 + x)^(n - k) n (n - 1)... from swelling
+        if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
+            raise ValueError("not analytic at 0")
+        return coeffs
+
+    def compute():
+        got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
+        return (got.value, got.note), got.ok
+    coeffs, note = cached_step("taylor", (expr, params, n), compute)
+    if coeffs is None:
+        return None, note
+    return sp.lambdify(params, coeffs, modules="mpmath", dummify=True), note
+
+
+def _taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
+    """Taylor coefficients at 0 of a branch of the law (40 digits): from its shape's symbolic
+    program, else by mpmath's numerical differentiation."""
+    program, _ = _taylor_program(expr, law._symbols, n)
+    if program is not None:
+        with mpmath.workdps(40):
+            try:
+                c = [mpmath.mpmathify(v) for v in program(*[mp_value(v) for v in law._exact])]
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                return None
+            return c if all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c) else None
+    fn = bind_mpmath(sp.lambdify((X, *law._symbols), expr, modules="mpmath", dummify=True), law._exact)
+    return _taylor(fn, n - 1)
+
+
+def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
+    """The kernels ``names`` in y = end - x, with the parameters they take.
+
+    Near a pole the cancellation in ``end - (end - y)`` must happen symbolically: when the
+    end is a parameter's value (the worm-like chain's L) it is that symbol; for a law without
+    parameters the exact end; otherwise the kernels get the law's exact values first (one
+    set of forms per law).
+    """
+    sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
+    if sym is not None:
+        return ({k + "_e": exprs[k].subs(X, sym - X) for k in names}, law._symbols, law._floats, law._exact)
+    e_end = sp.Rational(repr(end))
+    if not law._symbols:
+        return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
+    return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
+
+
 def _build_plan(law: Law, want_closed: str) -> Plan:
+    from .laws import _is_zero
     lo, hi = law.domain
     m = min(-lo, hi)
     k0 = law.k0
     d2odd = law.d2odd
-    invertible = not (not d2odd.has(X) and sp.simplify(d2odd) == 0)
+    invertible = not (not d2odd.has(X) and _is_zero(d2odd))
     plan = Plan(law, k0, hi, m, law.sigma_max, invertible)
+    plan.notes.extend(law.notes)
     if not invertible:
         return plan
-    fR, fL = law.branch(+1), law.branch(-1)
-    odd = _odd_plus(law)
-    exprs = {
-        "f": fR, "D": sp.diff(fR, X) - law._k0, "d2f": sp.diff(fR, X, 2),
-        "odd": odd, "G": sp.diff(odd, X) - law._k0, "d2odd": sp.diff(odd, X, 2),
-    }
+    profile = knl_profile(law)          # F_eff exists where k_lin has one preimage (FEFF_EXISTS)
+    if profile.constant:                # linear odd part on the whole odd domain
+        plan.invertible = False
+        return plan
+    plan.profile = None if profile.monotonic else profile
+    fR_s, fL_s = law._branch_symbolic(+1), law._branch_symbolic(-1)
+    exprs = _kernel_exprs(fR_s, fL_s, law._k0_symbolic)
+    params, floats, exact = law._symbols, law._floats, law._exact
+    forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
-    aR = _taylor(fR, NT + 2)
-    aL = _taylor(fL, NT + 2) if fL != fR else aR
+    fR_t, fL_t = one_sided(fR_s, +1), one_sided(fL_s, -1)     # x*Abs(x): x**2 right, -x**2 left
+    aR = _taylor_of(fR_t, law, NT + 3)
+    aL = _taylor_of(fL_t, law, NT + 3) if fL_t != fR_t else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
     if aR is not None and aL is not None:
-        o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
-        der = lambda c, q: [mpmath.fprod(range(i + 1, i + q + 1)) * c[i + q] for i in range(len(c) - q)]  # noqa: E731
-        dR, dO = der(aR, 1), der(o, 1)
-        dR[0] = dO[0] = mpmath.mpf(0)
-        taylors = {"f": aR[:NT], "D": dR[:NT], "d2f": der(aR, 2)[:NT], "odd": o[:NT], "G": dO[:NT],
-                   "d2odd": der(o, 2)[:NT]}
-        try:
-            with mpmath.workdps(40):
-                plan.series = _weak_series(aR, aL, mpmath.mpf(k0), 22)
-        except (ZeroDivisionError, ValueError):
-            plan.series = None
+        with mpmath.workdps(40):   # at 53 bits, aR[i] - aL[i] of equal branches would leave ~1e-16
+            o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
+            tiny = max(abs(v) for v in aR + aL) * mpmath.mpf(10) ** -48   # rounding noise of the two branches
+            o = [v if abs(v) > tiny else mpmath.mpf(0) for v in o]
+            der = lambda c, q: [mpmath.fprod(range(i + 1, i + q + 1)) * c[i + q] for i in range(len(c) - q)]  # noqa: E731
+            dR, dO = der(aR, 1), der(o, 1)
+            dR[0] = dO[0] = mpmath.mpf(0)
+            taylors = {"f": aR[:NT], "D": dR[:NT], "d2f": der(aR, 2)[:NT], "odd": o[:NT], "G": dO[:NT],
+                       "d2odd": der(o, 2)[:NT]}
+        plan._series_input, plan._series = (aR, aL, k0), "unbuilt"
+        plan.series_bound = _series_bound(aR, aL, k0, 22)
     # calibration grids: dense near 0, out to the edge of each variable's domain
     def grid_to(end):
         top = min(end, 1e3) if math.isfinite(end) else 1e3
         g = np.logspace(-14, np.log10(top), 150)
         return g[g < end]
     gx, gm = grid_to(hi), grid_to(m)
-    mpf_of = {k: sp.lambdify(X, e, modules="mpmath") for k, e in exprs.items()}
-    for k, e in exprs.items():
+    for k, kf in forms.items():
         grid = gm if k in ("odd", "G", "d2odd") else gx
-        plan.k[k] = _calibrate(k, e, mpf_of[k], taylors[k], grid)
+        plan.notes.extend(kf.notes)
+        plan.k[k] = _calibrate(k, kf, floats, exact, taylors[k], grid)
     # edge forms: y = end - x
-    Y = sp.Symbol("y", positive=True)
     for end, names in ((hi, ("f", "D", "d2f")), (m, ("odd", "G", "d2odd"))):
         if not math.isfinite(end):
             continue
-        e_end = sp.nsimplify(end)
+        eexprs, eparams, efloats, eexact = _edge_exprs(law, exprs, names, end)
         ygrid = np.logspace(-12, np.log10(end / 2), 60)
-        for k in names:
-            ee = exprs[k].subs(X, e_end - Y).subs(Y, X)
-            plan.k[k + "_e"] = _calibrate(k + "_e", ee, sp.lambdify(X, ee, modules="mpmath"), None, ygrid)
+        for k, ee in eexprs.items():
+            kf = _kernel_forms(ee, eparams)
+            plan.notes.extend(kf.notes)
+            plan.k[k] = _calibrate(k, kf, efloats, eexact, None, ygrid)
     _build_tables(plan)
     if want_closed != "none":
         _build_closed(plan, symbolic=want_closed == "symbolic")
@@ -678,47 +977,63 @@ def _invert_tree(expr: sp.Expr, target: sp.Expr) -> sp.Expr | None:
     return None
 
 
-def _my_closed_form(law: Law) -> dict[str, sp.Expr] | None:
-    """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve)."""
-    fR = law.branch(+1)
-    odd = _odd_plus(law)
-    gamma = _invert_tree(fR, SIGMA)
-    if gamma is None:
-        return None
-    k_lin = sp.simplify(sp.diff(fR, X).subs(X, gamma))
-    dodd = sp.diff(odd, X)
-    if sp.count_ops(dodd) > 40:
-        return None
-    forms = [dodd, sp.simplify(dodd.rewrite(sp.cosh))]
-    for form in forms:
-        x_eff = _invert_tree(form, k_lin)
-        if x_eff is not None:
-            break
-    else:
-        return None
-    oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
-    feff = sp.simplify(oddf.subs(X, x_eff))
-    return {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
+@lru_cache(maxsize=256)
+def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> tuple[dict | None, str]:
+    """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve),
+    with the parameters as symbols of their values' signs; compiled as functions of
+    (sigma, *params). Returns (forms or None, note)."""
+    rep = dict(zip(params, signs))
+    back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
+    fRs, fLs = fR.xreplace(rep), fL.xreplace(rep)
+    odd = (fRs - fLs.subs(X, -X)) / 2
+
+    def derive():
+        gamma = _invert_tree(fRs, SIGMA)
+        if gamma is None:
+            return None
+        k_lin = sp.simplify(sp.diff(fRs, X).subs(X, gamma))
+        dodd = sp.diff(odd, X)
+        if sp.count_ops(dodd) > 40:
+            return None
+        for form in (dodd, sp.simplify(dodd.rewrite(sp.cosh))):
+            x_eff = _invert_tree(form, k_lin)
+            if x_eff is not None:
+                break
+        else:
+            return None
+        oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
+        feff = sp.simplify(oddf.subs(X, x_eff))
+        exprs = {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
+        return {k: (v.xreplace(back), _stable_rewrite(v).subs(SIGMA, X).xreplace(back)) for k, v in exprs.items()}
+
+    def compute():
+        got = bounded(derive, what="closed form (tree inversion)")
+        return (got.value, got.note), got.ok
+    exprs, note = cached_step("closed", (fR, fL, params, signs), compute)
+    if exprs is None:
+        return None, note
+    return {k: (str(text), _lambdify(form, params)) for k, (text, form) in exprs.items()}, note
 
 
 def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     """Closed forms (ours, then the symbolic module's), each trusted where it was checked."""
     law = plan.law
-    cands: list[tuple[str, dict]] = []
-    try:
-        mine = _my_closed_form(law)
-        if mine:
-            cands.append(("tree inversion", mine))
-    except Exception as exc:  # sympy failing on an exotic law is not an error of the law
-        plan.notes.append(f"closed form (tree inversion) failed: {exc}")
+    cands: list[tuple[str, dict, dict]] = []
+    mine, note = _tree_closed_form(law._branch_symbolic(+1), law._branch_symbolic(-1), law._symbols, law._signs)
+    if note:
+        plan.notes.append(note)
+    if mine:
+        cands.append(("tree inversion", {k: _bind(fn, law._floats) for k, (_, fn) in mine.items()},
+                      {k: s for k, (s, _) in mine.items()}))
     if symbolic:
         try:
             from . import symbolic
             chain = getattr(symbolic, "closed_chain", None) or getattr(symbolic, "closed_form")
             cf = chain(law, seconds=8.0)
             if cf is not None and not isinstance(cf, sp.Basic) and cf.feff is not None and cf.k_lin is not None and cf.x_eff is not None:
-                cands.append(("nsim_theory.symbolic.closed_form",
-                              {"feff": cf.feff, "k_lin": cf.k_lin, "x_eff": cf.x_eff}))
+                exprs = {"feff": cf.feff, "k_lin": cf.k_lin, "x_eff": cf.x_eff}
+                fns = {k: _lambdify(_stable_rewrite(e).subs(SIGMA, X)) for k, e in exprs.items()}
+                cands.append(("nsim_theory.symbolic.closed_form", fns, {k: str(v) for k, v in exprs.items()}))
         except Exception as exc:
             plan.notes.append(f"closed form (symbolic) failed: {exc}")
     if not cands:
@@ -729,19 +1044,17 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     if math.isfinite(plan.sigma_max):
         sg = sg[sg < plan.sigma_max * (1 - 1e-9)]
     with np.errstate(all="ignore"):
-        f_, k_, x_, st, _, e_ = _root(plan, sg, True)
-    keep = (st == OK) & (e_ < 1e-12)
+        f_, k_, x_, st, _, _ = _root(plan, sg, False)
+    # a closed form is trusted where it matches the root route to _CLOSED_MATCH (its own error
+    # against mpmath is measured when an error estimate first asks for it: Plan.closed_error)
+    keep = st == OK
     if keep.sum() < 5:
         return
     sg = sg[keep]
     ref = np.stack([f_[keep], k_[keep], x_[keep]], axis=1)
-    tol = 64 * EPS + 2 * e_[keep]
-    for source, exprs in cands:
-        fns = {}
+    tol = _CLOSED_MATCH
+    for source, fns, texts in cands:
         try:
-            for name, e in exprs.items():
-                e2 = _stable_rewrite(e).subs(SIGMA, X)
-                fns[name] = _lambdify(e2)
             vals = np.stack([fns["feff"](sg.copy()), fns["k_lin"](sg.copy()), fns["x_eff"](sg.copy())], axis=1)
         except Exception:
             continue
@@ -765,9 +1078,8 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
         lo_t = 0.0 if i0 == 0 else float(sg[i0])
         hi_t = float(sg[i1])   # beyond the checked range the root route takes over
         plan.closed = fns
-        plan.closed_source = {k: str(v) for k, v in exprs.items()} | {"source": source}
+        plan.closed_source = texts | {"source": source}
         plan.closed_trust = (lo_t, hi_t)
-        plan.closed_error = _closed_error_vs_mpmath(plan, fns, lo_t, hi_t)
         return
 
 
@@ -924,10 +1236,18 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
         status[low] = LOW_ACCURACY
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
-                     None if est is None else est.reshape(shape), law.name, method)
+                     None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes),
+                     _ratio_at_zero(plan.series))
     if errors == "raise":
         _raise_first(res, law)
     return res
+
+
+def _ratio_at_zero(ws: "WeakSeries | None") -> float:
+    """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
+    if ws is None or ws.leading_power < 1:
+        return math.inf
+    return float(ws.leading_coefficient) if ws.leading_power == 1 else 0.0
 
 
 _STRING_LAWS: dict[str, Law] = {}
@@ -984,7 +1304,8 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         lo_t, hi_t = plan.closed_trust
         use_closed = valid & (s >= lo_t) & (s <= hi_t) if plan.closed is not None else np.zeros_like(valid)
         rest = valid & ~use_closed
-        use_series = rest & (s <= plan.trusted_series_radius())
+        near0 = rest & (s <= plan.series_bound)   # only then can the series serve: build it
+        use_series = rest & (s <= plan.trusted_series_radius()) if near0.any() else np.zeros_like(rest)
         use_root = rest & ~use_series
     else:
         use_series = valid if method == "series" else np.zeros_like(valid)
@@ -1003,6 +1324,15 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         feff[idx], k_lin[idx], x_eff[idx], status[idx], route[idx] = f_, k_, x_, st_, r_
         if est is not None:
             est[idx] = e_
+    if plan.profile is not None:        # k_nl not monotonic: the preimage of k_lin must be unique
+        which = plan.profile.index(k_lin - plan.k0)
+        amb = (status == OK) & ~zero & (which < 0)
+        status[amb & (which == -2)] = NOT_INVERTIBLE
+        status[amb & (which == -1)] = BEYOND_KNL
+        feff[amb] = k_lin[amb] = x_eff[amb] = np.nan
+        route[amb] = NONE
+        if est is not None:
+            est[amb] = np.inf
     # a value that did not come out finite is flagged, never passed on silently
     bad = (status == OK) & ~(np.isfinite(feff) & np.isfinite(x_eff) & np.isfinite(k_lin))
     if bad.any():
@@ -1044,7 +1374,7 @@ def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
     route.fill(SERIES)
     if est is not None:
         nz = np.flatnonzero(ws.feff)
-        tail = nz[-2:]
+        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
         tau = s ** (1.0 / ws.p)
         trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
         est[:] = trunc / np.abs(feff) + 8 * EPS
@@ -1119,6 +1449,11 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
             d2[i] = k["d2f_e"](y.astype(_WIDE))
         route[i] = EDGE
     k_lin = plan.k0 + dk
+    # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
+    # not a softened spring, an unresolved one; _root retries it in long double
+    # (a gap of exactly 0 at a gamma no power gamma^ell with ell < 16 underflows is a linear piece)
+    under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny) & ((dk > 0) | (gamma < 1e-20))
+    status[under] = NOT_CONVERGED
     soft = (status == OK) & ~(dk > 0)
     status[soft] = SOFTENED
     beyond = (status == OK) & np.isfinite(dk) & (dk >= plan.dk_max)   # inf: overflow, retried
@@ -1135,10 +1470,17 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     dG = np.empty(n, _WIDE) if want_est else None
     if ok_near.any():
         i = np.flatnonzero(ok_near)
-        x0 = np.exp(plan.x_table(ldk[i])).astype(s.dtype)
+        # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling)
+        x0 = (np.exp(plan.x_table(ldk[i])) if plan.x_table is not None else np.ones(i.size)).astype(s.dtype)
         if math.isfinite(plan.m):
             x0 = np.minimum(x0, plan.m * 0.75)
-        x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        if plan.profile is None:
+            x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        else:
+            x, conv, e = _solve_on_pieces(plan, dk[i], x0, plan.k0 + dk[i])
+            status[i[x < -1.5]] = NOT_INVERTIBLE
+            status[i[(x < 0) & (x > -1.5)]] = BEYOND_KNL
+            x = np.where(x < 0, np.nan, x)
         x_eff[i] = x
         xvar[i] = x
         err_x[i] = e
@@ -1171,18 +1513,44 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     return feff, k_lin, x_eff, status, route, est, np.where(bad, 0.0, err_g + err_x)
 
 
+def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarray):
+    """(f~')^-1 where k_nl is not monotonic: each stiffness on the one piece holding it.
+
+    Returns (x, converged, error) with x = -2 where the preimage is not unique, -1 where
+    there is none (the caller flags them)."""
+    G, dG = plan.k["G"], plan.k["d2odd"]
+    which = plan.profile.index(dk)
+    x = np.where(which == -2, -2.0, -1.0).astype(dk.dtype)
+    conv = np.zeros(dk.size, bool)
+    err = np.full(dk.size, np.inf)
+    for j, piece in enumerate(plan.profile.pieces):
+        sel = np.flatnonzero(which == j)
+        if sel.size == 0:
+            continue
+        a, b = piece.a, piece.b
+        start = np.clip(x0[sel], a + 0.25 * (min(b, 4 * a + 1) - a), None)
+        start = np.minimum(start, a + 0.75 * (b - a)) if math.isfinite(b) else start
+        if piece.rising:
+            xs, cs, es = _newton(G, dG, dk[sel], start, a, b)
+        else:
+            xs, cs, es = _newton(lambda x: -G(x), lambda x: -dG(x), -dk[sel], start, a, b)
+        x[sel], conv[sel], err[sel] = xs, cs, es
+    conv[which < 0] = True     # flagged by the caller, not a convergence failure
+    return x, conv, np.where(which < 0, 0.0, err)
+
+
 def _propagate(plan, s, var, dk, d2, xvar, F, dG, err_g, err_x, edge, xe, eps):
     """First-order propagation of kernel and solver errors through the four maps."""
     k = plan.k
     s, var, dk, xvar, F = (np.asarray(a, dtype=_WIDE) for a in (s, var, dk, xvar, F))
     with np.errstate(all="ignore"):
         kl = plan.k0 + dk
-        kf = np.where(edge, k.get("f_e", k["f"]).error, k["f"].error)
-        kd = np.where(edge, k.get("D_e", k["D"]).error, k["D"].error)
+        kf = np.where(edge, k.get("f_e", k["f"]).error_at(var), k["f"].error_at(var))
+        kd = np.where(edge, k.get("D_e", k["D"]).error_at(var), k["D"].error_at(var))
         rel_var = err_g + (kf + 2 * eps) * s / (kl * var)
         rel_dk = kd + np.abs(d2 * var / dk) * rel_var
-        kg = np.where(xe, k.get("G_e", k["G"]).error, k["G"].error)
-        ko = np.where(xe, k.get("odd_e", k["odd"]).error, k["odd"].error)
+        kg = np.where(xe, k.get("G_e", k["G"]).error_at(xvar), k["G"].error_at(xvar))
+        ko = np.where(xe, k.get("odd_e", k["odd"]).error_at(xvar), k["odd"].error_at(xvar))
         rel_x = err_x + np.abs(dk / (dG * xvar)) * (rel_dk + kg + 2 * eps)
         slope = plan.k0 + dk   # f~'(x_eff) = k_lin
         est = ko + 2 * eps + np.abs(slope * xvar / F) * rel_x

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from nsim_theory import CATALOG, ConvergenceError, DomainError, Law, NotInvertibleError, X
 from nsim_theory.exact import feff_exact
+from nsim_theory import symbolic
 from nsim_theory import numeric as N
 from nsim_theory.numeric import (CLOSED, LOW_ACCURACY, OK, SERIES, STATUS_MESSAGES, ROUTE_NAMES,
                                  FeffArrays, evaluate, prepare)
@@ -122,19 +123,13 @@ def test_ratio_tends_to_the_strong_regime_limit(family, data):
     assert gaps[-1] <= gaps[0] or gaps[0] < 1e-10
 
 
-def test_strong_limit_matches_the_symbolic_module_where_available():
-    symbolic = pytest.importorskip("nsim_theory.symbolic")
-    if not hasattr(symbolic, "strong_regime"):
-        pytest.skip("nsim_theory.symbolic.strong_regime not there yet")
+def test_strong_limit_matches_the_symbolic_module():
     for name in ("exponential", "wlc", "powerlaw_buckling"):
         b = float(symbolic.strong_regime(name).b)
         assert evaluate(name, [1e15]).ratio[0] == pytest.approx(b, rel=2e-2)
 
 
-def test_series_matches_the_symbolic_weak_series_where_available():
-    symbolic = pytest.importorskip("nsim_theory.symbolic")
-    if not hasattr(symbolic, "weak_series"):
-        pytest.skip("nsim_theory.symbolic.weak_series not there yet")
+def test_series_matches_the_symbolic_weak_series():
     for name in ("exponential", "wlc", "quintic"):
         terms = symbolic.weak_series(Law(name), sp.Rational(5, 2))
         ws = prepare(name).series
@@ -246,10 +241,30 @@ def test_shape_scalar_and_result_object():
     assert isinstance(res, FeffArrays) and res.success and "ok" in res.message
     one = evaluate("wlc", 1.0)
     assert one.feff.shape == () and one.ratio == pytest.approx(one.feff / 1.0)
-    assert evaluate("cubic", [0.0]).ratio[0] == np.inf
+    assert evaluate("cubic", [0.0]).ratio[0] == 1.0 and evaluate("wlc", [0.0]).ratio[0] == np.inf
     with pytest.raises(ValueError, match="errors"):
         evaluate("wlc", [1.0], errors="ignore")
     with pytest.raises(ValueError, match="method"):
         evaluate("wlc", [1.0], method="magic")
     with pytest.raises(NotInvertibleError, match="closed form"):
         evaluate("quintic", [1.0], method="closed")
+
+
+@pytest.mark.parametrize("family", ["exponential", "wlc", "polynomial", "powerlaw_buckling"])
+def test_a_family_plan_gives_the_values_of_a_law_prepared_on_its_own(family):
+    """A law whose shape was prepared for another law of its family (forms, compiled kernels,
+    the choice of forms shared) against the same law prepared from a cold start."""
+    from nsim_theory.bench_laws import FAMILY_DRAWS, clear_shape_caches
+    from nsim_theory.strategies import law_from_family
+    rng = np.random.default_rng(7)
+    first, second = FAMILY_DRAWS[family](rng), FAMILY_DRAWS[family](rng)
+    sigma = np.logspace(-10, 6, 33)
+    clear_shape_caches()
+    evaluate(law_from_family(family, **first), [1.0])
+    shared = evaluate(law_from_family(family, **second), sigma, errors="flag", estimate_error=True)
+    clear_shape_caches()
+    own = evaluate(law_from_family(family, **second), sigma, errors="flag", estimate_error=True)
+    assert np.array_equal(shared.status, own.status)
+    ok = own.usable
+    tol = np.maximum(shared.error_estimate[ok] + own.error_estimate[ok], 4 * np.finfo(float).eps)
+    assert np.all(np.abs(shared.feff[ok] - own.feff[ok]) <= tol * own.feff[ok])
