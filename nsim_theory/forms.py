@@ -31,6 +31,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
+from .domain import NUMPY_MODULES, classical_diff
 from .parsing import X
 
 __all__ = ["Form", "form_of", "bounded", "Bounded", "signed_symbols", "bind_numpy", "bind_mpmath",
@@ -80,7 +81,10 @@ def _bounded_alarm(fn, seconds: float, what: str) -> Bounded:
         raise _OutOfTime()
 
     old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, limit)
+    # re-fire every 50 ms after the limit: an _OutOfTime raised inside a gc callback or a
+    # __del__ is swallowed by Python ("Exception ignored in ..."), and a one-shot timer
+    # would then leave the step unbounded (seen: sympy.diff of tan(x) 31 times)
+    signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
     try:
         return Bounded(fn())
     except _OutOfTime:
@@ -207,7 +211,7 @@ class Form:
 
     @cached_property
     def df(self) -> sp.Expr:
-        return sp.diff(self.expr, X)
+        return classical_diff(self.expr)
 
     @cached_property
     def df0(self) -> sp.Expr:
@@ -216,7 +220,7 @@ class Form:
 
     @cached_property
     def d2f(self) -> sp.Expr:
-        return sp.diff(self.df, X)
+        return classical_diff(self.df)
 
     @cached_property
     def odd(self) -> sp.Expr:
@@ -224,11 +228,11 @@ class Form:
 
     @cached_property
     def dodd(self) -> sp.Expr:
-        return sp.diff(self.odd, X)
+        return classical_diff(self.odd)
 
     @cached_property
     def d2odd(self) -> sp.Expr:
-        return sp.diff(self.dodd, X)
+        return classical_diff(self.dodd)
 
     def derived(self, which: str) -> sp.Expr:
         return self.expr if which == "f" else getattr(self, which)
@@ -238,7 +242,8 @@ class Form:
         key = (expr, module, extra)
         fn = self._compiled.get(key)
         if fn is None:
-            fn = sp.lambdify((X, *self.params, *extra), expr, modules=module, dummify=True)
+            fn = sp.lambdify((X, *self.params, *extra), expr, dummify=True,
+                             modules=NUMPY_MODULES if module == "numpy" else module)
             with self._lock:
                 self._compiled[key] = fn
         return fn

@@ -18,6 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
+from .domain import law_domain
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
@@ -169,7 +170,9 @@ class Law:
         lo, hi = (-math.inf, math.inf) if domain is None else (float(domain[0]), float(domain[1]))
         if not lo < 0 < hi:
             raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
-        self.domain: tuple[float, float] = (lo, hi)
+        #: the domain as given (None: the natural domain of f, inferred by nsim_theory.domain)
+        self._given_domain = None if domain is None else (lo, hi)
+        self.domain: tuple[float, float] = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
         self.name: str = name if name is not None else str(symbolic)
         #: symbolic steps that were skipped (time limit, sympy failure) and the fallback taken
         self.notes: list[str] = []
@@ -395,11 +398,22 @@ class Law:
                 fast = np.full(grid.shape, np.nan)
         if fast.shape != grid.shape:
             fast = np.broadcast_to(fast, grid.shape)
-        unsure = ~(np.isfinite(fast) & (fast > 1e-200))
+        # +inf: f' overflowed float64 upwards, positive (mpmath would need an exponent of
+        # 10^400000 digits for sinh(exp(x**2)) at x = 1e3, and hang)
+        unsure = ~((np.isfinite(fast) & (fast > 1e-200)) | (fast == np.inf))
         compression_note = ""
         with mpmath.workdps(30):
             df = self.mp.df
-            for x in grid[unsure]:
+            for x, quick in zip(grid[unsure], fast[unsure]):
+                if quick == -np.inf:      # overflowed downwards: negative, and mpmath could hang
+                    value = mpmath.mpf("-inf")
+                    if x > 0:
+                        raise NotMonotonicError(f"f(x) = {self.f} is not increasing in tension: "
+                                                f"f'({x:.6g}) is below -1e308")
+                    compression_note = compression_note or (
+                        f"f'({x:.6g}) < -1e308: f decreases in compression (allowed in 1D NSIM, "
+                        "refused as a network spring)")
+                    continue
                 try:
                     value = df(mpmath.mpf(x))
                 except (ZeroDivisionError, ValueError, OverflowError) as exc:
@@ -435,7 +449,7 @@ class Law:
     # ----------------------------------------------------------------- dunder
     def with_params(self, **params: float) -> "Law":
         """A copy with some parameter values changed."""
-        return Law(self.symbolic, domain=self.domain, name=self.name, **{**self.params, **params})
+        return Law(self.symbolic, domain=self._given_domain, name=self.name, **{**self.params, **params})
 
     def _key(self) -> tuple:
         return (sp.srepr(self.f), self.domain)

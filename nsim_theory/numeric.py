@@ -38,6 +38,8 @@ from sympy.codegen.cfunctions import log1p as _sp_log1p
 from sympy.codegen.rewriting import optimize, optims_c99
 
 from .errors import ConvergenceError, DomainError, LawError, NotInvertibleError, NsimError
+from .domain import NUMPY_MODULES, classical_diff, one_sided
+from .existence import knl_profile
 from .forms import abstract_numbers, bind_mpmath, bounded, mp_value
 from .laws import Law, X, as_law
 from .shape_cache import cached_step
@@ -236,7 +238,12 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
     p = _lead(g, 1, k0)
     if p is None or g[p] <= 0:
         return None
-    ns = M // p + 2
+    ell0 = _lead(d, 1, k0)      # f' - k0 ~ x^ell0: k_lin - k0 starts at sigma^ell0
+    if ell0 is None:
+        return None
+    ns = ell0 + M // p + 2
+    if len(aR) < ns + 1:
+        return None
     gam = _srevert(aR[:ns + 1], ns + 1)
     dk = _scompose(d, gam, ns + 1)
     ell = _lead(dk, 1, k0)
@@ -395,7 +402,7 @@ class _Kernel:
 
 def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
     """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
-    fn = sp.lambdify((X, *params), expr, modules="numpy", dummify=True)
+    fn = sp.lambdify((X, *params), expr, modules=NUMPY_MODULES, dummify=True)
     if not expr.has(X):
         def const(x, *p, _fn=fn):
             return np.full(np.shape(x), float(_fn(0.0, *p)))
@@ -468,12 +475,28 @@ def _score(e: np.ndarray) -> tuple[int, float]:
     return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
 
 
-def _reference(mp_fn: Callable, grid: np.ndarray) -> np.ndarray:
+def _overflows(fn: Callable, grid: np.ndarray) -> np.ndarray:
+    """Grid points where a float64 callable overflows (inf, or NaN after a value above 1e250)."""
+    with np.errstate(all="ignore"):
+        try:
+            v = np.abs(np.asarray(fn(grid.copy()), dtype=float)) * np.ones(grid.shape)
+        except Exception:   # a form numpy cannot evaluate decides nothing
+            return np.zeros(grid.shape, bool)
+    big = np.maximum.accumulate(np.where(np.isfinite(v), v, 0.0)) > 1e250
+    return np.isinf(v) | (np.isnan(v) & np.concatenate([[False], big[:-1]]))
+
+
+def _reference(mp_fn: Callable, grid: np.ndarray, skip: np.ndarray | None = None) -> np.ndarray:
     """mp_fn on the grid at 90 digits (the kernels' own cancellation must not reach it); NaN
-    where it cannot be evaluated."""
+    where it cannot be evaluated, and at ``skip`` (where float64 overflows, so would the
+    reference's cost: sinh(exp(x**2)) at x = 1e3 asks mpmath for a 10^434294 exponent)."""
     ref = []
+    skip = np.zeros(grid.shape, bool) if skip is None else skip
     with mpmath.workdps(90):
-        for x in grid:
+        for x, sk in zip(grid, skip):
+            if sk:
+                ref.append(math.nan)
+                continue
             try:
                 v = mp_fn(mpmath.mpf(float(x)))
                 ref.append(float(v) if isinstance(v, mpmath.mpf) and mpmath.isfinite(v) else math.nan)
@@ -541,7 +564,7 @@ def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylo
 
     def ref() -> np.ndarray:
         if "ref" not in ref_box:
-            ref_box["ref"] = _reference(mp_fn, grid)
+            ref_box["ref"] = _reference(mp_fn, grid, _overflows(cands[0][1], grid) if cands else None)
         return ref_box["ref"]
 
     with kf.lock:
@@ -653,6 +676,7 @@ class Plan:
     dk_edge: float = math.inf      # Delta k above which x_eff is solved in z = m - x_eff
     dk_max: float = math.inf       # sup (f~' - k0) on (0, m)
     notes: list[str] = field(default_factory=list)
+    profile: Any = None            # nsim_theory.existence.KnlProfile: set where k_nl is not monotonic
 
     def trusted_series_radius(self) -> float:
         return self.series.radius if self.series is not None else 0.0
@@ -738,8 +762,8 @@ def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
     """The six kernels of the chain from the two branches (parameters as symbols)."""
     odd = (fR - fL.subs(X, -X)) / 2
     return {
-        "f": fR, "D": sp.diff(fR, X) - k0, "d2f": sp.diff(fR, X, 2),
-        "odd": odd, "G": sp.diff(odd, X) - k0, "d2odd": sp.diff(odd, X, 2),
+        "f": fR, "D": classical_diff(fR) - k0, "d2f": classical_diff(fR, 2),
+        "odd": odd, "G": classical_diff(odd) - k0, "d2odd": classical_diff(odd, 2),
     }
 
 
@@ -748,13 +772,19 @@ def _odd_plus(law: Law) -> sp.Expr:
 
 
 def _taylor(fn: Callable, n: int) -> list | None:
-    """Taylor coefficients at 0 of an mpmath callable (40 digits), None where it is not smooth there."""
+    """Taylor coefficients at 0 of an mpmath callable, None where it is not smooth there.
+
+    mpmath at 60 digits, with coefficients at the rounding level of the differentiation
+    (below 1e-48 of the largest) set to 0: such noise in, say, the x^2 coefficient of
+    f' - k0 would swamp a true x^24 term at tiny x.
+    """
     try:
-        with mpmath.workdps(40):
+        with mpmath.workdps(60):
             c = mpmath.taylor(fn, 0, n)
             if not all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c):
                 return None
-            return [mpmath.mpf(v) for v in c]
+            tiny = max(abs(v) for v in c) * mpmath.mpf(10) ** -48
+            return [mpmath.mpf(v) if abs(v) > tiny else mpmath.mpf(0) for v in c]
     except (ZeroDivisionError, ValueError, TypeError, OverflowError):
         return None
 
@@ -824,17 +854,25 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     plan.notes.extend(law.notes)
     if not invertible:
         return plan
+    profile = knl_profile(law)          # F_eff exists where k_lin has one preimage (FEFF_EXISTS)
+    if profile.constant:                # linear odd part on the whole odd domain
+        plan.invertible = False
+        return plan
+    plan.profile = None if profile.monotonic else profile
     fR_s, fL_s = law._branch_symbolic(+1), law._branch_symbolic(-1)
     exprs = _kernel_exprs(fR_s, fL_s, law._k0_symbolic)
     params, floats, exact = law._symbols, law._floats, law._exact
     forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
-    aR = _taylor_of(fR_s, law, NT + 3)
-    aL = _taylor_of(fL_s, law, NT + 3) if fL_s != fR_s else aR
+    fR_t, fL_t = one_sided(fR_s, +1), one_sided(fL_s, -1)     # x*Abs(x): x**2 right, -x**2 left
+    aR = _taylor_of(fR_t, law, NT + 3)
+    aL = _taylor_of(fL_t, law, NT + 3) if fL_t != fR_t else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
     if aR is not None and aL is not None:
         with mpmath.workdps(40):   # at 53 bits, aR[i] - aL[i] of equal branches would leave ~1e-16
             o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(len(aR))]
+            tiny = max(abs(v) for v in aR + aL) * mpmath.mpf(10) ** -48   # rounding noise of the two branches
+            o = [v if abs(v) > tiny else mpmath.mpf(0) for v in o]
             der = lambda c, q: [mpmath.fprod(range(i + 1, i + q + 1)) * c[i + q] for i in range(len(c) - q)]  # noqa: E731
             dR, dO = der(aR, 1), der(o, 1)
             dR[0] = dO[0] = mpmath.mpf(0)
@@ -1277,6 +1315,15 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         feff[idx], k_lin[idx], x_eff[idx], status[idx], route[idx] = f_, k_, x_, st_, r_
         if est is not None:
             est[idx] = e_
+    if plan.profile is not None:        # k_nl not monotonic: the preimage of k_lin must be unique
+        which = plan.profile.index(k_lin - plan.k0)
+        amb = (status == OK) & ~zero & (which < 0)
+        status[amb & (which == -2)] = NOT_INVERTIBLE
+        status[amb & (which == -1)] = BEYOND_KNL
+        feff[amb] = k_lin[amb] = x_eff[amb] = np.nan
+        route[amb] = NONE
+        if est is not None:
+            est[amb] = np.inf
     # a value that did not come out finite is flagged, never passed on silently
     bad = (status == OK) & ~(np.isfinite(feff) & np.isfinite(x_eff) & np.isfinite(k_lin))
     if bad.any():
@@ -1318,7 +1365,7 @@ def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
     route.fill(SERIES)
     if est is not None:
         nz = np.flatnonzero(ws.feff)
-        tail = nz[-2:]
+        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
         tau = s ** (1.0 / ws.p)
         trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
         est[:] = trunc / np.abs(feff) + 8 * EPS
@@ -1393,6 +1440,11 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
             d2[i] = k["d2f_e"](y.astype(_WIDE))
         route[i] = EDGE
     k_lin = plan.k0 + dk
+    # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
+    # not a softened spring, an unresolved one; _root retries it in long double
+    # (a gap of exactly 0 at a gamma no power gamma^ell with ell < 16 underflows is a linear piece)
+    under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny) & ((dk > 0) | (gamma < 1e-20))
+    status[under] = NOT_CONVERGED
     soft = (status == OK) & ~(dk > 0)
     status[soft] = SOFTENED
     beyond = (status == OK) & np.isfinite(dk) & (dk >= plan.dk_max)   # inf: overflow, retried
@@ -1409,10 +1461,17 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     dG = np.empty(n, _WIDE) if want_est else None
     if ok_near.any():
         i = np.flatnonzero(ok_near)
-        x0 = np.exp(plan.x_table(ldk[i])).astype(s.dtype)
+        # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling)
+        x0 = (np.exp(plan.x_table(ldk[i])) if plan.x_table is not None else np.ones(i.size)).astype(s.dtype)
         if math.isfinite(plan.m):
             x0 = np.minimum(x0, plan.m * 0.75)
-        x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        if plan.profile is None:
+            x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
+        else:
+            x, conv, e = _solve_on_pieces(plan, dk[i], x0, plan.k0 + dk[i])
+            status[i[x < -1.5]] = NOT_INVERTIBLE
+            status[i[(x < 0) & (x > -1.5)]] = BEYOND_KNL
+            x = np.where(x < 0, np.nan, x)
         x_eff[i] = x
         xvar[i] = x
         err_x[i] = e
@@ -1443,6 +1502,32 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         est = _propagate(plan, s, gvar, dk, d2, xvar, feff, dG, err_g, err_x, edge, ok_edge, eps)
         est[bad] = np.inf
     return feff, k_lin, x_eff, status, route, est, np.where(bad, 0.0, err_g + err_x)
+
+
+def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarray):
+    """(f~')^-1 where k_nl is not monotonic: each stiffness on the one piece holding it.
+
+    Returns (x, converged, error) with x = -2 where the preimage is not unique, -1 where
+    there is none (the caller flags them)."""
+    G, dG = plan.k["G"], plan.k["d2odd"]
+    which = plan.profile.index(dk)
+    x = np.where(which == -2, -2.0, -1.0).astype(dk.dtype)
+    conv = np.zeros(dk.size, bool)
+    err = np.full(dk.size, np.inf)
+    for j, piece in enumerate(plan.profile.pieces):
+        sel = np.flatnonzero(which == j)
+        if sel.size == 0:
+            continue
+        a, b = piece.a, piece.b
+        start = np.clip(x0[sel], a + 0.25 * (min(b, 4 * a + 1) - a), None)
+        start = np.minimum(start, a + 0.75 * (b - a)) if math.isfinite(b) else start
+        if piece.rising:
+            xs, cs, es = _newton(G, dG, dk[sel], start, a, b)
+        else:
+            xs, cs, es = _newton(lambda x: -G(x), lambda x: -dG(x), -dk[sel], start, a, b)
+        x[sel], conv[sel], err[sel] = xs, cs, es
+    conv[which < 0] = True     # flagged by the caller, not a convergence failure
+    return x, conv, np.where(which < 0, 0.0, err)
 
 
 def _propagate(plan, s, var, dk, d2, xvar, F, dG, err_g, err_x, edge, xe, eps):
