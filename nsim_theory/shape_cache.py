@@ -5,8 +5,8 @@ the proof that f' > 0, antiderivatives, sup f, the Taylor program) are most of w
 first law of a family costs (measured: about three quarters of it; compiling with
 lambdify is the rest). Their results are sympy expressions, so they are pickled to
 ``$NSIM_CACHE_DIR`` (default ``$XDG_CACHE_HOME/nsim`` or ``~/.cache/nsim``) under a key made
-of the step, its arguments (``srepr``) and a fingerprint of the library: the source of the
-modules that compute them and the sympy version, so any change of either starts afresh.
+of the step, its arguments (``srepr``) and a fingerprint of the library: the sources of
+the package's modules and the sympy version, so any change of either starts afresh.
 Only completed steps are stored (a time-out may finish on a less loaded machine).
 Set ``NSIM_CACHE_DIR`` to an empty string to switch the disk cache off.
 """
@@ -26,7 +26,6 @@ from .atomic import write_atomic
 
 __all__ = ["cache_dir", "cached_step", "enabled"]
 
-_MODULES = ("forms.py", "laws.py", "numeric.py", "parsing.py", "shape_cache.py")
 _SWITCH = {"on": True}
 
 
@@ -50,8 +49,8 @@ def cache_dir() -> Path | None:
 def _fingerprint() -> str:
     here = Path(__file__).parent
     h = hashlib.sha256(sp.__version__.encode())
-    for name in _MODULES:
-        h.update((here / name).read_bytes())
+    for path in sorted(here.glob("*.py")):   # every module of the package: any change starts afresh
+        h.update(path.name.encode() + path.read_bytes())
     return h.hexdigest()[:16]
 
 
