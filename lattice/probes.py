@@ -3,41 +3,53 @@ and nonlinear force-displacement curves with their differential stiffness k_nl(F
 
 Linear response: a force ``F e`` on node ``i`` of a network in equilibrium displaces it by
 ``u = F e . H^-1 e`` (``H`` the true Hessian over the free nodes), so ``k = 1 / (e . H^-1 e)``:
-one linear solve per probe, the factorisation or AMG hierarchy built once for all probes.
+one sparse factorisation for all probes (:mod:`lattice.direct`), or one AMG hierarchy and one
+CG solve per probe. Nonlinear probes walk up a list of forces and retry a failed step
+(:mod:`lattice.paths`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sps
 from scipy.interpolate import CubicSpline
-from scipy.sparse.linalg import splu
 
 from nsim_theory.errors import ConvergenceError, DomainError
 
+from .direct import DirectSolveUnavailable, Factorization, FactorizationPreconditioner, backends, factorize
 from .energy import SpringEnergy
 from .linalg import AMGPreconditioner, pcg
+from .paths import robust_step
 from .solver import MinimizeResult, minimize
 
 __all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displacement_stiffness",
-           "ForceDisplacementCurve", "force_displacement_curve", "directions_to_center"]
+           "ForceDisplacementCurve", "force_displacement_curve", "directions_to_center", "Coverage",
+           "CoveringCurve", "covering_curve", "coverage"]
 
 _DIRECT_MAX_DOF = 6000
 
 
 @dataclass(frozen=True, repr=False)
 class LinearStiffness:
-    """Linear stiffness ``k = 1/(e . H^-1 e)`` at each probed node."""
+    """Linear stiffness ``k = 1/(e . H^-1 e)`` at each probed node.
+
+    ``method``: ``"pardiso"`` or ``"splu"`` (one factorisation, all probes as right-hand sides
+    of one solve) or ``"amg-cg"`` (one AMG hierarchy, one CG solve per probe); ``note`` says
+    why a direct solve was not used where it was not asked against; ``factorization`` is kept
+    for reuse (:func:`finite_displacement_stiffness`), ``None`` for AMG-CG.
+    """
 
     nodes: np.ndarray
     directions: np.ndarray
     k: np.ndarray
-    method: str                 # "direct" (LU, reused) or "amg-cg"
+    method: str
     cg_iterations: int
     wall_s: float
+    note: str = ""
+    timings: dict = field(default_factory=dict)
+    factorization: Factorization | None = field(default=None, compare=False)
 
     def __repr__(self) -> str:
         return (f"LinearStiffness(probes={len(self.nodes)}, method={self.method!r}, "
@@ -80,59 +92,95 @@ def _check_nodes(nodes, fixed: np.ndarray) -> np.ndarray:
 
 
 def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nodes, directions=None, *,
-                     method: str = "auto", rtol: float = 1e-10, maxiter: int = 2000) -> LinearStiffness:
+                     method: str = "auto", rtol: float = 1e-10, maxiter: int = 2000,
+                     keep_factorization: bool = False) -> LinearStiffness:
     """Linear stiffness at ``nodes`` along ``directions`` (default: towards the centre).
 
-    ``x`` must be an equilibrium. ``method``: ``"direct"`` (one sparse LU, reused for
-    every probe), ``"amg"`` (one AMG hierarchy, one CG solve per probe) or ``"auto"``
-    (direct up to a few thousand unknowns). Raises :class:`ConvergenceError` if the true
-    Hessian is not positive definite there (not a stable minimum) or CG does not converge.
+    ``x`` must be an equilibrium; ``energy`` a :class:`SpringEnergy` or a
+    :class:`~lattice.bodies.BodyEnergy` (the body's six dofs are rows of the same matrix).
+    ``method``:
+
+    * ``"direct"``: one sparse factorisation of the true Hessian (:mod:`lattice.direct`: MKL
+      PARDISO if installed, else SuperLU), every probe a right-hand side of one solve;
+    * ``"amg"``: one AMG hierarchy, one CG solve per probe (``rtol``, ``maxiter``);
+    * ``"auto"``: PARDISO when installed and its factorisation fits in memory, SuperLU up to a
+      few thousand unknowns, AMG-CG otherwise (``note`` says why).
+
+    Raises :class:`ConvergenceError` if the true Hessian is not positive definite there (the
+    direct solvers read the inertia of ``LDL^T``; CG meets negative curvature or a
+    non-positive ``e.H^-1.e``) or CG does not converge. ``keep_factorization`` keeps the
+    factorisation in the result for reuse (it holds memory until dropped).
     """
     t0 = time.perf_counter()
+    if method not in ("auto", "direct", "amg"):
+        raise DomainError(f"method must be 'auto', 'direct' or 'amg', got {method!r}")
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes(nodes, fixed)
     dirs = _directions(x, nodes, directions)
-    free = ~fixed
-    pattern = energy.pattern(free)
+    pattern = energy.pattern(~fixed)
     h = pattern.fill(energy.bond_blocks(x))
     ndof = h.shape[0]
-    if method == "auto":
-        method = "direct" if ndof <= _DIRECT_MAX_DOF else "amg"
-    if method not in ("direct", "amg"):
-        raise DomainError(f"method must be 'auto', 'direct' or 'amg', got {method!r}")
+    timings = {"assemble_s": time.perf_counter() - t0}
     fidx = pattern.free_index[nodes]
+    note = ""
+    if method != "amg":
+        have = backends()
+        if method == "auto" and "pardiso" not in have and ndof > _DIRECT_MAX_DOF:
+            note = (f"AMG-CG: PARDISO (pypardiso) is not installed and SuperLU is kept to <= {_DIRECT_MAX_DOF} "
+                    "unknowns")
+        else:
+            try:
+                fac = factorize(h, probe_dofs=(3 * fidx[:, None] + np.arange(3)).ravel())
+            except DirectSolveUnavailable as exc:
+                if method == "direct":
+                    raise
+                note = f"AMG-CG: {exc}"
+            else:
+                comp = fac.compliance(3 * fidx, dirs)
+                if not np.all(comp > 0):       # cannot happen for a positive definite H: rounding guard
+                    fac.close()
+                    bad = int(np.argmin(comp))
+                    raise ConvergenceError(f"e.H^-1.e = {comp[bad]:.3e} <= 0 at node {nodes[bad]}: the "
+                                           "configuration is not a stable minimum (minimise it first)")
+                timings = {k: round(v, 4) for k, v in {**timings, **fac.timings}.items()}
+                if not keep_factorization:
+                    fac.close()
+                return LinearStiffness(nodes, dirs, 1.0 / comp, fac.backend, 0, time.perf_counter() - t0, note,
+                                       timings, fac if keep_factorization else None)
     ks = np.empty(len(nodes))
     cg_total = 0
-    if method == "direct":
-        lu = splu(sps.csc_matrix(h), permc_spec="MMD_AT_PLUS_A")
-        for k, (f, e) in enumerate(zip(fidx, dirs)):
-            rhs = np.zeros(ndof)
-            rhs[3 * f:3 * f + 3] = e
-            comp = float(e @ lu.solve(rhs)[3 * f:3 * f + 3])
-            if not comp > 0:
-                raise ConvergenceError(f"e.H^-1.e = {comp:.3e} <= 0 at node {nodes[k]}: the configuration "
-                                       "is not a stable minimum (minimise it first)")
-            ks[k] = 1.0 / comp
-    else:
-        prec = AMGPreconditioner(pattern.fill(energy.bond_blocks(x, psd=True)))
-        for k, (f, e) in enumerate(zip(fidx, dirs)):
-            rhs = np.zeros(ndof)
-            rhs[3 * f:3 * f + 3] = e
-            sol, info = pcg(h, rhs, prec.apply, rtol=rtol, maxiter=maxiter)
-            cg_total += info.iterations
-            if info.status == "negative_curvature":
-                raise ConvergenceError(f"negative curvature at node {nodes[k]}: the configuration is not "
-                                       "a stable minimum (minimise it first)")
-            if info.status != "converged":
-                raise ConvergenceError(f"CG did not reach rtol={rtol:g} for the probe at node {nodes[k]} "
-                                       f"({info.iterations} iterations, residual {info.relative_residual:.2e})")
-            ks[k] = 1.0 / float(e @ sol[3 * f:3 * f + 3])
-    return LinearStiffness(nodes, dirs, ks, method, cg_total, time.perf_counter() - t0)
+    t1 = time.perf_counter()
+    prec = AMGPreconditioner(pattern.fill(energy.bond_blocks(x, psd=True)))
+    timings["amg_setup_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    for k, (f, e) in enumerate(zip(fidx, dirs)):
+        rhs = np.zeros(ndof)
+        rhs[3 * f:3 * f + 3] = e
+        sol, info = pcg(h, rhs, prec.apply, rtol=rtol, maxiter=maxiter)
+        cg_total += info.iterations
+        if info.status == "negative_curvature":
+            raise ConvergenceError(f"negative curvature at node {nodes[k]}: the configuration is not "
+                                   "a stable minimum (minimise it first)")
+        if info.status != "converged":
+            raise ConvergenceError(f"CG did not reach rtol={rtol:g} for the probe at node {nodes[k]} "
+                                   f"({info.iterations} iterations, residual {info.relative_residual:.2e})")
+        comp = float(e @ sol[3 * f:3 * f + 3])
+        if not comp > 0:
+            raise ConvergenceError(f"e.H^-1.e = {comp:.3e} <= 0 at node {nodes[k]}: the configuration is not "
+                                   "a stable minimum (minimise it first)")
+        ks[k] = 1.0 / comp
+    timings["solve_s"] = time.perf_counter() - t1
+    timings = {k: round(v, 4) for k, v in timings.items()}
+    return LinearStiffness(nodes, dirs, ks, "amg-cg", cg_total, time.perf_counter() - t0, note, timings)
 
 
 @dataclass(frozen=True, repr=False)
 class FiniteProbe:
-    """Stiffness from an actual minimisation under a point force: ``k = F / (u . e)``."""
+    """Stiffness from an actual minimisation under a point force: ``k = F / (u . e)``.
+
+    ``path``: how the minimum was reached (see :mod:`lattice.paths`); ``predicted``: whether
+    the minimisation started from the linear response ``x + F H^-1 e`` of a factorisation.
+    """
 
     node: int
     direction: np.ndarray
@@ -140,43 +188,143 @@ class FiniteProbe:
     displacement: float
     k: float
     result: MinimizeResult
+    path: str = "direct"
+    predicted: bool = False
+    attempts: tuple = ()
 
     def __repr__(self) -> str:
         return (f"FiniteProbe(node={self.node}, force={self.force:.4g}, displacement={self.displacement:.4g}, "
-                f"k={self.k:.6g}, success={self.result.success})")
+                f"k={self.k:.6g}, success={self.result.success}, path={self.path!r})")
 
 
 def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                                   direction=None, *, displacement: float = 1e-3,
-                                  k_guess: float | None = None, rtol: float = 1e-10) -> FiniteProbe:
+                                  k_guess: float | None = None, rtol: float = 1e-10,
+                                  factorization: Factorization | None = None) -> FiniteProbe:
     """SI §2's probe: push ``node`` with a force sized to move it by about ``displacement``,
-    re-minimise, and return ``F / u``. ``k_guess`` (default: linear response) sizes the force."""
+    re-minimise, and return ``F / u``.
+
+    ``k_guess`` sizes the force; by default the linear response does, through a factorisation
+    of the true Hessian at ``x`` (``factorization``, e.g. ``linear_stiffness(...,
+    keep_factorization=True).factorization``, else one made here when a direct solver runs).
+    With a factorisation the minimisation starts from the linear response ``x + F H^-1 e``
+    (one more solve) instead of ``x``. A minimisation that fails is retried with the force
+    ramped in halved increments (:func:`lattice.paths.robust_step`); ``path`` says which ran.
+    """
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes([node], fixed)
     e = _directions(x, nodes, direction)[0]
+    pattern = energy.pattern(~fixed)
+    fac = factorization
+    if fac is not None and fac.n != 3 * pattern.n_free:
+        raise DomainError(f"the factorisation has {fac.n} unknowns, this problem {3 * pattern.n_free}")
     if k_guess is None:
-        k_guess = float(linear_stiffness(energy, x, fixed, nodes, e[None]).k[0])
+        if fac is None:
+            lin = linear_stiffness(energy, x, fixed, nodes, e[None], keep_factorization=True)
+            fac = lin.factorization
+            k_guess = float(lin.k[0])
+        else:
+            k_guess = 1.0 / float(fac.compliance(3 * pattern.free_index[nodes], e[None])[0])
     force = k_guess * displacement
-    ext = np.zeros_like(x)
-    ext[node] = force * e
-    res = minimize(energy, x, fixed, external=ext, rtol=rtol, atol=1e-10 * force)
+    x = np.asarray(x, dtype=float)
+    step = None
+    if fac is not None:
+        rhs = np.zeros(fac.n)
+        f = int(pattern.free_index[node])
+        rhs[3 * f:3 * f + 3] = e
+        step = np.zeros_like(x)
+        step[pattern.free] = fac.solve(rhs).reshape(-1, 3)
+
+    def problem(s: float):
+        ext = np.zeros_like(x)
+        ext[node] = s * e
+        return x, ext
+
+    guess = None if step is None else (lambda state, s0, s1: state + (s1 - s0) * step)
+    res = robust_step(energy, fixed, problem, force, start=x, load_from=0.0, guess=guess, rtol=rtol,
+                      atol=1e-10 * force)
     u = float((res.positions[node] - x[node]) @ e)
-    return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res)
+    return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res.result, res.path,
+                       step is not None, res.attempts)
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """How much of a set of probe stiffnesses a reference curve's ``k_nl`` range covers.
+
+    NSIM can only answer for a probe whose ``k_lin`` lies inside ``[k_min, k_max]`` of the
+    reference curve: ``below`` counts probes softer than it (k_lin < k0 territory), ``above``
+    those stiffer than its largest force reaches.
+    """
+
+    k_min: float
+    k_max: float
+    probes: int
+    inside: int
+    below: int
+    above: int
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of probes inside the range (1.0 for no probes)."""
+        return self.inside / self.probes if self.probes else 1.0
+
+    def summary(self) -> dict:
+        return {"k_min": self.k_min, "k_max": self.k_max, "probes": self.probes, "inside": self.inside,
+                "below": self.below, "above": self.above, "fraction": self.fraction}
+
+
+def coverage(k_nl, k_lin) -> Coverage:
+    """How many probe stiffnesses ``k_lin`` lie inside ``[min, max]`` of a reference ``k_nl``
+    (any reference: one curve, or an average over realisations); NaNs are ignored."""
+    kn = np.asarray(k_nl, dtype=float).ravel()
+    kn = kn[np.isfinite(kn)]
+    k = np.asarray(k_lin, dtype=float).ravel()
+    k = k[np.isfinite(k)]
+    if not kn.size:
+        return Coverage(np.nan, np.nan, len(k), 0, 0, len(k))
+    lo, hi = float(kn.min()), float(kn.max())
+    below, above = int((k < lo).sum()), int((k > hi).sum())
+    return Coverage(lo, hi, len(k), len(k) - below - above, below, above)
 
 
 @dataclass(frozen=True, repr=False)
 class ForceDisplacementCurve:
     """Displacement of a probe node along ``direction`` under increasing point forces, and
-    ``k_nl(F) = dF/du`` from a cubic spline of log F against log u (SI §2)."""
+    ``k_nl(F) = dF/du`` from a cubic spline of log F against log u (SI §2).
+
+    Per force: whether it converged (``success``), how (``path``: ``"direct"`` from the previous
+    force's minimum, ``"substeps"`` with the increment halved, ``"rest"`` ramped from the rest
+    state, ``"failed"``), the minimum reached (``displacements``, ``energies``) and, where a retry
+    also let a second path converge (``cross_check``), that path's displacement
+    (``alternate_displacements``, NaN otherwise) and whether the two differ (``path_dependent``:
+    the landscape is non-convex, the curve keeps the quasi-static continuation's minimum).
+    """
 
     node: int
     direction: np.ndarray
     forces: np.ndarray
     displacements: np.ndarray
-    success: np.ndarray                 # per force: did the minimisation converge
+    success: np.ndarray                 # per force: did a minimisation converge
     k_nl: np.ndarray                    # dF/du at each force (NaN where not available, see flags)
-    k_nl_valid: np.ndarray
+    k_nl_valid: np.ndarray              # converged and u increasing: the spline's points
     wall_s: float
+    path: tuple = ()                    # per force, one of lattice.paths.PATHS
+    energies: np.ndarray | None = None
+    iterations: np.ndarray | None = None   # Newton iterations per force, all attempts
+    alternate_displacements: np.ndarray | None = None
+    path_dependent: np.ndarray | None = None
+    attempts: tuple = ()                # per force, the attempts of lattice.paths.robust_step
+
+    @property
+    def k_range(self) -> tuple[float, float]:
+        """Smallest and largest valid k_nl (NaN, NaN when the curve has too few points)."""
+        k = self.k_nl[self.k_nl_valid]
+        return (float(k.min()), float(k.max())) if k.size else (np.nan, np.nan)
+
+    def coverage(self, k_lin) -> Coverage:
+        """The fraction of probe stiffnesses ``k_lin`` inside this curve's k_nl range."""
+        return coverage(self.k_nl[self.k_nl_valid], k_lin)
 
     def stiffness(self, force) -> np.ndarray:
         """k_nl at any force inside the measured range (log-log spline)."""
@@ -191,42 +339,228 @@ class ForceDisplacementCurve:
         lu_f = np.interp(np.log(f), lf, lu)
         return np.exp(spline(lu_f)) / np.exp(lu_f) * spline(lu_f, 1)
 
+    def summary(self) -> dict:
+        """Plain numbers for logs and JSON."""
+        lo, hi = self.k_range
+        return {"node": self.node, "direction": [float(v) for v in self.direction],
+                "forces": [float(v) for v in self.forces],
+                "displacements": [None if not np.isfinite(v) else float(v) for v in self.displacements],
+                "k_nl": [None if not np.isfinite(v) else float(v) for v in self.k_nl],
+                "success": [bool(v) for v in self.success], "path": list(self.path),
+                "path_dependent": [bool(v) for v in self.path_dependent] if self.path_dependent is not None
+                else None, "converged": int(self.success.sum()), "k_min": lo, "k_max": hi,
+                "retries": [{"force": float(self.forces[k]), "attempts": list(a)}
+                            for k, a in enumerate(self.attempts) if len(a) > 1],
+                "wall_s": round(self.wall_s, 3)}
+
     def __repr__(self) -> str:
+        lo, hi = self.k_range
         return (f"ForceDisplacementCurve(node={self.node}, forces={len(self.forces)}, "
-                f"converged={int(self.success.sum())}, wall_s={self.wall_s:.2f})")
+                f"converged={int(self.success.sum())}, k_nl=[{lo:.4g} .. {hi:.4g}], wall_s={self.wall_s:.2f})")
+
+
+def _check_forces(forces) -> np.ndarray:
+    forces = np.logspace(-2, 5, 22) if forces is None else np.asarray(forces, dtype=float)
+    if forces.ndim != 1 or len(forces) < 4 or not np.all(np.diff(forces) > 0) or not forces[0] > 0 \
+            or not np.all(np.isfinite(forces)):
+        raise DomainError("forces must be at least 4 increasing positive finite values")
+    return forces
+
+
+class _Tracer:
+    """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
+    per force, what each step reached; :meth:`curve` assembles the result."""
+
+    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=100, path_tol=1e-5,
+                 precondition="amg"):
+        self.energy, self.x, self.fixed, self.node, self.e = energy, np.asarray(x, float), fixed, node, e
+        self.rtol, self.retry, self.cross_check, self.path_tol = rtol, retry, cross_check, path_tol
+        self.max_iter = max_iter
+        self.options = {}
+        if precondition == "factorization":
+            fac = factorize(energy.pattern(~fixed).fill(energy.bond_blocks(self.x)))
+            self.options["preconditioner"] = FactorizationPreconditioner(fac)
+        elif precondition != "amg":
+            raise DomainError(f"precondition must be 'amg' or 'factorization', got {precondition!r}")
+        self.state, self.f_done = self.x, 0.0
+        self.rows: list[dict] = []
+        self.t0 = time.perf_counter()
+
+    def problem(self, f: float):
+        ext = np.zeros_like(self.x)
+        ext[self.node] = f * self.e
+        return self.x, ext
+
+    def displacement(self, positions) -> float:
+        return float((positions[self.node] - self.x[self.node]) @ self.e)
+
+    def run(self, forces) -> None:
+        for f in forces:
+            f = float(f)
+            if self.retry:
+                step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
+                                   load_from=self.f_done, rest=self.x, rest_load=0.0, rtol=self.rtol,
+                                   atol=lambda s: self.rtol * s, cross_check=self.cross_check,
+                                   max_iter=self.max_iter, **self.options)
+                res, path, attempts, alt = step.result, step.path, step.attempts, step.alternate
+                iters = step.iterations
+            else:
+                res = minimize(self.energy, self.state, self.fixed, external=self.problem(f)[1],
+                               rtol=self.rtol, atol=self.rtol * f, max_iter=self.max_iter, **self.options)
+                path = "direct" if res.success else "failed"
+                attempts = ({"path": "direct", "success": bool(res.success), "iterations": res.iterations,
+                             "wall_s": round(res.wall_s, 3), "message": res.message},)
+                alt, iters = None, res.iterations
+            row = {"force": f, "success": bool(res.success), "path": path, "iterations": int(iters),
+                   "attempts": attempts, "u": np.nan, "energy": np.nan, "u_alt": np.nan, "dependent": False}
+            if res.success:
+                row["u"], row["energy"] = self.displacement(res.positions), float(res.energy)
+                if alt is not None:
+                    row["u_alt"] = self.displacement(alt.positions)
+                    scale = max(abs(row["u"]), abs(row["u_alt"]), 1e-300)
+                    row["dependent"] = abs(row["u_alt"] - row["u"]) > self.path_tol * scale
+                self.state, self.f_done = np.array(res.positions), f
+            self.rows.append(row)
+
+    def curve(self) -> "ForceDisplacementCurve":
+        rows = self.rows
+        forces = np.array([r["force"] for r in rows])
+        disp = np.array([r["u"] for r in rows])
+        ok = np.array([r["success"] for r in rows], dtype=bool)
+        valid = np.zeros(len(rows), dtype=bool)
+        prev_u = None
+        for k in range(len(rows)):
+            if ok[k] and disp[k] > 0 and (prev_u is None or disp[k] > prev_u):
+                valid[k] = True
+                prev_u = disp[k]
+        k_nl = np.full(len(rows), np.nan)
+        if valid.sum() >= 4:
+            lu, lf = np.log(disp[valid]), np.log(forces[valid])
+            k_nl[valid] = forces[valid] / disp[valid] * CubicSpline(lu, lf)(lu, 1)
+        else:
+            valid[:] = False
+        return ForceDisplacementCurve(
+            int(self.node), self.e, forces, disp, ok, k_nl, valid, time.perf_counter() - self.t0,
+            tuple(r["path"] for r in rows), np.array([r["energy"] for r in rows]),
+            np.array([r["iterations"] for r in rows]), np.array([r["u_alt"] for r in rows]),
+            np.array([r["dependent"] for r in rows], dtype=bool), tuple(r["attempts"] for r in rows))
 
 
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
-                             direction=None, *, forces=None, rtol: float = 1e-8) -> ForceDisplacementCurve:
+                             direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
+                             cross_check: bool = True, max_iter: int = 100,
+                             precondition: str = "amg") -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
-    each step starting from the previous solution (continuation)."""
+    each step starting from the previous force's minimum (quasi-static continuation).
+
+    A failed step is retried (``retry``, see :func:`lattice.paths.robust_step`) with the force
+    increment halved from the last minimum, then ramped from rest; a force that still fails is
+    recorded (``success`` False, ``path`` "failed") and the next force continues from the last
+    minimum. ``cross_check``: where a retry was needed, the path not taken is run too and a
+    different displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
+    per attempt (and per sub-step). ``precondition="factorization"`` factorises the Hessian at
+    rest once and preconditions every Newton step's CG with it (measured in docs/lattice.md:
+    it does not pay at the default forces); ``"amg"`` (default) builds AMG hierarchies.
+    """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes([node], fixed)
     e = _directions(x, nodes, direction)[0]
-    forces = np.logspace(-2, 5, 22) if forces is None else np.asarray(forces, dtype=float)
-    if forces.ndim != 1 or len(forces) < 4 or not np.all(np.diff(forces) > 0) or not forces[0] > 0:
-        raise DomainError("forces must be at least 4 increasing positive values")
-    disp = np.full(len(forces), np.nan)
-    ok = np.zeros(len(forces), dtype=bool)
-    guess = np.array(x, dtype=float)
-    prev_u = None
-    for k, fval in enumerate(forces):
-        ext = np.zeros_like(x)
-        ext[node] = fval * e
-        res = minimize(energy, guess, fixed, external=ext, rtol=rtol, atol=rtol * fval)
-        if not res.success:
+    forces = _check_forces(forces)
+    tracer = _Tracer(energy, x, fixed, int(node), e, rtol=rtol, retry=retry, cross_check=cross_check,
+                     max_iter=max_iter, precondition=precondition)
+    tracer.t0 = t0
+    tracer.run(forces)
+    return tracer.curve()
+
+
+@dataclass(frozen=True, repr=False)
+class CoveringCurve:
+    """A reference force-displacement curve extended until it covers a requested stiffness.
+
+    ``target``: the stiffness asked for; ``reached``: whether the curve's largest k_nl is at
+    least ``target``; ``message`` says why not (largest force allowed reached, steps failing);
+    ``coverage``: the fraction of the probes' k_lin inside the curve's k_nl range (``None``
+    when no probe stiffnesses were given); ``extensions``: forces added beyond ``forces``.
+    """
+
+    curve: ForceDisplacementCurve
+    target: float | None
+    reached: bool
+    message: str
+    coverage: Coverage | None
+    extensions: int
+
+    def summary(self) -> dict:
+        return {"target": self.target, "reached": self.reached, "message": self.message,
+                "extensions": self.extensions, "max_force": float(self.curve.forces[-1]),
+                "coverage": None if self.coverage is None else self.coverage.summary(),
+                "curve": self.curve.summary()}
+
+    def __repr__(self) -> str:
+        cov = "" if self.coverage is None else f", coverage={self.coverage.fraction:.3f}"
+        return (f"CoveringCurve(target={self.target}, reached={self.reached}, extensions={self.extensions}"
+                f"{cov}, curve={self.curve!r})")
+
+
+def covering_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int, direction=None, *,
+                   cover=None, forces=None, max_force: float = 1e9, rtol: float = 1e-8) -> CoveringCurve:
+    """The reference curve NSIM inverts, extended until it covers the stiffness asked for.
+
+    Parameters
+    ----------
+    energy, x, fixed, node, direction
+        As for :func:`force_displacement_curve` (``x`` the unstressed equilibrium).
+    cover
+        The probes' ``k_lin`` (an array: the curve must reach their largest one, and the result
+        reports the fraction inside its k_nl range) or one stiffness to reach; ``None``: no
+        extension.
+    forces
+        The forces to start with (default ``logspace(-2, 5, 22)``).
+    max_force
+        The largest force the extension may use; beyond it the result says it cannot reach.
+    rtol
+        Relative residual of each minimisation.
+
+    Forces are added beyond the last one with the same log spacing while the largest valid
+    k_nl is below the target; the extension stops, with a message, when ``max_force`` is
+    reached or two added forces in a row fail to converge.
+    """
+    t0 = time.perf_counter()
+    fixed = np.asarray(fixed, dtype=bool)
+    nodes = _check_nodes([node], fixed)
+    e = _directions(x, nodes, direction)[0]
+    forces = _check_forces(forces)
+    k_cover = None if cover is None else np.asarray(cover, dtype=float).ravel()
+    if k_cover is not None and not np.any(np.isfinite(k_cover)):
+        raise DomainError("cover holds no finite stiffness")
+    target = None if k_cover is None else float(np.nanmax(k_cover))
+    if not max_force >= forces[-1]:
+        raise DomainError(f"max_force {max_force:g} is below the largest force {forces[-1]:g}")
+    tracer = _Tracer(energy, x, fixed, int(node), e, rtol=rtol, retry=True, cross_check=True)
+    tracer.t0 = t0
+    tracer.run(forces)
+    curve = tracer.curve()
+    ratio = float(forces[-1] / forces[-2])
+    added, fails = 0, 0
+    message = "no target: curve not extended" if target is None else ""
+    while target is not None and not curve.k_range[1] >= target:
+        nxt = tracer.rows[-1]["force"] * ratio
+        if nxt > max_force * (1 + 1e-12):
+            message = (f"cannot reach k = {target:.4g}: the largest force allowed ({max_force:g}) gives "
+                       f"k_nl up to {curve.k_range[1]:.4g}")
             break
-        u = float((res.positions[node] - x[node]) @ e)
-        disp[k], ok[k] = u, u > 0 and (prev_u is None or u > prev_u)
-        prev_u = u
-        guess = np.array(res.positions)
-    valid = ok.copy()
-    k_nl = np.full(len(forces), np.nan)
-    if valid.sum() >= 4:
-        lu, lf = np.log(disp[valid]), np.log(forces[valid])
-        spline = CubicSpline(lu, lf)
-        k_nl[valid] = forces[valid] / disp[valid] * spline(lu, 1)
-    else:
-        valid[:] = False
-    return ForceDisplacementCurve(int(node), e, forces, disp, ok, k_nl, valid, time.perf_counter() - t0)
+        tracer.run([nxt])
+        added += 1
+        fails = 0 if tracer.rows[-1]["success"] else fails + 1
+        curve = tracer.curve()
+        if fails >= 2:
+            message = (f"cannot reach k = {target:.4g}: two forces in a row failed to converge (last "
+                       f"{nxt:.4g}); k_nl reaches {curve.k_range[1]:.4g}")
+            break
+    reached = target is not None and bool(curve.k_range[1] >= target)
+    if reached:
+        message = f"k_nl reaches {curve.k_range[1]:.4g} >= target {target:.4g}" + \
+                  (f" after {added} added force(s)" if added else "")
+    cov = None if cover is None or np.ndim(cover) == 0 else curve.coverage(k_cover)
+    return CoveringCurve(curve, target, reached, message, cov, added)
