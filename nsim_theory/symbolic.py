@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -37,23 +38,39 @@ K = sp.Symbol("k", positive=True)
 _T = sp.Symbol("t", positive=True)
 
 
+class _Alarm(BaseException):
+    """The alarm inside :func:`_time_limit` (a BaseException: sympy catches Exception)."""
+
+
 @contextmanager
 def _time_limit(seconds: float):
-    """Interrupt a sympy call that runs too long (main thread only; elsewhere no limit)."""
+    """Interrupt a sympy call that runs too long with TimeoutError (main thread only; elsewhere
+    no limit).
+
+    The alarm raises a BaseException, so sympy's own ``except Exception`` cannot swallow it, and
+    re-fires every 50 ms after the limit, because one raised inside a gc callback or ``__del__``
+    is dropped by Python; an enclosing limit is re-armed with what is left of it."""
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGALRM"):
         yield
         return
 
     def _raise(signum, frame):
-        raise TimeoutError
+        raise _Alarm
 
+    outer_left, _ = signal.getitimer(signal.ITIMER_REAL)
+    limit = seconds if outer_left <= 0 else min(seconds, outer_left)
+    start = time.monotonic()
     old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
     try:
         yield
+    except _Alarm:
+        raise TimeoutError(f"sympy step ran past {limit:.3g} s") from None
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        if outer_left > 0:
+            signal.setitimer(signal.ITIMER_REAL, max(outer_left - (time.monotonic() - start), 1e-6))
 
 
 # ---------------------------------------------------------------------------- series

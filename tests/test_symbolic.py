@@ -144,3 +144,24 @@ def test_closed_form_is_none_with_a_reason_where_sympy_solve_has_no_algorithm():
     from nsim_theory.symbolic import closed_chain
     cf = closed_chain(Law("log_stiffening"))
     assert cf.feff is None and "cannot invert" in cf.note
+
+
+def test_time_limit_cannot_be_swallowed_by_an_except_exception():
+    """sympy wraps much of its work in ``except Exception``; the limit must still end the call."""
+    import time as _time
+
+    from nsim_theory.symbolic import _time_limit
+
+    def swallowing_loop():
+        end = _time.monotonic() + 20
+        while _time.monotonic() < end:
+            try:
+                _time.sleep(0.01)
+            except Exception:          # what sympy does in places
+                pass
+
+    t0 = _time.monotonic()
+    with pytest.raises(TimeoutError):
+        with _time_limit(0.2):
+            swallowing_loop()
+    assert _time.monotonic() - t0 < 5
