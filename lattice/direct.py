@@ -282,8 +282,12 @@ def factorize(matrix, *, backend: str = "auto", probe_dofs: np.ndarray | None = 
         Bytes the factorisation may take (default 70 % of the memory available now); PARDISO's
         analysis estimates it before the numerical factorisation.
 
-    Raises :class:`ConvergenceError` if the matrix is not positive definite (negative or zero
-    pivots), :class:`DirectSolveUnavailable` if the backend is not installed or would not fit.
+    Raises
+    ------
+    ConvergenceError
+        The matrix is not positive definite (negative or zero pivots).
+    DirectSolveUnavailable
+        The backend is not installed or its factorisation would not fit in ``memory_limit``.
     """
     if backend not in ("auto", "pardiso", "splu"):
         raise DomainError(f"backend must be 'auto', 'pardiso' or 'splu', got {backend!r}")

@@ -522,6 +522,8 @@ def covering_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node:
     rtol
         Relative residual of each minimisation.
 
+    Notes
+    -----
     Forces are added beyond the last one with the same log spacing while the largest valid
     k_nl is below the target; the extension stops, with a message, when ``max_force`` is
     reached or two added forces in a row fail to converge.
