@@ -200,7 +200,9 @@ def _weak_series_cached(f_plus_s: str, f_minus_s: str, order: sp.Rational) -> li
                           "softens under tension there, so NSIM has no answer in the weak regime")
     if beta.is_negative:
         raise NotInvertibleError(f"k_nl - k0 = {beta}*x^{two_m} + ... is negative at small displacement: the "
-                                 "probe softens before it stiffens, so (f~')^-1 is not unique near k0")
+                                 "probe softens before it stiffens, so F_eff (where it exists: the rising branch, "
+                                 "nsim_theory.existence) does not tend to 0 with sigma and has no weak-regime "
+                                 "series")
     # F_eff's leading power is p/(2m); terms up to `order` need y(t) to t^N
     N = int(two_m * order) - p
     if N < 0:

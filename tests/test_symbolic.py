@@ -113,12 +113,18 @@ def test_strong_regime_without_divergence_says_so():
     assert not st.stiffness_diverges and st.alpha is sp.nan and st.notes
 
 
-def test_probe_softening_law_is_refused_by_both_paths():
+def test_probe_softening_law_has_no_weak_series_but_feff_on_the_rising_branch():
+    """k_nl dips below k0 first: every k_lin > k0 has one preimage on the rising branch, so F_eff
+    exists (nsim_theory.existence) but tends to a constant, not 0 -- no weak-regime series."""
     law = Law("powerlaw_buckling", n=2.5, fb=0.5)  # compression softens faster than tension stiffens
-    with pytest.raises(NotInvertibleError, match="not unique"):
+    with pytest.raises(NotInvertibleError, match="no weak-regime series"):
         weak_series(law, 2)
-    with pytest.raises(NotInvertibleError, match="decreases"):
-        feff_exact(law, "0.1", 20)
+    from nsim_theory.numeric import evaluate
+    for s in ("1e-6", "0.1", "10"):
+        exact = feff_exact(law, s, 20)
+        fast = evaluate(law, float(s), errors="raise")
+        assert abs(float(fast.feff) / float(exact.feff) - 1) < 1e-13
+    assert float(feff_exact(law, "1e-6", 20).feff) > 0.3      # F_eff -> 0.405..., not 0
 
 
 def test_kink_at_zero_gives_a_linear_weak_regime():
