@@ -113,27 +113,25 @@ def _pick_log(rng: np.random.Generator, candidates: np.ndarray, r: np.ndarray, c
 
 def _stiffness(energy, x, fixed, nodes, directions, timings) -> np.ndarray:
     """k_lin at every probe. Where the batch solve meets negative curvature (AMG-CG sees it
-    anywhere in the network: the equilibrium is not a strict minimum somewhere), the probes are
-    redone with one sparse LU, and a batch holding a probe whose compliance e.H^-1.e is not
-    positive is halved until that probe stands alone; it gets NaN (counted in
-    ``timings["probes_failed"]``), so one buckled region does not void every probe."""
+    anywhere in the network), the probes are redone once by the direct factorisation, whose
+    inertia decides; if the true Hessian is indefinite there the equilibrium is not a strict
+    minimum, k_lin = 1/(e.H^-1.e) has no meaning at any probe, and every probe gets NaN with the
+    reason in ``timings["probes_batch_error"]`` (counted in ``timings["probes_failed"]``).
+    (Halving the batch cannot help: definiteness is a property of the whole matrix.)"""
     from nsim_theory.errors import ConvergenceError
     try:
-        return linear_stiffness(energy, x, fixed, nodes, directions).k
+        res = linear_stiffness(energy, x, fixed, nodes, directions)
+        timings["probes_method"] = getattr(res, "method", "")
+        return res.k
     except ConvergenceError as exc:
         timings["probes_batch_error"] = str(exc)
-    dirs = np.array(np.broadcast_to(np.asarray(directions, dtype=float), (len(nodes), 3)))
-    k = np.full(len(nodes), np.nan)
-
-    def solve(idx: np.ndarray) -> None:
-        try:
-            k[idx] = linear_stiffness(energy, x, fixed, nodes[idx], dirs[idx], method="direct").k
-        except ConvergenceError:
-            if len(idx) > 1:
-                solve(idx[:len(idx) // 2])
-                solve(idx[len(idx) // 2:])
-
-    solve(np.arange(len(nodes)))
+    try:
+        res = linear_stiffness(energy, x, fixed, nodes, directions, method="direct")
+        timings["probes_method"] = getattr(res, "method", "direct")
+        k = np.asarray(res.k, dtype=float)
+    except ConvergenceError as exc:
+        timings["probes_batch_error"] += f"; direct: {exc}"
+        k = np.full(len(nodes), np.nan)
     timings["probes_failed"] = int(np.sum(~np.isfinite(k)))
     return k
 
@@ -645,6 +643,13 @@ def _solver_dict(solve) -> dict:
     return _jsonable(out)
 
 
+def _scene_timings(sc: SceneResult) -> dict:
+    """The scene's own phases (build, minimisation, probes) lifted into the run's timings, so
+    ``--json`` shows ``timings.minimize_s`` beside ``timings.probes_s``."""
+    keep = ("build_s", "minimize_s", "probes_s", "baseline_probes_s", "probes_failed", "probes_method")
+    return {k: v for k, v in sc.timings.items() if k in keep}
+
+
 def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_t, local_residual) -> dict:
     res = scene_res.solve.result if isinstance(scene_res.solve, ContinuationResult) else scene_res.solve
     reg, dec = metrics["regression"], metrics.get("decay_true", {})
@@ -767,6 +772,7 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
               margin=p["margin"], network=net, probe_spacing="log")
     sc = pinned_sphere(p["radius"], p["contraction"], law=law, **kw)
     timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    timings.update(_scene_timings(sc))
     x = np.asarray(sc.positions)
     r_eq = np.linalg.norm(x[sc.probe_nodes], axis=1)
     probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
@@ -807,6 +813,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
               probes=count if count >= 0 else -1, margin=p["margin"], network=net, whole_plane=count < 0)
     sc = ellipsoid_cell(p["radius"], p["contraction"], law=law, baseline=bool(p.get("baseline")), **kw)
     timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    timings.update(_scene_timings(sc))
     x = np.asarray(sc.positions)
     center = sc.body.translation + np.zeros(3)
     r_eq = np.linalg.norm(x[sc.probe_nodes] - center, axis=1)

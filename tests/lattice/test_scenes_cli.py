@@ -70,6 +70,8 @@ def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
     assert saved["probe_k_lin"].shape == (20,)
     assert any((tmp_path / "cache").iterdir())          # reference and calibration cached
     assert (tmp_path / "pinned-sphere.vtu").exists() and obj["vtk"].endswith("pinned-sphere.vtu")
+    t = obj["timings"]                                  # issue 9: probes beside the minimisation
+    assert t["minimize_s"] > 0 and t["probes_s"] > 0 and t["probes_method"] in ("pardiso", "splu", "amg-cg")
 
 
 def test_cli_bad_input(capsys):
