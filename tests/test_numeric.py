@@ -254,7 +254,7 @@ def test_shape_scalar_and_result_object():
 def test_a_family_plan_gives_the_values_of_a_law_prepared_on_its_own(family):
     """A law whose shape was prepared for another law of its family (forms, compiled kernels,
     the choice of forms shared) against the same law prepared from a cold start."""
-    from nsim_theory.bench_laws import FAMILY_DRAWS, clear_shape_caches
+    from nsim_theory.bench.laws import FAMILY_DRAWS, clear_shape_caches
     from nsim_theory.strategies import law_from_family
     rng = np.random.default_rng(7)
     first, second = FAMILY_DRAWS[family](rng), FAMILY_DRAWS[family](rng)

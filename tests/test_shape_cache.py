@@ -62,7 +62,7 @@ def test_an_unreadable_entry_is_recomputed(cache):
 
 def test_laws_prepared_from_the_disk_cache_give_the_same_values(cache):
     """A cold process state (in-memory caches cleared) served from disk, against the first build."""
-    from nsim_theory.bench_laws import clear_shape_caches
+    from nsim_theory.bench.laws import clear_shape_caches
     from nsim_theory.strategies import law_from_family
     sigma = np.logspace(-8, 4, 13)
     clear_shape_caches()

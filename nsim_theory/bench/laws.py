@@ -1,7 +1,7 @@
 """What a new law costs: construction to its first float64 F_eff, per family (issue 15).
 
-``run(quick=...)`` returns a dict (the rows of the table in docs/numeric.md), so a bench
-command can collect it as a suite:
+``run(quick=...)`` returns a dict (the rows of the table in docs/numeric.md); ``nsim bench laws``
+runs it as a suite:
 
 * ``new_law_ms`` — a law of a family whose shape has been seen before in this process
   (the symbolic work, compiled kernels and the choice of forms are shared), median over
@@ -22,11 +22,14 @@ import math
 import platform
 import statistics
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["run", "clear_shape_caches", "FAMILY_DRAWS"]
+from . import Suite, table
+
+__all__ = ["SUITE", "run", "render", "clear_shape_caches", "FAMILY_DRAWS"]
 
 
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -46,7 +49,7 @@ FAMILY_DRAWS: dict[str, Callable[[np.random.Generator], dict[str, float]]] = {
 
 def clear_shape_caches() -> None:
     """Forget every per-shape cache (forms, kernels, plans, parsed strings): a cold start."""
-    from . import forms, laws, numeric, strategies
+    from .. import forms, laws, numeric, strategies
     for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
                numeric._tree_closed_form, numeric._taylor_program, strategies.law_from_family):
         fn.cache_clear()
@@ -55,8 +58,8 @@ def clear_shape_caches() -> None:
 
 
 def _first_feff(family: str, params: dict) -> tuple[float, float, Any]:
-    from .numeric import evaluate
-    from .strategies import law_from_family
+    from ..numeric import evaluate
+    from ..strategies import law_from_family
     t0 = time.perf_counter()
     law = law_from_family(family, **params)
     t1 = time.perf_counter()
@@ -70,8 +73,8 @@ def run(quick: bool = False, seed: int = 0) -> dict:
     import os
     import tempfile
 
-    from . import shape_cache
-    from .exact import feff_exact
+    from .. import shape_cache
+    from ..exact import feff_exact
     rng = np.random.default_rng(seed)
     was = shape_cache.enabled()
     shape_cache.enabled(False)
@@ -135,8 +138,8 @@ def _property_test(examples: int) -> float:
     from hypothesis import HealthCheck, given, settings
     from hypothesis import strategies as st
 
-    from .numeric import evaluate
-    from .strategies import laws, stresses
+    from ..numeric import evaluate
+    from ..strategies import laws, stresses
 
     @settings(max_examples=examples, derandomize=True, database=None, deadline=None,
               suppress_health_check=list(HealthCheck))
@@ -149,3 +152,21 @@ def _property_test(examples: int) -> float:
     t = time.perf_counter()
     prop()
     return time.perf_counter() - t
+
+
+def render(res: dict, out: Path) -> str:
+    """The per-family table (milliseconds, medians) and the property-test time."""
+    rows = [[fam, r["laws"], f"{r['own_ms']:.0f}", f"{r.get('disk_ms', float('nan')):.0f}",
+             f"{r['new_law_ms']:.1f}", f"{r['new_law_construct_ms']:.1f}", f"{r['max_rel_error']:.1e}"]
+            for fam, r in res["families"].items()]
+    return "\n".join([
+        "New law of a family to its first float64 F_eff (ms, median over parameter sets drawn with every",
+        "float digit): prepared on its own (every per-shape cache cleared), from the disk cache in a",
+        "fresh state, and with the family's shape already seen in this process.", "",
+        table(rows, ["family", "laws", "on its own", "shape from disk", "shape shared", "of which Law()",
+                     "max rel. error vs mpmath"]), "",
+        f"Property test over `strategies.laws()`: {res['examples']} examples in {res['property_test_s']:.1f} s."])
+
+
+SUITE = Suite("laws", "New-law cost (issue 15)", run, render,
+              "construction to first F_eff per family, shared shape vs on its own; a property test")
