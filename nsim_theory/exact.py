@@ -22,7 +22,7 @@ from .existence import knl_profile
 from .forms import mp_value
 from .laws import Law, X, as_law
 
-__all__ = ["ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
+__all__ = ["EdgeUnresolved", "ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
 
 _GUARD = 12  # guard digits beyond the requested precision
 _MAX_DPS = 20000  # beyond this the cancellation k_lin - k0 is refused (ConvergenceError)
@@ -46,26 +46,45 @@ class ExactPoint:
         return self.feff / self.sigma
 
 
+class EdgeUnresolved(ConvergenceError):
+    """The root lies closer to the finite end of its interval than the working precision
+    resolves (x = end - u with u below one unit in the last place of end): more digits are needed."""
+
+
+_SQUARINGS = 40  # an infinite bracket grows by squaring up to 2^(2^40): beyond that, no bracket
+
+
 def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -> mpmath.mpf:
     """Solve g(x) = target for x in [lo, hi) where g is increasing and g(lo) <= target.
 
-    ``hi`` may be ``mpmath.inf``. The bracket is grown geometrically (towards a finite
-    ``hi`` by halving the distance) until g exceeds the target, then refined by Newton
-    steps on ``dg`` safeguarded by bisection, to the current mpmath precision.
+    ``hi`` may be ``mpmath.inf``: the bracket then grows by doubling and squaring (any finite
+    root is reached in tens of steps). A finite ``hi`` is approached by halving the distance;
+    when that distance falls below the working precision, :class:`EdgeUnresolved` is raised
+    (g is never evaluated at ``hi`` itself, where it may have a pole). Wide brackets are
+    narrowed geometrically, then Newton steps on ``dg`` safeguarded by bisection refine the
+    root to the current mpmath precision.
     """
     a = mpmath.mpf(lo)
     if mpmath.isinf(hi):
         b = mpmath.mpf(1) if a < 1 else 2 * a
-        grow = lambda b: 2 * b  # noqa: E731
+        grow = lambda b: 2 * b if b < 4 else b * b  # noqa: E731
+        steps = 4 + _SQUARINGS
     else:
         b = (a + hi) / 2
         grow = lambda b: (b + hi) / 2  # noqa: E731
-    for _ in range(4 * mpmath.mp.prec):
+        steps = 4 * mpmath.mp.prec
+    for _ in range(steps):
+        if not mpmath.isinf(hi) and b >= hi:
+            raise EdgeUnresolved(f"{what}: the root is within {mpmath.nstr(abs(hi) * mpmath.eps, 3)} of the end "
+                                 f"x = {mpmath.nstr(hi, 8)}, closer than {mpmath.mp.dps} digits resolve")
         if g(b) >= target:
             break
         a, b = b, grow(b)
     else:
-        raise DomainError(f"{what}: the target {mpmath.nstr(target, 8)} is beyond the range of the map")
+        if mpmath.isinf(hi):
+            raise ConvergenceError(f"{what}: no bracket for the target {mpmath.nstr(target, 8)} "
+                                   f"up to x = {mpmath.nstr(b, 3)}")
+        raise EdgeUnresolved(f"{what}: no bracket below the end x = {mpmath.nstr(hi, 8)} at {mpmath.mp.dps} digits")
     if a == 0 and b > 0:
         # a root near 0 (tiny stresses): bracket it in log scale (b -> b^2) and bisect
         # geometrically, so sigma = 1e-300 costs tens of steps, not a Newton crawl from 1
@@ -78,12 +97,13 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
             c = 0                # the target is not above g near 0 at this precision
         if c > 0:
             a = c
-            while b > 2 * a:
-                mid = mpmath.sqrt(a * b)
-                if g(mid) >= target:
-                    b = mid
-                else:
-                    a = mid
+    if a > 0:
+        while b > 2 * a:         # a wide bracket (near 0, or from squaring): bisect in log scale
+            mid = mpmath.sqrt(a * b)
+            if g(mid) >= target:
+                b = mid
+            else:
+                a = mid
     eps = mpmath.mpf(2) ** (-mpmath.mp.prec + 4)
     x = b
     for _ in range(20 * mpmath.mp.prec):
@@ -104,6 +124,15 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         x = step if step is not None and a < step < b and abs(step - x) < (b - a) / 2 else (a + b) / 2
     raise ConvergenceError(f"{what}: no convergence in {20 * mpmath.mp.prec} steps "
                            f"(bracket [{mpmath.nstr(a, 12)}, {mpmath.nstr(b, 12)}])")
+
+
+def _edge_digits(x, end) -> int:
+    """Digits lost near a finite end: x = end - u carries u only to |end| * 10^-dps, so
+    every quantity that depends on u (f ~ 1/u^2 at a pole) loses log10(|end| / u) digits."""
+    if mpmath.isinf(end) or end == 0 or x is None:
+        return 0
+    u = end - x
+    return int(mpmath.ceil(mpmath.log10(abs(end) / u))) if u > 0 else 0
 
 
 @lru_cache(maxsize=256)
@@ -142,7 +171,15 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
     dps = digits + _GUARD + small
     while True:
         with mpmath.workdps(dps):
-            point = _chain(law, mpmath.mpmathify(sigma), digits, dps)
+            try:
+                point, edge = _chain(law, mpmath.mpmathify(sigma), digits, dps)
+            except EdgeUnresolved:
+                # a root closer to a finite domain end (a pole of f) than this precision
+                # resolves: double it (the distance itself is measured once resolved)
+                if dps >= _MAX_DPS:
+                    raise
+                dps = min(_MAX_DPS, 2 * dps)
+                continue
             if point.sigma == 0:
                 return point
             gap = abs(point.k_lin - mp_value(law._k0))
@@ -150,7 +187,7 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
             # coefficient is 0): a gap of 0 or at the rounding level means every digit of
             # it was lost, so the precision is at least doubled and the gap measured again
             lost = dps if gap == 0 else int(mpmath.ceil(mpmath.log10(point.k_lin / gap)))
-        need = digits + _GUARD + small + lost
+        need = digits + _GUARD + small + lost + edge
         if dps >= need:
             return point
         if gap == 0 and dps >= 4 * (digits + _GUARD + small) and _stays_linear(law, point.gamma, dps):
@@ -182,28 +219,31 @@ def _stays_linear(law: Law, gamma, dps: int) -> bool:
             return False
 
 
-def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
+def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
+    """The chain at the current precision, and the digits lost to the nearness of gamma and
+    x_eff to the finite ends of their intervals (:func:`_edge_digits`)."""
     if not mpmath.isfinite(sigma) or sigma < 0:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: NSIM infers tensile stress, sigma must be >= 0")
     zero = mpmath.mpf(0)
     k0 = mp_value(law._k0)
     if sigma == 0:
-        return ExactPoint(sigma, zero, k0, zero, zero, digits, dps)
+        return ExactPoint(sigma, zero, k0, zero, zero, digits, dps), 0
     lo, hi = law.domain
     smax = law.sigma_max
     if math.isfinite(smax) and sigma >= smax:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)} is beyond the largest tension of {law.name} "
                           f"(sup f = {smax:g})")
     mp = law.mp
-    gamma = invert_increasing(mp.f, mp.df, sigma, 0, mpmath.inf if math.isinf(hi) else mpmath.mpf(hi),
-                              what=f"f^-1({mpmath.nstr(sigma, 8)})")
+    top = mpmath.inf if math.isinf(hi) else mpmath.mpf(hi)
+    gamma = invert_increasing(mp.f, mp.df, sigma, 0, top, what=f"f^-1({mpmath.nstr(sigma, 8)})")
+    edge = _edge_digits(gamma, top)
     k_lin = mp.df(gamma)
     if k_lin < k0:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: k_lin = {mpmath.nstr(k_lin, 8)} < k0 = "
                           f"{mpmath.nstr(k0, 8)} (the spring softens under this stress), so no probe "
                           "force gives the same stiffness and NSIM has no answer")
     if k_lin == k0:   # k_lin - k0 below this precision: provisional, feff_exact raises the precision
-        return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps)
+        return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps), edge
     piece = knl_profile(law).piece_for(k_lin - k0, k_lin)    # the one monotone piece of k_nl holding k_lin
     end = mpmath.inf if math.isinf(piece.b) else mpmath.mpf(piece.b)
     what = f"(f~')^-1({mpmath.nstr(k_lin, 8)})"
@@ -211,7 +251,8 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> ExactPoint:
         x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what)
     else:   # a unique preimage on a falling piece: solve -k_nl(x) = -k_lin
         x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, piece.a, end, what=what)
-    return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps)
+    edge = max(edge, _edge_digits(x_eff, end))
+    return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps), edge
 
 
 def feff_exact_many(law: Law | str, sigmas: Iterable, digits: int = 50) -> list[ExactPoint]:
@@ -229,4 +270,4 @@ def feff_fixed_precision(law: Law | str, sigma, dps: int) -> ExactPoint:
     law = as_law(law)
     _check_invertible(law)
     with mpmath.workdps(dps):
-        return _chain(law, mpmath.mpmathify(sigma), dps, dps)
+        return _chain(law, mpmath.mpmathify(sigma), dps, dps)[0]
