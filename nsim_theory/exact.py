@@ -75,6 +75,7 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         steps = 4 * mpmath.mp.prec
     for _ in range(steps):
         if not mpmath.isinf(hi) and b >= hi:
+            _beyond_end(g, target, hi, what)
             raise EdgeUnresolved(f"{what}: the root is within {mpmath.nstr(abs(hi) * mpmath.eps, 3)} of the end "
                                  f"x = {mpmath.nstr(hi, 8)}, closer than {mpmath.mp.dps} digits resolve")
         if g(b) >= target:
@@ -124,6 +125,19 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         x = step if step is not None and a < step < b and abs(step - x) < (b - a) / 2 else (a + b) / 2
     raise ConvergenceError(f"{what}: no convergence in {20 * mpmath.mp.prec} steps "
                            f"(bracket [{mpmath.nstr(a, 12)}, {mpmath.nstr(b, 12)}])")
+
+
+def _beyond_end(g: Callable, target, hi, what: str) -> None:
+    """DomainError if g is finite at the end hi and below the target there (g is continuous
+    and increasing up to hi, so no precision reaches the target); a pole (or a value at or
+    above the target) returns: the root is just unresolved."""
+    try:
+        v = g(hi)
+    except (ZeroDivisionError, ValueError, OverflowError):
+        return
+    if mpmath.isfinite(v) and v < target:
+        raise DomainError(f"{what}: the target {mpmath.nstr(target, 8)} is beyond the range of the map "
+                          f"(its value at the end x = {mpmath.nstr(hi, 17)} is {mpmath.nstr(v, 17)})")
 
 
 def _edge_digits(x, end) -> int:
