@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nsim_theory.cli import DOMAIN_HELP, domain_from_args
 from nsim_theory.errors import NsimError
 
 __all__ = ["register_scene"]
@@ -194,6 +195,7 @@ def register_scene(subparsers) -> None:
                           "(docs/nsim3d.md); quick = for tests")
     run.add_argument("--law", default=None, metavar="NAME|EXPR",
                      help="spring law (catalog name or expression in x; default exp(mu*x) - 1)")
+    run.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     run.add_argument("--param", action="append", metavar="K=V",
                      help="override a preset parameter (radius=20.5, probes=100; lists as 0.01,0.05) or set a "
                           "law parameter; repeatable")
@@ -271,7 +273,8 @@ def _scene_run(args) -> int:
     if args.figures and args.out is None:
         raise NsimError("--figures needs --out DIR")
     params = _scene_params(args.param)
-    run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args))
+    run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
+                    domain=domain_from_args(args))
     full = run.to_dict()
     full["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}

@@ -547,14 +547,18 @@ def preset_params(scene: str, preset: str = "default", overrides: dict | None = 
     return p, law_params
 
 
-def _scene_law(law, mu: float, law_params: dict):
-    from nsim_theory import as_law
+def _scene_law(law, mu: float, law_params: dict, domain: tuple[float, float] | None = None):
+    from nsim_theory import Law, as_law
     if law is None:
         if law_params:
             raise DomainError(f"unknown parameter(s) {', '.join(law_params)} for the default law exp(mu x) - 1 "
                               "(its parameter is mu)")
-        return as_law("exponential", mu=mu)
-    return as_law(law, **law_params)
+        law, law_params = "exponential", {"mu": mu}
+    if domain is None:
+        return as_law(law, **law_params)
+    if isinstance(law, Law):
+        raise DomainError("domain= applies to a law given by name or expression; a Law carries its own")
+    return Law(law, domain=domain, **law_params)
 
 
 # ---------------------------------------------------------------------------- cache
@@ -948,9 +952,10 @@ RUNNERS = {"homogeneous-prestrain": run_homogeneous_prestrain, "pinned-sphere": 
 
 
 def run_scene(name: str, preset: str = "default", *, law=None, params: dict | None = None, seed: int = 0,
-              cache_dir: str | Path | None = None) -> SceneRun:
+              cache_dir: str | Path | None = None, domain: tuple[float, float] | None = None) -> SceneRun:
     """Run one NSIM scene at a preset: build, relax, probe, infer, compare with the truth and
-    the controls. ``law``: a Law, catalog name or expression (default exp(mu x) - 1);
+    the controls. ``law``: a Law, catalog name or expression (default exp(mu x) - 1), restricted
+    to ``domain`` (lo, hi) when given (default: its natural domain);
     ``params`` override preset keys (others are the law's parameters); reference curves and
     calibrations are read from / written to ``cache_dir`` (keyed by law, parameters, seeds)."""
     if name not in RUNNERS:
@@ -960,7 +965,7 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     _validate(p)
     if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
         law_params = dict(law_params, mu=params["mu"])
-    the_law = _scene_law(law, p.get("mu", 50.0), law_params)
+    the_law = _scene_law(law, p.get("mu", 50.0), law_params, domain)
     timings: dict = {}
     success, message, results, arrays, scene = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)
     p = dict(p, law=str(the_law.f), law_name=the_law.name)

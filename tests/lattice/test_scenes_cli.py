@@ -84,3 +84,13 @@ def test_cli_bad_input(capsys):
     assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--no-cache", "--cache", "x"]) == 2
     err = capsys.readouterr().err
     assert "error" in err and "Traceback" not in err
+
+
+def test_domain_reaches_the_scene_law_and_a_bad_one_is_refused(capsys):
+    from lattice.scenes import _scene_law
+    law = _scene_law("wlc", 50.0, {}, (-np.inf, 0.9))
+    assert law.domain == (-np.inf, 0.9)
+    assert _scene_law(None, 20.0, {}, (-1.0, 2.0)).domain == (-1.0, 2.0)
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--domain", "0.5,1", "--no-cache"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "domain" in err
