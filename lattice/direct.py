@@ -140,15 +140,8 @@ class Factorization:
         d = np.asarray(directions, dtype=float).reshape(len(dofs), 3)
         t0 = time.perf_counter()
         out = np.empty(len(dofs))
-        chunk = max(1, min(len(dofs), _RHS_BYTES // (16 * self.n)))
-        mine = self._selected is not None and np.isin(
-            (dofs[:, None] + np.arange(3)).ravel(), self._selected).all()
-        for lo in range(0, len(dofs), chunk):
-            sl = slice(lo, lo + chunk)
-            cols = np.arange(len(dofs[sl]))
-            b = np.zeros((self.n, len(cols)), order="F")
-            for a in range(3):
-                b[dofs[sl] + a, cols] = d[sl, a]
+        mine = self._analysed_for(dofs)
+        for sl, cols, b in self._rhs_blocks(dofs, d):
             if self.backend == "splu":
                 x = self._impl.solve(b)
                 out[sl] = np.einsum("ij,ij->j", b, x)
@@ -161,6 +154,23 @@ class Factorization:
                 out[sl] = np.einsum("ij,ij->j", y, z)
         self.timings["solve_s"] = self.timings.get("solve_s", 0.0) + time.perf_counter() - t0
         return out
+
+    def _analysed_for(self, dofs: np.ndarray) -> bool:
+        """Whether PARDISO's partial solve was analysed for every unknown of these probes."""
+        return self._selected is not None and bool(np.isin(
+            (dofs[:, None] + np.arange(3)).ravel(), self._selected).all())
+
+    def _rhs_blocks(self, dofs: np.ndarray, d: np.ndarray):
+        """Right-hand sides ``b_k = d_k`` on the 3 unknowns of ``dofs[k]``, in column blocks that
+        fit ``_RHS_BYTES``: yields ``(slice of k, column index, b)``."""
+        chunk = max(1, min(len(dofs), _RHS_BYTES // (16 * self.n)))
+        for lo in range(0, len(dofs), chunk):
+            sl = slice(lo, lo + chunk)
+            cols = np.arange(len(dofs[sl]))
+            b = np.zeros((self.n, len(cols)), order="F")
+            for a in range(3):
+                b[dofs[sl] + a, cols] = d[sl, a]
+            yield sl, cols, b
 
     def diagonal_blocks(self, dofs: np.ndarray) -> np.ndarray:
         """The 3x3 blocks of ``H^-1`` on the unknowns ``dofs[k] .. dofs[k] + 2``: ``(m, 3, 3)``.
@@ -180,15 +190,8 @@ class Factorization:
     def _columns(self, dofs: np.ndarray, d: np.ndarray) -> np.ndarray:
         """``(H^-1 b_k)`` on the 3 unknowns of ``dofs[k]``, ``b_k = d_k`` on them: ``(m, 3)``."""
         out = np.empty((len(dofs), 3))
-        chunk = max(1, min(len(dofs), _RHS_BYTES // (16 * self.n)))
-        mine = self._selected is not None and np.isin(
-            (dofs[:, None] + np.arange(3)).ravel(), self._selected).all()
-        for lo in range(0, len(dofs), chunk):
-            sl = slice(lo, lo + chunk)
-            cols = np.arange(len(dofs[sl]))
-            b = np.zeros((self.n, len(cols)), order="F")
-            for a in range(3):
-                b[dofs[sl] + a, cols] = d[sl, a]
+        mine = self._analysed_for(dofs)
+        for sl, cols, b in self._rhs_blocks(dofs, d):
             if self.backend == "splu":
                 x = self._impl.solve(b)
             else:
