@@ -656,7 +656,7 @@ def _scene_timings(sc: SceneResult) -> dict:
 
 def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_t, local_residual) -> dict:
     res = scene_res.solve.result if isinstance(scene_res.solve, ContinuationResult) else scene_res.solve
-    reg, dec = metrics["regression"], metrics.get("decay_true", {})
+    reg = metrics["regression"]
     s = scene_res.summary()
     return {
         "nodes": s["nodes"], "bonds": s["bonds"], "iterations": s["iterations"], "energy": s["energy"],
@@ -766,9 +766,35 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
     return success, msg, res, arrays, ok_runs[-1]
 
 
-def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def _linear_control(p: dict, law, timings: dict, run, decay_points, edges) -> tuple:
+    """The same scene with linear springs of the law's k0 (``run(law)``), when the preset asks:
+    ``(result or None, summary dict or None)``; its decay is fitted over ``edges`` on the points
+    ``decay_points(result) -> (r, sigma)``."""
     from nsim_theory import as_law
-    from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
+    from .nsim3d import binned_decay
+    if not p.get("linear_control"):
+        return None, None
+    t1 = time.perf_counter()
+    lin = run(as_law(f"{law.k0!r}*x"))
+    timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
+    out = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
+    if lin.success:
+        out["decay"] = binned_decay(*decay_points(lin), bins=edges).to_dict()
+    return lin, out
+
+
+def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
+    """A cell scene's (success, message, results, arrays, scene): the linear control's stress
+    joins the arrays; success needs the scene and the calibration."""
+    if lin is not None and lin.success:
+        arrays["linear_stress"] = lin.stress
+        arrays["linear_r"] = lin.distance
+    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
+    return sc.success and cal.success, msg, res, arrays, sc
+
+
+def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+    from .nsim3d import infer_probes, max_local_residual, nsim_metrics
     ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
     t0 = time.perf_counter()
     net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
@@ -785,29 +811,17 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     lame = _lame_decay(sc.distance, p["cell_radius"], net.radius, p["contraction"], law.k0, edges)
     fixed = contracted_ball(net, p["cell_radius"], p["contraction"]).fixed
     loc = max_local_residual(SpringEnergy(net, law), x, fixed)
-    lin, lin_dict = None, None
-    if p.get("linear_control"):
-        t1 = time.perf_counter()
-        lin = pinned_sphere(p["radius"], p["contraction"], law=as_law(f"{law.k0!r}*x"), **kw)
-        timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
-        lin_dict = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
-        if lin.success:
-            lin_dict["decay"] = binned_decay(lin.distance, lin.stress, bins=edges).to_dict()
+    lin, lin_dict = _linear_control(p, law, timings, lambda k_law: pinned_sphere(
+        p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance, r.stress), edges)
     res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["lame"] = lame
     res["linear_control"] = lin_dict
     arrays = _probe_arrays(sc, probes, r_eq)
-    if lin is not None and lin.success:
-        arrays["linear_stress"] = lin.stress
-        arrays["linear_r"] = lin.distance
-    success = sc.success and cal.success
-    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return success, msg, res, arrays, sc
+    return _cell_outcome(sc, cal, res, arrays, lin)
 
 
 def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
-    from nsim_theory import as_law
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
     ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
     t0 = time.perf_counter()
@@ -844,14 +858,8 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     be_inner = BodyEnergy(SpringEnergy(net, law), ellipsoid_body(net, p["semi_axes"],
                                                                   contraction=p["contraction"])).inner
     loc = max_local_residual(be_inner, x, fixed)
-    lin_dict, lin = None, None
-    if p.get("linear_control"):
-        t1 = time.perf_counter()
-        lin = ellipsoid_cell(p["radius"], p["contraction"], law=as_law(f"{law.k0!r}*x"), **kw)
-        timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
-        lin_dict = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
-        if lin.success:
-            lin_dict["decay"] = binned_decay(lin.distance[along], lin.stress[along], bins=edges).to_dict()
+    lin, lin_dict = _linear_control(p, law, timings, lambda k_law: ellipsoid_cell(
+        p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance[along], r.stress[along]), edges)
     res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["decay_exponent_whole_plane"] = metrics["decay_whole_plane"]["p"]
@@ -873,12 +881,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     arrays["probe_class"] = sc.probe_class
     if sc.k_lin_baseline is not None:
         arrays["probe_k_lin_baseline"] = sc.k_lin_baseline
-    if lin is not None and lin.success:
-        arrays["linear_stress"] = lin.stress
-        arrays["linear_r"] = lin.distance
-    success = sc.success and cal.success
-    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return success, msg, res, arrays, sc
+    return _cell_outcome(sc, cal, res, arrays, lin)
 
 
 def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple:
