@@ -34,7 +34,7 @@ def config(docs_dir: Path, site_dir: Path) -> dict:
         "nav": [{"Home": "index.md"},
                 {"Derivation of SI §4": ["derivation/index.md"] + [f"derivation/step-{k}.md" for k in STEPS]},
                 {"Claims": "claims-table.md"}, {"Catalog": "catalog.md"},
-                {"Lattice (3D)": "lattice.md"}, {"Inference": "inference.md"}, {"Numeric F_eff": "numeric.md"},
+                {"Lattice (3D)": "lattice.md"}, {"NSIM in 3D": "nsim3d.md"}, {"Inference": "inference.md"}, {"Numeric F_eff": "numeric.md"},
                 {"Reference data": "reference-data.md"}, {"Benchmarks": "benchmarks/index.md"},
                 {"API": "api/index.md"}],
         "hooks": [str(_HERE / "mathml_hook.py")],
