@@ -13,8 +13,8 @@ iterations from rest). :func:`robust_step` tries, in order:
 3. ``"rest"``: the same continuation from the rest state (load ``rest_load``).
 
 The landscape is non-convex: different paths can reach different minima. The path taken is
-recorded, and ``cross_check`` (on a step that needed a retry) also runs the path not taken from
-rest, so a caller can say when two paths disagree.
+recorded, and ``cross_check`` (on a step that needed a retry, or on every step) also runs the path
+not taken from rest, so a caller can say when two paths disagree.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
                 load_from: float, rest: np.ndarray | None = None, rest_load: float = 0.0,
                 guess: Callable[[np.ndarray, float, float], np.ndarray] | None = None,
                 rtol: float = 1e-8, atol: float | Callable[[float], float] = 1e-12, max_iter: int = 100,
-                min_fraction: float = 1.0 / 64, cross_check: bool = False,
+                min_fraction: float = 1.0 / 64, cross_check: bool | str = False,
                 paths: tuple = ("direct", "substeps", "rest"), **minimize_options) -> PathStep:
     """Minimise at ``load``, starting from ``start`` (converged at ``load_from``).
 
@@ -96,14 +96,17 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
     min_fraction
         The smallest sub-step, as a fraction of the increment being retried.
     cross_check
-        When the step needed a retry, also run the path not taken from ``rest`` so that
-        :attr:`PathStep.alternate` holds a second minimum to compare.
+        ``True`` (or ``"retries"``): when the step needed a retry, also run the path not taken from
+        ``rest`` so that :attr:`PathStep.alternate` holds a second minimum to compare; ``"all"``:
+        also after a direct step (the ramp from rest); ``False``: never.
     paths
         The attempts to make, in this order (a caller that already saw the direct attempt
         fail passes ``("substeps", "rest")``).
     """
     if not paths or any(p not in PATHS[:3] for p in paths):
         raise DomainError(f"paths must be a non-empty tuple of {PATHS[:3]}, got {paths!r}")
+    if cross_check not in (True, False, "retries", "all"):
+        raise DomainError(f"cross_check must be True, False, 'retries' or 'all', got {cross_check!r}")
     if not 0.0 < min_fraction <= 0.5:
         raise DomainError(f"min_fraction must lie in (0, 0.5], got {min_fraction!r}")
     t0 = time.perf_counter()
@@ -151,7 +154,11 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
                        max_iter=max_iter, **minimize_options)
         record("direct", res, time.perf_counter() - t1)
         if res.success:
-            return done("direct", res)
+            alt = None
+            if cross_check == "all" and rest_differs:
+                rres = ramp(rest, rest_load, 1)
+                alt = rres.result if rres.success else None
+            return done("direct", res, alt)
         last = res
     # 2. halved increments from the previous state
     if "substeps" in paths:
@@ -160,7 +167,7 @@ def robust_step(energy, fixed: np.ndarray, problem: Problem, load: float, *, sta
         record("substeps", cres, time.perf_counter() - t1)
         if cres.success:
             alt = None
-            if cross_check and rest_differs:
+            if cross_check and rest_differs:          # True, "retries" or "all"
                 rres = ramp(rest, rest_load, 1)
                 alt = rres.result if rres.success else None
             return done("substeps", cres.result, alt)

@@ -5,7 +5,7 @@
   side by side in one run (same equilibrium, same probes).
 * :func:`curve_suite`: the unstressed reference curve (shell fixed, probe at the free node nearest
   the centre, along (111), default forces) with retries: how many forces converge, by which path,
-  whether k_nl increases, the wall time.
+  whether k_nl increases, the wall and CPU time, the peak memory.
 
 Both return plain dicts (machine and load included); library code, nothing printed.
 """
@@ -53,9 +53,16 @@ def center_probe(network, direction=AXIS_111) -> int:
 
 
 def curve_suite(radii=(16.0, 25.5), *, mu: float = 50.0, fiber_length: int = 22, seed: int = 0,
-                forces=None, progress: Callable[[str], None] | None = None) -> dict:
-    """The unstressed reference curve at each radius (issue 13's check), with retries."""
+                forces=None, cross_check: bool | str = True,
+                progress: Callable[[str], None] | None = None) -> dict:
+    """The unstressed reference curve at each radius (issue 13's check), with retries.
+
+    ``cross_check`` as for :func:`~lattice.probes.force_displacement_curve` (``"all"`` also
+    ramps every force from rest, to find where two paths reach different minima; it costs
+    about one more minimisation per force, so its times are not those of the plain curve).
+    """
     from .probes import force_displacement_curve
+    from .solver import peak_memory_mb
 
     rows = []
     for radius in radii:
@@ -63,22 +70,24 @@ def curve_suite(radii=(16.0, 25.5), *, mu: float = 50.0, fiber_length: int = 22,
         energy = SpringEnergy(net, "exponential", mu=mu)
         node = center_probe(net)
         load0 = _load()
-        t0 = time.perf_counter()
-        curve = force_displacement_curve(energy, net.positions, net.shell, node, AXIS_111, forces=forces)
-        wall = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), time.process_time()
+        curve = force_displacement_curve(energy, net.positions, net.shell, node, AXIS_111, forces=forces,
+                                         cross_check=cross_check)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         k = curve.k_nl[curve.k_nl_valid]
         row = {"radius": radius, "nodes": net.n_nodes, "free_dof": 3 * int((~net.shell).sum()), "node": node,
                "forces": len(curve.forces), "converged": int(curve.success.sum()),
                "valid": int(curve.k_nl_valid.sum()), "k_nl_increasing": bool(np.all(np.diff(k) > 0)),
                "k_min": float(k.min()) if k.size else None, "k_max": float(k.max()) if k.size else None,
                "paths": {p: curve.path.count(p) for p in sorted(set(curve.path))},
-               "path_dependent": int(np.sum(curve.path_dependent)), "wall_s": round(wall, 2),
+               "path_dependent": int(np.sum(curve.path_dependent)), "cross_check": cross_check,
+               "wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "peak_memory_mb": peak_memory_mb(),
                "load_before": load0, "load_after": _load(), "curve": curve.summary(),
                "iterations": [int(v) for v in curve.iterations]}
         rows.append(row)
         if progress:
             progress(f"curve R={radius}: {row['converged']}/{row['forces']} converged, paths {row['paths']}, "
-                     f"k_nl {row['k_min']:.4g}..{row['k_max']:.4g}, {wall:.1f} s")
+                     f"k_nl {row['k_min']:.4g}..{row['k_max']:.4g}, {wall:.1f} s wall, {cpu:.1f} s CPU")
     return {"suite": "probe-curves", "machine": _machine(), "rows": rows}
 
 

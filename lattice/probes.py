@@ -178,8 +178,10 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
 class FiniteProbe:
     """Stiffness from an actual minimisation under a point force: ``k = F / (u . e)``.
 
-    ``path``: how the minimum was reached (see :mod:`lattice.paths`); ``predicted``: whether
-    the minimisation started from the linear response ``x + F H^-1 e`` of a factorisation.
+    ``path``: how the minimum was reached (see :mod:`lattice.paths`; ``"failed"``: no path
+    converged, and ``displacement`` and ``k`` are NaN); ``predicted``: whether the minimisation
+    started from the linear response ``x + F H^-1 e`` of a factorisation; ``attempts``: what
+    each path tried.
     """
 
     node: int
@@ -192,6 +194,10 @@ class FiniteProbe:
     predicted: bool = False
     attempts: tuple = ()
 
+    @property
+    def success(self) -> bool:
+        return bool(self.result.success)
+
     def __repr__(self) -> str:
         return (f"FiniteProbe(node={self.node}, force={self.force:.4g}, displacement={self.displacement:.4g}, "
                 f"k={self.k:.6g}, success={self.result.success}, path={self.path!r})")
@@ -200,7 +206,7 @@ class FiniteProbe:
 def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                                   direction=None, *, displacement: float = 1e-3,
                                   k_guess: float | None = None, rtol: float = 1e-10,
-                                  factorization: Factorization | None = None) -> FiniteProbe:
+                                  factorization: Factorization | None = None, max_iter: int = 100) -> FiniteProbe:
     """SI §2's probe: push ``node`` with a force sized to move it by about ``displacement``,
     re-minimise, and return ``F / u``.
 
@@ -208,8 +214,9 @@ def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np
     of the true Hessian at ``x`` (``factorization``, e.g. ``linear_stiffness(...,
     keep_factorization=True).factorization``, else one made here when a direct solver runs).
     With a factorisation the minimisation starts from the linear response ``x + F H^-1 e``
-    (one more solve) instead of ``x``. A minimisation that fails is retried with the force
-    ramped in halved increments (:func:`lattice.paths.robust_step`); ``path`` says which ran.
+    (one more solve) instead of ``x``. A minimisation that fails (``max_iter`` Newton iterations
+    per attempt) is retried with the force ramped in halved increments
+    (:func:`lattice.paths.robust_step`); ``path`` says which ran, ``attempts`` what each cost.
     """
     fixed = np.asarray(fixed, dtype=bool)
     nodes = _check_nodes([node], fixed)
@@ -242,10 +249,11 @@ def finite_displacement_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np
 
     guess = None if step is None else (lambda state, s0, s1: state + (s1 - s0) * step)
     res = robust_step(energy, fixed, problem, force, start=x, load_from=0.0, guess=guess, rtol=rtol,
-                      atol=1e-10 * force)
-    u = float((res.positions[node] - x[node]) @ e)
-    return FiniteProbe(int(node), e, force, u, force / u if u != 0 else np.inf, res.result, res.path,
-                       step is not None, res.attempts)
+                      atol=1e-10 * force, max_iter=max_iter)
+    # an unconverged state has no stiffness to report: NaN, with the attempts that failed
+    u = float((res.positions[node] - x[node]) @ e) if res.success else np.nan
+    k = (force / u if u != 0 else np.inf) if res.success else np.nan
+    return FiniteProbe(int(node), e, force, u, k, res.result, res.path, step is not None, res.attempts)
 
 
 @dataclass(frozen=True)
@@ -296,9 +304,10 @@ class ForceDisplacementCurve:
     Per force: whether it converged (``success``), how (``path``: ``"direct"`` from the previous
     force's minimum, ``"substeps"`` with the increment halved, ``"rest"`` ramped from the rest
     state, ``"failed"``), the minimum reached (``displacements``, ``energies``) and, where a retry
-    also let a second path converge (``cross_check``), that path's displacement
-    (``alternate_displacements``, NaN otherwise) and whether the two differ (``path_dependent``:
-    the landscape is non-convex, the curve keeps the quasi-static continuation's minimum).
+    also let a second path converge (``cross_check``), that path's displacement and energy
+    (``alternate_displacements``, ``alternate_energies``, NaN otherwise) and whether the two
+    displacements differ (``path_dependent``: the landscape is non-convex, the curve keeps the
+    quasi-static continuation's minimum).
     """
 
     node: int
@@ -315,6 +324,7 @@ class ForceDisplacementCurve:
     alternate_displacements: np.ndarray | None = None
     path_dependent: np.ndarray | None = None
     attempts: tuple = ()                # per force, the attempts of lattice.paths.robust_step
+    alternate_energies: np.ndarray | None = None
 
     @property
     def k_range(self) -> tuple[float, float]:
@@ -348,7 +358,13 @@ class ForceDisplacementCurve:
                 "k_nl": [None if not np.isfinite(v) else float(v) for v in self.k_nl],
                 "success": [bool(v) for v in self.success], "path": list(self.path),
                 "path_dependent": [bool(v) for v in self.path_dependent] if self.path_dependent is not None
-                else None, "converged": int(self.success.sum()), "k_min": lo, "k_max": hi,
+                else None,
+                "alternate_displacements": None if self.alternate_displacements is None else
+                [None if not np.isfinite(v) else float(v) for v in self.alternate_displacements],
+                "energies": None if self.energies is None else
+                [None if not np.isfinite(v) else float(v) for v in self.energies],
+                "alternate_energies": None if self.alternate_energies is None else
+                [None if not np.isfinite(v) else float(v) for v in self.alternate_energies], "converged": int(self.success.sum()), "k_min": lo, "k_max": hi,
                 "retries": [{"force": float(self.forces[k]), "attempts": list(a)}
                             for k, a in enumerate(self.attempts) if len(a) > 1],
                 "wall_s": round(self.wall_s, 3)}
@@ -412,11 +428,12 @@ class _Tracer:
                              "wall_s": round(res.wall_s, 3), "message": res.message},)
                 alt, iters = None, res.iterations
             row = {"force": f, "success": bool(res.success), "path": path, "iterations": int(iters),
-                   "attempts": attempts, "u": np.nan, "energy": np.nan, "u_alt": np.nan, "dependent": False}
+                   "attempts": attempts, "u": np.nan, "energy": np.nan, "u_alt": np.nan, "energy_alt": np.nan,
+                   "dependent": False}
             if res.success:
                 row["u"], row["energy"] = self.displacement(res.positions), float(res.energy)
                 if alt is not None:
-                    row["u_alt"] = self.displacement(alt.positions)
+                    row["u_alt"], row["energy_alt"] = self.displacement(alt.positions), float(alt.energy)
                     scale = max(abs(row["u"]), abs(row["u_alt"]), 1e-300)
                     row["dependent"] = abs(row["u_alt"] - row["u"]) > self.path_tol * scale
                 self.state, self.f_done = np.array(res.positions), f
@@ -443,12 +460,13 @@ class _Tracer:
             int(self.node), self.e, forces, disp, ok, k_nl, valid, time.perf_counter() - self.t0,
             tuple(r["path"] for r in rows), np.array([r["energy"] for r in rows]),
             np.array([r["iterations"] for r in rows]), np.array([r["u_alt"] for r in rows]),
-            np.array([r["dependent"] for r in rows], dtype=bool), tuple(r["attempts"] for r in rows))
+            np.array([r["dependent"] for r in rows], dtype=bool), tuple(r["attempts"] for r in rows),
+            np.array([r["energy_alt"] for r in rows]))
 
 
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                              direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
-                             cross_check: bool = True, max_iter: int = 100,
+                             cross_check: bool | str = True, max_iter: int = 100,
                              precondition: str = "amg") -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
     each step starting from the previous force's minimum (quasi-static continuation).
@@ -456,8 +474,9 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     A failed step is retried (``retry``, see :func:`lattice.paths.robust_step`) with the force
     increment halved from the last minimum, then ramped from rest; a force that still fails is
     recorded (``success`` False, ``path`` "failed") and the next force continues from the last
-    minimum. ``cross_check``: where a retry was needed, the path not taken is run too and a
-    different displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
+    minimum. ``cross_check``: where a retry was needed (``True``), or at every force (``"all"``),
+    the path not taken (the ramp from rest, for a direct step) is run too and a different
+    displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
     per attempt (and per sub-step). ``precondition="factorization"`` factorises the Hessian at
     rest once and preconditions every Newton step's CG with it (measured in docs/lattice.md:
     it does not pay at the default forces); ``"amg"`` (default) builds AMG hierarchies.

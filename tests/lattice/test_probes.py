@@ -4,7 +4,7 @@ import scipy.sparse as sps
 
 from nsim_theory.errors import ConvergenceError, DomainError
 from lattice import (BodyEnergy, SpringEnergy, ellipsoid_body, fcc_sphere, finite_displacement_stiffness,
-                     force_displacement_curve, linear_stiffness, relax_body)
+                     force_displacement_curve, linear_stiffness, minimize, relax_body)
 from lattice import direct
 from lattice.direct import DirectSolveUnavailable, factorize
 from lattice.probes import covering_curve
@@ -247,6 +247,48 @@ def test_a_force_that_cannot_converge_is_skipped_not_the_rest(small_curve_setup)
     assert curve.path[3] == "failed" and not curve.success[3]
     assert [a["path"] for a in curve.attempts[3]] == ["direct", "substeps", "rest"]
     assert len(curve.path) == 5                      # it went on to the last force
+
+
+def test_finite_displacement_probe_retries_a_failed_minimisation(small_curve_setup):
+    """A 0.1 push (100x the SI's) with 4 Newton iterations fails in one go; halved force increments
+    recover it, to the minimum one minimisation with the default budget reaches."""
+    energy, x, fixed, node = small_curve_setup
+    k = linear_stiffness(energy, x, fixed, [node], [1, 1, 1]).k[0]
+    force = 0.1 * k
+    e = np.ones(3) / np.sqrt(3.0)
+    ext = np.zeros_like(x)
+    ext[node] = force * e
+    # the premise: the direct minimisation with 4 iterations fails
+    assert not minimize(energy, x, fixed, external=ext, rtol=1e-10, atol=1e-10 * force, max_iter=4).success
+    probe = finite_displacement_stiffness(energy, x, fixed, node, [1, 1, 1], displacement=0.1, k_guess=k, max_iter=4)
+    assert probe.success and probe.path == "substeps"
+    assert [(a["path"], a["success"]) for a in probe.attempts] == [("direct", False), ("substeps", True)]
+    ref = minimize(energy, x, fixed, external=ext, rtol=1e-12, atol=1e-12 * force)
+    assert ref.success
+    u_ref = float((ref.positions[node] - x[node]) @ e)
+    assert probe.displacement == pytest.approx(u_ref, rel=1e-7)
+    assert probe.k == pytest.approx(force / u_ref, rel=1e-7)
+    # a push no path reaches is reported as failed, with no stiffness
+    stuck = finite_displacement_stiffness(energy, x, fixed, node, [1, 1, 1], displacement=0.3, k_guess=k, max_iter=2)
+    assert not stuck.success and stuck.path == "failed"
+    assert np.isnan(stuck.k) and np.isnan(stuck.displacement)
+
+
+def test_cross_check_all_runs_the_ramp_from_rest_after_direct_steps(small_curve_setup):
+    energy, x, fixed, node = small_curve_setup
+    forces = np.logspace(-3, 1.5, 5)
+    curve = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, cross_check="all")
+    assert curve.path == ("direct",) * 5
+    # a second path (the ramp from rest) converged at every force after the first (whose start is rest)
+    assert np.isnan(curve.alternate_displacements[0])
+    assert np.all(np.isfinite(curve.alternate_displacements[1:]))
+    assert np.allclose(curve.alternate_displacements[1:], curve.displacements[1:], rtol=1e-6)
+    assert np.allclose(curve.alternate_energies[1:], curve.energies[1:], rtol=1e-9)
+    assert not curve.path_dependent.any()
+    default = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces)
+    assert np.all(np.isnan(default.alternate_displacements))       # no retry: nothing to cross-check
+    with pytest.raises(DomainError):
+        force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, cross_check="some")
 
 
 def test_reference_curve_extends_to_cover_and_reports_coverage(small_curve_setup):
