@@ -203,7 +203,12 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
 
 def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> list[SceneResult]:
     """The prestrain series of SI Fig. 6: one network, increasing strains, each solve
-    starting from the previous equilibrium mapped affinely to the new boundary."""
+    starting from the previous equilibrium mapped affinely to the new boundary.
+
+    A strain whose solve fails is retried (:func:`lattice.paths.affine_step`: halved strain
+    increments from the last equilibrium, then from rest); its ``params`` then say ``path``
+    (``"substeps"``, ``"rest"`` or ``"failed"``) and ``path_attempts``. A strain that still
+    fails is returned unconverged and the next one starts from the last equilibrium."""
     strains = [float(s) for s in strains]
     if not strains:
         raise DomainError("give at least one strain")
@@ -221,7 +226,7 @@ def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> lis
                                paths=("substeps", "rest"))
             if step.success:
                 res = homogeneous_prestrain(radius, s, network=net, x0=step.positions, **kwargs)
-                res = replace(res, params={**res.params, "path": step.path, "path_attempts": list(step.attempts)})
+            res = replace(res, params={**res.params, "path": step.path, "path_attempts": list(step.attempts)})
         out.append(res)
         if res.success:
             prev_x, prev_f, prev_s = np.asarray(res.positions), f, s

@@ -57,3 +57,28 @@ def test_prestrain_series_retries_a_failed_strain(sphere, monkeypatch):
     assert all(r.success for r in out)
     assert out[1].params.get("path") in ("substeps", "rest")
     assert np.all(np.isfinite(out[1].k_lin))
+
+
+def test_prestrain_series_goes_on_past_a_strain_no_path_reaches(sphere, monkeypatch):
+    """6 Newton iterations reach 2 % from rest (5 needed) and 3 % from 2 % (5), not 12 % from 2 % (7)."""
+    net, _ = sphere
+    np.random.seed(12345)           # pyamg's start vectors: iteration counts do not vary run to run
+
+    def few_iterations(*args, **kwargs):
+        return solver_minimize(*args, **{**kwargs, "max_iter": 6})
+
+    def hopeless_retry(*args, **kwargs):          # every retry gets one Newton iteration per attempt
+        return affine_step(*args, **{**kwargs, "max_iter": 1})
+
+    monkeypatch.setattr(scenes, "minimize", few_iterations)
+    monkeypatch.setattr(scenes, "affine_step", hopeless_retry)
+    out = scenes.homogeneous_prestrain_series([0.02, 0.12, 0.03], radius=5.0, network=net, mu=20, probes=2,
+                                              fiber_length=4, rtol=1e-9, margin=1.0)
+    assert [r.success for r in out] == [True, False, True]
+    assert out[1].params["path"] == "failed"
+    assert [a["path"] for a in out[1].params["path_attempts"]] == ["substeps", "rest"]
+    assert not any(a["success"] for a in out[1].params["path_attempts"])
+    # the 3 % strain went on from the 2 % equilibrium: the same minimum as a solve from rest
+    ref = solver_minimize(SpringEnergy(net, "exponential", mu=20), net.positions @ prestrain_111(0.03).T, net.shell,
+                          rtol=1e-11)
+    assert ref.success and np.max(np.abs(out[2].positions - ref.positions)) < 1e-7
