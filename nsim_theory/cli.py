@@ -274,6 +274,65 @@ def _series(args: argparse.Namespace) -> int:
     return 0
 
 
+def register_strong(sub) -> None:
+    p = sub.add_parser("strong", help="strong-regime constants of a law (c, q, alpha, b, S)",
+                       description="Derive the strong-regime asymptotics of SI §4.3.2 for a law: c from "
+                                   "lim f(-x)/f(x) = -c, q = (1+c)/2, alpha = lim f'^2/(f f''), "
+                                   "b = q^(1-alpha) = lim F_eff/sigma, A = lim S(k)/k^alpha, and S(k), "
+                                   "S~(k) in closed form where sympy finds one; --sigma also evaluates "
+                                   "F_eff/sigma (float64 route) to show how fast it approaches b.")
+    p.add_argument("law", help="catalog name or an expression in x")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a law parameter (repeatable)")
+    p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
+    p.add_argument("--sigma", nargs="+", metavar="S", help="also evaluate F_eff/sigma at these stresses")
+    p.add_argument("--seconds", type=float, default=30.0,
+                   help="time limit of the symbolic limits (default 30)")
+    p.add_argument("--json", action="store_true", help="emit one JSON object")
+    p.set_defaults(handler=_strong)
+
+
+def _strong(args: argparse.Namespace) -> int:
+    from .symbolic import strong_regime
+    if not args.seconds > 0:
+        raise NsimError(f"--seconds must be positive, got {args.seconds}")
+    law = _law_from_args(args)
+    sigmas = _stress_strings(args.sigma) if args.sigma else []
+    try:
+        st = strong_regime(law, seconds=args.seconds)
+    except TimeoutError:
+        raise NsimError(f"the strong-regime limits of {law.f} did not finish within {args.seconds:g} s "
+                        "(raise --seconds)") from None
+    out = {"law": str(law.f), "domain": list(law.domain), "x_inf": str(st.x_inf),
+           "stiffness_diverges": st.stiffness_diverges,
+           **{k: (None if getattr(st, k) is None else str(getattr(st, k)))
+              for k in ("c", "q", "alpha", "b", "A", "S", "S_odd")},
+           "power_law": st.power_law, "notes": list(st.notes)}
+    if sigmas:
+        import numpy as np
+        from .numeric import OK, STATUS_MESSAGES, evaluate
+        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="flag")
+        out["ratio"] = [{"sigma": float(res.sigma[i]),
+                         "feff_over_sigma": float(res.feff[i] / res.sigma[i]) if res.status[i] == OK else None,
+                         "flag": None if res.status[i] == OK else STATUS_MESSAGES[int(res.status[i])]}
+                        for i in range(len(sigmas))]
+    if args.json:
+        dump_json(out)
+        return 0
+    print(f"# {law!r}: strongly nonlinear regime (SI §4.3.2), x -> {st.x_inf}")
+    labels = {"stiffness_diverges": "f' diverges (Eq. 24)", "c": "c   (f(-x)/f(x) -> -c)",
+              "q": "q   = (1+c)/2", "alpha": "alpha = lim f'^2/(f f'')", "b": "b   = q^(1-alpha)",
+              "A": "A   = lim S(k)/k^alpha", "S": "S(k)", "S_odd": "S~(k)"}
+    for key, label in labels.items():
+        value = out[key]
+        print(f"  {label:28} {'(no closed form found)' if value is None and key.startswith('S') else value}")
+    for note in st.notes:
+        print(f"  note: {note}")
+    for r in out.get("ratio", ()):
+        value = "-" if r["feff_over_sigma"] is None else f"{r['feff_over_sigma']:.12g}"
+        print(f"  F_eff/sigma at sigma = {r['sigma']:<10g} {value}" + (f"  ({r['flag']})" if r["flag"] else ""))
+    return 0
+
+
 def register_laws(sub) -> None:
     p = sub.add_parser("laws", help="list the catalog of force-extension laws",
                        description="List the catalog laws with their strong-regime constants c, q, alpha, b.")
