@@ -43,6 +43,7 @@ from nsim_theory.inference import (Calibration, MacroCurve, ReferenceCurve, Stre
                                    macro_modulus)
 from nsim_theory.inference._reference import isotonic_increasing
 
+from . import equilibrium
 from .boundaries import axis_frame, deform_box, one_pinned_node
 from .energy import SpringEnergy
 from .geometry import Network, fcc_box, fcc_sphere
@@ -764,19 +765,6 @@ def lame_sphere(cell_radius: float, radius: float, contraction: float, *, bulk: 
 def max_local_residual(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, *,
                        external: np.ndarray | None = None) -> float:
     """Largest, over free nodes, of |net force on the node| / largest |tension| among the
-    node's own bonds (0 for a node whose bonds carry no force and no net force)."""
-    x = np.asarray(x, dtype=float)
-    g = energy.gradient(x)
-    if external is not None:
-        g = g - external
-    t = np.abs(energy.tension(x))
-    n = energy.n_nodes
-    b = energy.network.bonds
-    top = np.zeros(n)
-    np.maximum.at(top, b[:, 0], t)
-    np.maximum.at(top, b[:, 1], t)
-    free = ~np.asarray(fixed, dtype=bool)
-    gn = np.linalg.norm(g, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = np.where(top > 0, gn / top, np.where(gn > 0, np.inf, 0.0))
-    return float(np.max(q[free])) if free.any() else 0.0
+    node's own bonds (0 for a node whose bonds carry no force and no net force): the one
+    definition of :mod:`lattice.equilibrium` (the minimiser's convergence test), floor 0."""
+    return equilibrium.max_local_residual(energy, x, fixed, external=external)

@@ -38,6 +38,7 @@ import numpy as np
 from nsim_theory.errors import DomainError
 
 from .energy import Evaluation, SpringEnergy
+from .equilibrium import local_residual_function
 from .linalg import AMGPreconditioner, pcg, steihaug
 
 __all__ = ["MinimizeResult", "IterationInfo", "ContinuationResult", "minimize", "continuation",
@@ -136,43 +137,6 @@ def peak_memory_mb() -> float | None:
 
 def _row_norm_max(g: np.ndarray) -> float:
     return float(np.sqrt(np.max(np.einsum("ij,ij->i", g, g)))) if g.size else 0.0
-
-
-def _bonds_of(energy) -> np.ndarray | None:
-    """The ``(m, 2)`` bonds whose tensions ``energy.evaluate`` returns (duck-typed: a
-    :class:`SpringEnergy`, or a wrapper holding one as ``inner`` such as ``BodyEnergy``)."""
-    for e in (energy, getattr(energy, "inner", None)):
-        bonds = getattr(getattr(e, "network", None), "bonds", None)
-        if bonds is not None:
-            return np.asarray(bonds)
-    return None
-
-
-def _local_residual_function(energy, free: np.ndarray, floor: float) -> Callable[[Evaluation], float]:
-    """``ev -> max over free nodes with bonds of |g_i| / max(max_b |f_b|, floor)``, the bonds
-    ``b`` those of node ``i``: equilibrium measured against each node's own force scale, so
-    the far field (forces orders of magnitude below the cell's) counts as much as the cell.
-    Rows without bonds (a rigid body's pose) are left to their own balance checks."""
-    bonds = _bonds_of(energy)
-    if bonds is None or bonds.size == 0:
-        return lambda ev: 0.0
-    m = len(bonds)
-    ends = bonds.T.ravel()                                   # i of every bond, then j
-    keep = free[ends] if ends.max() < len(free) else np.zeros(len(ends), bool)
-    ends, which = ends[keep], np.tile(np.arange(m), 2)[keep]
-    order = np.argsort(ends, kind="stable")
-    ends, which = ends[order], which[order]
-    if ends.size == 0:
-        return lambda ev: 0.0
-    starts = np.flatnonzero(np.concatenate([[True], ends[1:] != ends[:-1]]))
-    nodes = ends[starts]
-
-    def local(ev: Evaluation) -> float:
-        scale = np.maximum.reduceat(np.abs(ev.tension[which]), starts)
-        g = ev.gradient[nodes]
-        gn = np.sqrt(np.einsum("ij,ij->i", g, g))
-        return float(np.max(gn / np.maximum(scale, max(floor, 1e-300))))
-    return local
 
 
 def _check_inputs(energy: SpringEnergy, x0: np.ndarray, fixed, external) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +248,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     history: list[float] = []
     counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0}
 
-    local_of = _local_residual_function(energy, free, atol / local_rtol if 0 < local_rtol < np.inf else atol * 1e6)
+    local_of = local_residual_function(energy, free, atol / local_rtol if 0 < local_rtol < np.inf else atol * 1e6)
 
     def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
         g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)

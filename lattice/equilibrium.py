@@ -1,0 +1,73 @@
+"""Equilibrium node by node: the one definition of the local residual.
+
+``max_local_residual`` is the largest, over free nodes with bonds, of
+
+    |net force on node i| / max(largest |tension| among node i's bonds, floor)
+
+-- equilibrium measured against each node's own force scale, so the far field (forces orders
+of magnitude below the cell's) counts as much as the cell. The minimiser uses it as a
+convergence test (:func:`lattice.solver.minimize`, ``local_rtol``, with the floor
+``atol / local_rtol``: no node is asked for less than ``atol``); the scenes report it
+(:func:`lattice.nsim3d.max_local_residual`, floor 0 unless given). Rows without bonds (a rigid
+body's pose) are left to their own balance checks.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["local_residual_function", "max_local_residual"]
+
+
+def _bonds_of(energy) -> np.ndarray | None:
+    """The ``(m, 2)`` bonds whose tensions ``energy.evaluate`` returns (duck-typed: a
+    :class:`~lattice.energy.SpringEnergy`, or a wrapper holding one as ``inner`` such as
+    ``BodyEnergy``)."""
+    for e in (energy, getattr(energy, "inner", None)):
+        bonds = getattr(getattr(e, "network", None), "bonds", None)
+        if bonds is not None:
+            return np.asarray(bonds)
+    return None
+
+
+def local_residual_function(energy, free: np.ndarray, floor: float = 0.0) -> Callable:
+    """``ev -> max over free nodes with bonds of |g_i| / max(max_b |f_b|, floor)`` for an
+    :class:`~lattice.energy.Evaluation` ``ev`` of ``energy`` (its ``gradient`` and
+    ``tension``); the bond structure is sorted once, so the call is cheap inside a solver loop.
+    A node whose bonds carry no force has residual 0 if its net force is 0, else ``inf``
+    (with ``floor = 0``)."""
+    free = np.asarray(free, dtype=bool)
+    bonds = _bonds_of(energy)
+    if bonds is None or bonds.size == 0:
+        return lambda ev: 0.0
+    m = len(bonds)
+    ends = bonds.T.ravel()                                   # i of every bond, then j
+    keep = free[ends] if ends.max() < len(free) else np.zeros(len(ends), bool)
+    ends, which = ends[keep], np.tile(np.arange(m), 2)[keep]
+    order = np.argsort(ends, kind="stable")
+    ends, which = ends[order], which[order]
+    if ends.size == 0:
+        return lambda ev: 0.0
+    starts = np.flatnonzero(np.concatenate([[True], ends[1:] != ends[:-1]]))
+    nodes = ends[starts]
+    floor = float(floor)
+
+    def local(ev) -> float:
+        scale = np.maximum.reduceat(np.abs(ev.tension[which]), starts)
+        g = ev.gradient[nodes]
+        gn = np.sqrt(np.einsum("ij,ij->i", g, g))
+        scale = np.maximum(scale, floor)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            q = np.where(scale > 0, gn / np.where(scale > 0, scale, 1.0), np.where(gn > 0, np.inf, 0.0))
+        return float(np.max(q))
+    return local
+
+
+def max_local_residual(energy, x: np.ndarray, fixed: np.ndarray, *, external: np.ndarray | None = None,
+                       floor: float = 0.0) -> float:
+    """The local residual (module docstring) of ``energy`` at positions ``x``, over the nodes
+    not in ``fixed``, with optional external forces."""
+    ev = energy.evaluate(np.asarray(x, dtype=float), external)
+    return local_residual_function(energy, ~np.asarray(fixed, dtype=bool), floor)(ev)
