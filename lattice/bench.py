@@ -197,8 +197,8 @@ def run_scenes(quick: bool = False) -> dict:
     from .scenes import ellipsoid_cell, homogeneous_prestrain, pinned_sphere
     if quick:
         jobs = [("homogeneous-prestrain", lambda: homogeneous_prestrain(8.0, probes=4, margin=2.0)),
-                ("pinned-sphere", lambda: pinned_sphere(9.0, probes=4, margin=1.5)),
-                ("ellipsoid-cell", lambda: ellipsoid_cell(10.0, probes=2, margin=1.5))]
+                ("pinned-sphere", lambda: pinned_sphere(9.0, cell_radius=1.8, probes=4, margin=1.5)),
+                ("ellipsoid-cell", lambda: ellipsoid_cell(10.0, semi_axes=(3.6, 1.2, 1.2), probes=2, margin=1.5))]
     else:
         jobs = [("homogeneous-prestrain", lambda: homogeneous_prestrain()),
                 ("pinned-sphere", lambda: pinned_sphere()),

@@ -252,7 +252,8 @@ def _cache_dir(args) -> Path | None:
     return Path(os.environ.get("NSIM_CACHE", Path.home() / ".cache" / "nsim" / "lattice"))
 
 
-_SUMMARY_KEYS = ("success", "message", "decay_exponent", "decay_exponent_ci", "decay_exponent_lame",
+_SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_exponent", "decay_exponent_ci",
+                 "decay_exponent_lame",
                  "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control",
                  "decay_exponent_equilibrium_frame", "regression_exponent", "regression_prefactor", "rho_klin_r",
                  "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "calibration_a_err",

@@ -8,8 +8,10 @@
 of magnitude below the cell's) counts as much as the cell. The minimiser uses it as a
 convergence test (:func:`lattice.solver.minimize`, ``local_rtol``, with the floor
 ``atol / local_rtol``: no node is asked for less than ``atol``); the scenes report it
-(:func:`lattice.nsim3d.max_local_residual`, floor 0 unless given). Rows without bonds (a rigid
-body's pose) are left to their own balance checks.
+(:func:`lattice.nsim3d.max_local_residual`) with the floor of the minimiser's defaults,
+:data:`DEFAULT_FLOOR`, so they report the number the minimiser tested. Without a floor a
+network at rest reads 4.3 (rounding noise over rounding noise: measured on an R = 8 sphere).
+Rows without bonds (a rigid body's pose) are left to their own balance checks.
 """
 
 from __future__ import annotations
@@ -18,7 +20,11 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["local_residual_function", "max_local_residual"]
+__all__ = ["local_residual_function", "max_local_residual", "DEFAULT_FLOOR"]
+
+#: ``atol / local_rtol`` at the minimiser's defaults (1e-12 / 1e-6): the force scale below which
+#: a node's bonds count as carrying nothing
+DEFAULT_FLOOR = 1e-6
 
 
 def _bonds_of(energy) -> np.ndarray | None:
@@ -66,7 +72,7 @@ def local_residual_function(energy, free: np.ndarray, floor: float = 0.0) -> Cal
 
 
 def max_local_residual(energy, x: np.ndarray, fixed: np.ndarray, *, external: np.ndarray | None = None,
-                       floor: float = 0.0) -> float:
+                       floor: float = DEFAULT_FLOOR) -> float:
     """The local residual (module docstring) of ``energy`` at positions ``x``, over the nodes
     not in ``fixed``, with optional external forces."""
     ev = energy.evaluate(np.asarray(x, dtype=float), external)

@@ -764,7 +764,7 @@ def lame_sphere(cell_radius: float, radius: float, contraction: float, *, bulk: 
 # ============================================================================ equilibrium node by node
 def max_local_residual(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, *,
                        external: np.ndarray | None = None) -> float:
-    """Largest, over free nodes, of |net force on the node| / largest |tension| among the
-    node's own bonds (0 for a node whose bonds carry no force and no net force): the one
-    definition of :mod:`lattice.equilibrium` (the minimiser's convergence test), floor 0."""
+    """Largest, over free nodes, of |net force on the node| / max(largest |tension| among the
+    node's own bonds, 1e-6): the one definition of :mod:`lattice.equilibrium`, the number the
+    minimiser tests at its defaults."""
     return equilibrium.max_local_residual(energy, x, fixed, external=external)

@@ -27,10 +27,13 @@ from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
 from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
+from .scene_checks import (SceneGeometryError, check_ellipsoid_cell, check_pinned_sphere, check_prestrain,
+                           max_bond_strain, physical_flags)
 from .solver import ContinuationResult, IterationInfo, MinimizeResult, continuation, minimize
 from .stress import local_stress, project
 
-__all__ = ["SceneResult", "BodySceneResult", "homogeneous_prestrain", "homogeneous_prestrain_series",
+__all__ = ["SceneResult", "BodySceneResult", "SceneGeometryError", "homogeneous_prestrain",
+           "homogeneous_prestrain_series",
            "pinned_sphere", "ellipsoid_cell", "SCENES", "PRESETS", "SceneRun", "run_scene", "preset_params"]
 
 AXIS_111 = np.ones(3) / math.sqrt(3.0)
@@ -52,10 +55,20 @@ class SceneResult:
     distance: np.ndarray            # distance of each probe node from the centre (reference)
     wall_s: float
     timings: dict = field(default_factory=dict)
+    #: why the relaxed network is not physical (:func:`lattice.scene_checks.physical_flags`); empty if it is
+    flags: tuple = ()
+    #: largest bond strain l/l0 - 1 over bonds with a free end
+    max_bond_strain: float = math.nan
 
     @property
     def success(self) -> bool:
-        return bool(self.solve.success)
+        """The solver converged and the result is physical (no :attr:`flags`)."""
+        return bool(self.solve.success) and not self.flags
+
+    @property
+    def message(self) -> str:
+        """The solver's message, with the flags that refuse success."""
+        return "; ".join((self.solve.message, *self.flags))
 
     def summary(self) -> dict:
         """The JSON object of ``nsim scene run --json``."""
@@ -63,7 +76,8 @@ class SceneResult:
         res = self.solve.result if isinstance(self.solve, ContinuationResult) else self.solve
         out = {"scene": self.scene, "params": self.params, "nodes": self.network.n_nodes,
                "bonds": self.network.n_bonds, "wall_s": round(self.wall_s, 3),
-               "success": s["success"], "status": s["status"], "message": s["message"],
+               "success": self.success, "status": s["status"], "message": self.message,
+               "solver_success": s["success"], "flags": list(self.flags), "max_bond_strain": self.max_bond_strain,
                "iterations": s["iterations"], "energy": s["energy"], "max_residual": res.max_residual,
                "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
                "max_local_residual": res.max_local_residual,
@@ -156,11 +170,6 @@ def _network_and_energy(network, radius, fiber_length, seed, law, mu, timings):
     return net, energy
 
 
-def _check_contraction(contraction):
-    if not 0.0 <= contraction < 1.0:
-        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
-
-
 def _check_common(radius, mu, fiber_length, probes):
     if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
         raise DomainError(f"mu must be a positive number, got {mu!r}")
@@ -181,6 +190,8 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     ``exp(mu x) - 1``.
     """
     _check_common(radius, mu, fiber_length, probes)
+    check_prestrain(network.radius if network is not None and network.radius else radius, strain, margin=margin,
+                    probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -198,7 +209,8 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     params = {"radius": float(net.radius), "strain": strain, "mu": mu, "fiber_length": net.fiber_length,
               "seed": seed, "law": str(energy.law.f), "rtol": rtol}
     return SceneResult("homogeneous-prestrain", params, net, res, res.positions, nodes, dirs, k, sig,
-                       r[nodes], time.perf_counter() - t0, timings)
+                       r[nodes], time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       max_bond_strain(net, res.positions, bnd.fixed))
 
 
 def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> list[SceneResult]:
@@ -215,7 +227,7 @@ def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> lis
         f = prestrain_111(s)
         x0 = None if prev_x is None else (prev_x @ np.linalg.inv(prev_f).T) @ f.T
         res = homogeneous_prestrain(radius, s, network=net, x0=x0, **kwargs)
-        if not res.success:     # retry: halved strain increments from the last equilibrium, then from rest
+        if not res.solve.success:     # retry: halved strain increments from the last equilibrium, then from rest
             step = affine_step(_scene_energy(net, kwargs), net.shell, prestrain_111, s, start=prev_x,
                                load_from=0.0 if prev_x is None else prev_s, rtol=kwargs.get("rtol", 1e-8),
                                paths=("substeps", "rest"))
@@ -251,7 +263,8 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
     if probe_spacing not in ("uniform", "log"):
         raise DomainError(f"probe_spacing must be 'uniform' or 'log', got {probe_spacing!r}")
     _check_common(radius, mu, fiber_length, probes)
-    _check_contraction(contraction)
+    check_pinned_sphere(network.radius if network is not None and network.radius else radius, contraction,
+                        cell_radius, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -272,7 +285,8 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
               "fiber_length": net.fiber_length, "seed": seed, "law": str(energy.law.f), "rtol": rtol,
               "initial_steps": steps, "probe_spacing": probe_spacing}
     return SceneResult("pinned-sphere", params, net, res, res.positions, nodes, dirs, k, sig, r[nodes],
-                       time.perf_counter() - t0, timings)
+                       time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       max_bond_strain(net, res.positions, bnd.fixed))
 
 
 @dataclass(frozen=True, repr=False)
@@ -369,7 +383,8 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     every other node of that plane (class ``"oblique"``): Fig. 3a's full set.
     """
     _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
-    _check_contraction(contraction)
+    check_ellipsoid_cell(network.radius if network is not None and network.radius else radius, contraction,
+                         semi_axes, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -406,9 +421,12 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
               "axis": [float(a) for a in body.axis], "mu": mu, "fiber_length": net.fiber_length, "seed": seed,
               "law": str(energy.law.f), "rtol": rtol, "probe_plane_normal": [float(v) for v in normal]}
     dist = np.linalg.norm(net.positions[nodes] - body.center, axis=1)
+    held = net.shell.copy()
+    held[np.asarray(body.nodes)] = True
     return BodySceneResult("ellipsoid-cell", params, net, res.solve, res.positions, nodes, dirs, k, sig, dist,
-                           time.perf_counter() - t0, timings, body=res, probe_class=classes, k_lin_baseline=k_base,
-                           body_index=np.array(body.nodes))
+                           time.perf_counter() - t0, timings, physical_flags(net, res.positions, held, res.solve),
+                           max_bond_strain(net, res.positions, held), body=res, probe_class=classes,
+                           k_lin_baseline=k_base, body_index=np.array(body.nodes))
 
 
 #: scene name -> function
@@ -661,7 +679,8 @@ def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_
     return {
         "nodes": s["nodes"], "bonds": s["bonds"], "iterations": s["iterations"], "energy": s["energy"],
         "max_residual": s["max_residual"], "status": s["status"],
-        "success_solver": scene_res.success, "max_local_residual": local_residual,
+        "success_solver": bool(scene_res.solve.success), "flags": list(scene_res.flags),
+        "max_bond_strain": scene_res.max_bond_strain, "max_local_residual": local_residual,
         "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
         "regression_exponent": reg["exponent"], "regression_exponent_err": reg["exponent_err"],
         "regression_prefactor": reg["prefactor"], "regression_prefactor_log_err": reg["prefactor_log_err"],
@@ -733,7 +752,9 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
     r = np.concatenate([s.distance for s in ok_runs]) if ok_runs else np.zeros(0)
     strain = np.concatenate([np.full(len(s.k_lin), s.params["strain"]) for s in ok_runs]) if ok_runs else np.zeros(0)
     if not ok_runs:
-        return False, "no prestrain converged", {"solver": [_solver_dict(s.solve) for s in series]}, {}, None
+        flags = sorted({f for s in series for f in s.flags})
+        return (False, "; ".join(["no prestrain converged to a physical equilibrium", *flags]),
+                {"solver": [_solver_dict(s.solve) for s in series], "flags": flags}, {}, None)
     probes = infer_probes(r, k, sig, ref, cal, law=law, theory_calibration=cal_t)
     metrics = nsim_metrics(probes, decay=False)
     ok = (probes.flag == "ok") & (sig > 0)
@@ -760,9 +781,11 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
         res[key] = None
     arrays = {f"probe_{k_}": v for k_, v in probes.arrays().items()}
     arrays["probe_strain"] = strain
-    success = len(ok_runs) == len(series) and cal.success
-    msg = (f"{len(ok_runs)}/{len(series)} prestrains converged; a = {cal.a_Pa_per_pN:.3g}; "
-           f"NSIM/true at large stress {pref:.3g}")
+    cover = _coverage_flag(probes.flag)
+    res["flags"] = sorted({f for s in series for f in s.flags}) + ([cover] if cover else [])
+    success = len(ok_runs) == len(series) and cal.success and not cover
+    msg = "; ".join([f"{len(ok_runs)}/{len(series)} prestrains converged", *res["flags"],
+                     f"a = {cal.a_Pa_per_pN:.3g}; NSIM/true at large stress {pref:.3g}"])
     return success, msg, res, arrays, ok_runs[-1]
 
 
@@ -783,14 +806,33 @@ def _linear_control(p: dict, law, timings: dict, run, decay_points, edges) -> tu
     return lin, out
 
 
+#: a scene whose probes lie beyond the stiffest reference point in a larger fraction than this
+#: cannot check NSIM (measured: the pinned sphere at cell strain 0.30 sent 45 % there, at 0.37
+#: 90 %; docs/nsim3d.md)
+MAX_BEYOND_REFERENCE = 0.5
+
+
+def _coverage_flag(flags: np.ndarray) -> str | None:
+    """Why the probes cannot check NSIM (most of them stiffer than the reference reaches), or None."""
+    flags = np.asarray(flags).astype(str)
+    beyond = int(np.sum(flags == "beyond_reference"))
+    if len(flags) and beyond > MAX_BEYOND_REFERENCE * len(flags):
+        return (f"NSIM has no answer at {beyond} of {len(flags)} probes (stiffer than the reference curve reaches): "
+                f"the cell strains the network beyond the reference; shrink the cell or the contraction, or raise R")
+    return None
+
+
 def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
     """A cell scene's (success, message, results, arrays, scene): the linear control's stress
-    joins the arrays; success needs the scene and the calibration."""
+    joins the arrays; success needs the scene, the calibration and probes NSIM can answer."""
     if lin is not None and lin.success:
         arrays["linear_stress"] = lin.stress
         arrays["linear_r"] = lin.distance
-    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return sc.success and cal.success, msg, res, arrays, sc
+    cover = _coverage_flag(arrays.get("probe_flag", ()))
+    if cover:
+        res["flags"] = list(res.get("flags", [])) + [cover]
+    msg = "; ".join([sc.message, *([cover] if cover else []), f"a = {cal.a_Pa_per_pN:.3g} ({cal.status})"])
+    return sc.success and cal.success and not cover, msg, res, arrays, sc
 
 
 def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
@@ -934,14 +976,17 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
 
 
 def _validate(p: dict) -> None:
-    """Refuse bad parameters before the (long) reference and calibration run."""
-    if "contraction" in p:
-        _check_contraction(p["contraction"])
+    """Refuse bad parameters before the (long) reference and calibration run: the scene's own
+    geometry checks (:mod:`lattice.scene_checks`) on the preset's values."""
     for key in ("radius", "reference_radius"):
         if key in p and not p[key] >= 2:
             raise DomainError(f"{key} must be >= 2 lattice units, got {p[key]!r}")
-    if "cell_radius" in p and not 0 < p["cell_radius"] < p["radius"] - 1:
-        raise DomainError(f"cell_radius must lie in (0, radius - 1), got {p['cell_radius']!r}")
+    if "cell_radius" in p:
+        check_pinned_sphere(p["radius"], p["contraction"], p["cell_radius"], margin=p["margin"], probes=p["probes"])
+    elif "semi_axes" in p:
+        check_ellipsoid_cell(p["radius"], p["contraction"], p["semi_axes"], margin=p["margin"], probes=p["probes"])
+    for strain in p.get("prestrains", ()):
+        check_prestrain(p["radius"], strain, margin=p["margin"], probes=p["probes"])
     for key in ("box", "realisations", "strains"):
         if key in p and not (int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")

@@ -549,7 +549,10 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     for t in tasks:
         if t.scene != scene:
             raise SweepError(f"task of scene {t.scene!r} in a sweep of {scene!r}")
-    resolve_scene(scene)        # fail early on an unknown scene
+    fn = resolve_scene(scene)   # fail early on an unknown scene ...
+    from .scene_checks import check_scene
+    for t in tasks:             # ... and on a geometry that cannot work (the scene's own checks)
+        check_scene(fn, t.params)
     if workers is not None and workers < 1:
         raise SweepError(f"workers must be >= 1, got {workers}")
     if threads_per_worker is not None and threads_per_worker < 1:
