@@ -1,25 +1,26 @@
 """When a scene can work: the cell must fit its sphere, and a relaxed scene must be physical.
 
-Measured rule (docs/nsim3d.md, "When a cell fits"): a cell of extent ``a`` (the pinned ball's
-radius; the ellipsoid's long semi-axis) contracted by ``c`` inside a clamped sphere of radius
-``R`` moves its surface by ``c a`` against a gap of ``R - a``; the largest bond strain of the
-relaxed network is (1.0-1.4) x ``c a / (R - a)`` over R = 8-16, c = 0.05-0.55, a/R = 0.1-0.8
-(the exponential law, μ = 50, L_f = 10). So the geometry alone says how far the bonds will
-be stretched, before anything is computed:
+Measured rule (docs/nsim3d.md, "When a cell fits its sphere"): a cell of extent ``a`` (the
+pinned ball's radius; the ellipsoid's long semi-axis) contracted by ``c`` inside a clamped
+sphere of radius ``R`` moves its surface by ``c a`` against a gap of ``R - a``. The largest bond
+strain of the relaxed network is (0.92-1.14) x ``c a / (R - a)`` for the pinned ball (1.2-1.45
+below 0.1) and (0.45-0.72) x for the 5:1 ellipsoid, over R = 8-16, c = 0.05-0.55, a/R = 0.1-0.8
+(exponential law, mu = 50, L_f = 10). So the geometry says how far bonds will be stretched before
+anything is computed, and a scene refuses (:class:`SceneGeometryError`) when
 
-* the contraction is a fraction in (0, 1) (0 contracts nothing; 1 collapses the cell);
-* the pinned ball reaches the first neighbour shell (``a >= 1``: a smaller ball is the centre
-  node alone, and shrinking it moves nothing -- measured: bond strain 3e-15, "success" with a
-  relative residual of 3.3);
-* at least :data:`MIN_GAP` lattice spacings of free network lie between the cell and the
-  fixed shell (below it the strain outgrows the estimate: 1.43 x at 0.5 spacings);
-* the cell strain ``c a / (R - a)`` is at most :data:`MAX_CELL_STRAIN`;
-* probe nodes exist between the cell and ``margin`` from the shell when probes are asked.
+* the contraction is not a fraction in (0, 1) (a homogeneous prestrain: zero);
+* the pinned ball is smaller than the first neighbour shell (``a < 1``: the centre node alone,
+  shrinking it moves nothing -- on main it "succeeded" with a relative residual of 4.4);
+* the predicted largest bond strain (``c a / (R - a)`` x :data:`BALL_SHAPE` or
+  :data:`ELLIPSOID_SHAPE`; the exact affine bond strain of a prestrain) exceeds
+  :data:`MAX_BOND_STRAIN`;
+* fewer than :data:`MIN_GAP` lattice spacings of free network lie between the cell and the shell;
+* probes are asked but none can lie between the cell and ``margin`` from the shell.
 
 After the run, :func:`physical_flags` refuses success to a relaxed network whose bonds are
-stretched beyond :data:`MAX_BOND_STRAIN` (whatever the law makes of it: the exponential law
-at μ = 50 gives 7e10 there), whose forces are not finite, or whose "convergence" is an
-absolute tolerance met by a network that carries no stress.
+stretched beyond :data:`MAX_BOND_STRAIN` (the exponential law at mu = 50 gives 7e10 there), whose
+forces are not finite, or whose "convergence" is an absolute tolerance met by a network that
+carries no stress.
 """
 
 from __future__ import annotations
