@@ -337,19 +337,26 @@ def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: floa
                   normal: np.ndarray, cone_deg: float = 30.0, whole_plane: bool = False
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Free nodes in the plane through the body centre with ``normal`` (it contains the long
-    axis), outside the body and farther than ``margin`` from the shell, within ``cone_deg`` of
-    the long axis ("along") or of the perpendicular in that plane ("perpendicular"); ``count``
-    per class spread evenly in distance (all of them for ``count < 0``)."""
+    axis), outside the body and farther than ``margin`` from the shell: "along" the axis beyond
+    a tip (axial coordinate past the long semi-axis, within ``cone_deg`` of the axis as seen
+    from the tip, widened by the body's half-width), or "perpendicular" (within ``cone_deg`` of
+    the mid-plane as seen from the centre); ``count`` per class spread evenly in distance (all of
+    them for ``count < 0``). A cone from the *centre* would count the body's flanks as "along"
+    (at R = 15.5 its three nearest such probes read k_lin/k0 = 0.94, the probes past the tips
+    1e4-5e4)."""
     rel = net.positions - body.center
     dist = np.linalg.norm(rel, axis=1)
     loc = rel @ body.frame / body.semi_axes
     rho = np.sqrt(np.einsum("ij,ij->i", loc, loc))
     ok = free & (np.abs(rel @ normal) < 0.3) & (rho > 1.0) & (np.linalg.norm(net.positions, axis=1)
                                                                < net.radius - margin)
-    cos = np.abs(rel @ body.axis) / np.maximum(dist, 1e-300)
+    z = np.abs(rel @ body.axis)
+    lateral = np.sqrt(np.maximum(dist ** 2 - z ** 2, 0.0))
+    tan = math.tan(math.radians(cone_deg))
+    along = (z > body.semi_axes[0]) & (lateral <= float(np.max(body.semi_axes[1:])) + tan * (z - body.semi_axes[0]))
+    across = z <= math.sin(math.radians(cone_deg)) * dist
     nodes, classes = [], []
-    for name, sel in (("along", cos >= math.cos(math.radians(cone_deg))),
-                      ("perpendicular", cos <= math.sin(math.radians(cone_deg)))):
+    for name, sel in (("along", along), ("perpendicular", across)):
         cand = np.nonzero(ok & sel)[0]
         cand = cand[np.argsort(dist[cand], kind="stable")]
         if count >= 0 and len(cand) > count:

@@ -181,3 +181,20 @@ def test_one_local_residual_for_the_minimiser_and_the_scenes():
     # at rest: rounding noise under the floor (without a floor, noise over noise reads O(1))
     assert equilibrium.max_local_residual(energy, rest, fixed) < 1e-6
     assert equilibrium.max_local_residual(energy, rest, fixed, floor=0.0) > 1e-3
+
+
+# ----------------------------------------------------------------------------- Fig. 3c's classes
+def test_along_the_axis_means_past_the_tip():
+    """Fig. 3c's stiffening along the axis is read past the cell's tips. A 30-degree cone from the
+    centre also held the body's flanks, and its nearest probes read no stiffening at all (R = 15.5,
+    the default preset: k_lin/k0 = 0.94 against 1.25 without contraction; past the tips 1e4-5e4)."""
+    ax = (4.6, 0.92, 0.92)
+    res = ellipsoid_cell(10.0, 0.5, semi_axes=ax, fiber_length=10, seed=0, probes=-1, margin=2.0,
+                         whole_plane=True, baseline=True)
+    assert res.success
+    axis = np.ones(3) / np.sqrt(3.0)
+    z = np.abs(res.network.positions[res.probe_nodes] @ axis)
+    along = res.probe_class == "along"
+    assert along.sum() >= 6 and np.all(z[along] > ax[0])
+    near = np.nonzero(along)[0][np.argsort(res.distance[along])[:3]]
+    assert np.median(res.k_lin[near]) > 10 * np.median(res.k_lin_baseline[near])
