@@ -254,7 +254,7 @@ def _cache_dir(args) -> Path | None:
 
 _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_exponent", "decay_exponent_ci",
                  "decay_exponent_lame",
-                 "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control",
+                 "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control", "linear_control_flags",
                  "decay_exponent_equilibrium_frame", "regression_exponent", "regression_prefactor", "rho_klin_r",
                  "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "calibration_a_err",
                  "regression_true_on_nsim_exponent", "regression_true_on_nsim_prefactor",

@@ -807,8 +807,9 @@ def _linear_control(p: dict, law, timings: dict, run, decay_points, edges) -> tu
     t1 = time.perf_counter()
     lin = run(as_law(f"{law.k0!r}*x"))
     timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
-    out = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
-    if lin.success:
+    out = {"success": lin.success, "message": lin.message, "flags": list(lin.flags), "max_bond_strain":
+           lin.max_bond_strain, "solver": _solver_dict(lin.solve)}
+    if lin.solve.success:       # a flagged control still gives its decay, with its flags beside it
         out["decay"] = binned_decay(*decay_points(lin), bins=edges).to_dict()
     return lin, out
 
@@ -832,7 +833,7 @@ def _coverage_flag(flags: np.ndarray) -> str | None:
 def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
     """A cell scene's (success, message, results, arrays, scene): the linear control's stress
     joins the arrays; success needs the scene, the calibration and probes NSIM can answer."""
-    if lin is not None and lin.success:
+    if lin is not None and lin.solve.success:
         arrays["linear_stress"] = lin.stress
         arrays["linear_r"] = lin.distance
     cover = _coverage_flag(arrays.get("probe_flag", ()))
@@ -866,6 +867,7 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["lame"] = lame
     res["linear_control"] = lin_dict
+    res["linear_control_flags"] = None if lin_dict is None else lin_dict["flags"]
     arrays = _probe_arrays(sc, probes, r_eq)
     return _cell_outcome(sc, cal, res, arrays, lin)
 
@@ -914,6 +916,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     res["decay_exponent_whole_plane"] = metrics["decay_whole_plane"]["p"]
     res["lame"] = lame
     res["linear_control"] = lin_dict
+    res["linear_control_flags"] = None if lin_dict is None else lin_dict["flags"]
     # Fig. 3c: stiffening k_lin / k0 at the probes nearest the cell, along and across its axis
     for name, key in (("along", "stiffening_parallel"), ("perpendicular", "stiffening_perpendicular")):
         sel = np.nonzero((sc.probe_class == name) & np.isfinite(sc.k_lin))[0]
