@@ -480,10 +480,11 @@ PRESETS: dict[str, dict[str, dict]] = {
         "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
                       probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
                       baseline=True, linear_control=True),
-        # not set by a study: at R = 12 the paper's 14.2-long cell drives bonds to 1.5e9 and the stress
-        # grows towards the shell (docs/nsim3d.md); 15.5 is the scene's earlier default
-        "default": dict(radius=15.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                        probes=-1, margin=3.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+        # measured (docs/nsim3d.md, "Ellipsoid default"): at R = 15.5 the probes nearest the tips
+        # leave the reference (bonds at 3e5) and NSIM's decay along the axis is -2.4 against the
+        # true 4.3; at R = 20.5 NSIM follows it (3.26 vs 3.15) and Fig. 3c holds (398 k0 vs 1.05)
+        "default": dict(radius=20.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                        probes=-1, margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30,
                         baseline=True, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
                       probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
