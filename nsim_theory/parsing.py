@@ -40,6 +40,16 @@ _ALLOWED_NODES = (
 _PARAM = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
+#: how to call the whitelisted functions that take more than one argument, for error messages
+_CALL_EXAMPLES = {"Piecewise": "Piecewise((x, x < 0), (x + x**3, True))", "Min": "Min(x, 2*x)",
+                  "Max": "Max(x, 2*x)", "Rational": "x + Rational(1, 3)*x**3"}
+
+
+def _example(name: str) -> str:
+    """A call of the whitelisted function ``name`` that a law could contain."""
+    return _CALL_EXAMPLES.get(name, f"{name}(x)")
+
+
 def _check_tree(text: str) -> set[str]:
     """Return the free names of ``text`` after checking its syntax tree is harmless."""
     try:
@@ -47,6 +57,7 @@ def _check_tree(text: str) -> set[str]:
     except SyntaxError as exc:
         raise ParseError(f"malformed expression {text!r}: {exc.msg} at column {exc.offset}") from None
     names: set[str] = set()
+    callees = {id(node.func) for node in ast.walk(tree) if isinstance(node, ast.Call)}
     for node in ast.walk(tree):
         if not isinstance(node, _ALLOWED_NODES):
             raise ParseError(
@@ -63,6 +74,9 @@ def _check_tree(text: str) -> set[str]:
             if node.keywords:
                 raise ParseError(f"expression {text!r}: keyword arguments are not allowed")
         if isinstance(node, ast.Name):
+            if node.id in ALLOWED_FUNCTIONS and id(node) not in callees:
+                raise ParseError(f"expression {text!r} names the function {node.id!r} without calling it; "
+                                 f"a law is an expression in x: write it applied, e.g. {_example(node.id)!r}")
             if node.id.startswith("_") or keyword.iskeyword(node.id) or not _PARAM.match(node.id):
                 raise ParseError(f"expression {text!r} names {node.id!r}, which is not a valid parameter name")
             names.add(node.id)

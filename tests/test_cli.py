@@ -60,6 +60,7 @@ def test_series_general_json(capsys):
     (["feff", "tan(x)", "--sigma", "1", "--domain", "abc"], "LO,HI"),
     (["series", "general", "--order", "2", "--domain", "-1,1"], "does not apply"),
     (["feff", "x +", "--sigma", "1", "--digits", "20"], "malformed"),
+    (["feff", "tan", "--sigma", "1"], "write it applied, e.g. 'tan\\(x\\)'"),
     (["feff", "__import__('os').system('true')", "--sigma", "1", "--digits", "20"], "not an allowed"),
     (["feff", "exponential", "--param", "mu", "--sigma", "1", "--digits", "5"], "NAME=VALUE"),
     (["series", "exponential", "--order", "abc"], "rational"),

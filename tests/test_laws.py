@@ -8,6 +8,7 @@ import sympy as sp
 
 from nsim_theory import CATALOG, Law, X
 from nsim_theory.errors import LawError, NotMonotonicError, ParseError
+from nsim_theory.parsing import ALLOWED_FUNCTIONS
 
 
 @pytest.mark.parametrize("name", sorted(CATALOG))
@@ -63,6 +64,14 @@ def test_polynomial_catalog_takes_any_taylor_coefficients():
 def test_bad_laws_raise_typed_errors(expr, error, match):
     with pytest.raises(error, match=match):
         Law(expr)
+
+
+@pytest.mark.parametrize("name", sorted(ALLOWED_FUNCTIONS))
+def test_a_bare_function_name_is_refused_with_what_to_type(name):
+    # "tan" alone used to end in "'tan' is not an expression (got FunctionClass)"
+    for text in (name, f"x + {name}"):
+        with pytest.raises(ParseError, match=f"names the function '{name}' without calling it.*e\\.g\\. '"):
+            Law(text)
 
 
 def test_injection_is_refused_not_run(tmp_path, monkeypatch):
