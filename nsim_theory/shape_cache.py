@@ -49,8 +49,8 @@ def cache_dir() -> Path | None:
 def _fingerprint() -> str:
     here = Path(__file__).parent
     h = hashlib.sha256(sp.__version__.encode())
-    for path in sorted(here.glob("*.py")):   # every module of the package: any change starts afresh
-        h.update(path.name.encode() + path.read_bytes())
+    for path in sorted(here.rglob("*.py")):   # every module of the package: any change starts afresh
+        h.update(path.relative_to(here).as_posix().encode() + path.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -168,9 +168,9 @@ def test_beyond_sup_f_is_flagged():
 
 def test_non_convergence_is_a_convergence_error(monkeypatch):
     plan = prepare("quintic")
-    monkeypatch.setattr(N, "_safeguarded", lambda *a, **k: (a[3], np.zeros(a[2].size, bool),
-                                                            np.full(a[2].size, np.inf)))
-    monkeypatch.setattr(N, "_newton", _never_converges)
+    monkeypatch.setattr(N.newton, "_safeguarded", lambda *a, **k: (a[3], np.zeros(a[2].size, bool),
+                                                                   np.full(a[2].size, np.inf)))
+    monkeypatch.setattr(N.root, "_newton", _never_converges)
     with pytest.raises(ConvergenceError):
         evaluate(plan.law, [5.0], method="root")
     res = evaluate(plan.law, [5.0], method="root", errors="flag")

@@ -31,7 +31,7 @@ def test_a_step_is_stored_and_then_read_instead_of_computed(cache, monkeypatch):
 
     def fail(_):
         raise AssertionError("computed again although stored")
-    monkeypatch.setattr(N, "_rewrites", fail)
+    monkeypatch.setattr(N.kernels, "_rewrites", fail)
     assert N._candidates(expr) == first
     assert any("expm1" in str(e) for e in first[0])
 
@@ -43,7 +43,7 @@ def test_a_changed_library_or_an_empty_dir_setting_starts_afresh(cache, monkeypa
     monkeypatch.setattr(shape_cache, "_fingerprint", lambda: "another-version")
     calls = []
     real = N._rewrites
-    monkeypatch.setattr(N, "_rewrites", lambda e: calls.append(e) or real(e))
+    monkeypatch.setattr(N.kernels, "_rewrites", lambda e: calls.append(e) or real(e))
     N._candidates(expr)
     assert calls == [expr] and (cache / "another-version").is_dir()
     monkeypatch.setenv("NSIM_CACHE_DIR", "")

@@ -1,0 +1,139 @@
+"""Choosing and measuring a kernel: each candidate form against 90-digit mpmath (once per law
+shape), the switch to its Taylor polynomial (per law, without mpmath), its error on demand."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import mpmath
+import numpy as np
+
+from ..errors import LawError
+from ..forms import bind_mpmath
+from .codes import EPS
+from .kernels import _bind, _Kernel, _KernelForms
+from .series import _horner
+
+_KERNEL_SAFETY = 8.0         # measured kernel error (max over the grid) times this enters the estimate
+
+
+def _score(e: np.ndarray) -> tuple[int, float]:
+    fin = e[np.isfinite(e)]
+    return (int(e.size - fin.size), float(np.max(fin, initial=0.0)))
+
+
+def _overflows(fn: Callable, grid: np.ndarray) -> np.ndarray:
+    """Grid points where a float64 callable overflows (inf, or NaN after a value above 1e250)."""
+    with np.errstate(all="ignore"):
+        try:
+            v = np.abs(np.asarray(fn(grid.copy()), dtype=float)) * np.ones(grid.shape)
+        except Exception:   # a form numpy cannot evaluate decides nothing
+            return np.zeros(grid.shape, bool)
+    big = np.maximum.accumulate(np.where(np.isfinite(v), v, 0.0)) > 1e250
+    return np.isinf(v) | (np.isnan(v) & np.concatenate([[False], big[:-1]]))
+
+
+def _reference(mp_fn: Callable, grid: np.ndarray, skip: np.ndarray | None = None) -> np.ndarray:
+    """mp_fn on the grid at 90 digits (the kernels' own cancellation must not reach it); NaN
+    where it cannot be evaluated, and at ``skip`` (where float64 overflows, so would the
+    reference's cost: sinh(exp(x**2)) at x = 1e3 asks mpmath for a 10^434294 exponent)."""
+    ref = []
+    skip = np.zeros(grid.shape, bool) if skip is None else skip
+    with mpmath.workdps(90):
+        for x, sk in zip(grid, skip):
+            if sk:
+                ref.append(math.nan)
+                continue
+            try:
+                v = mp_fn(mpmath.mpf(float(x)))
+                ref.append(float(v) if isinstance(v, mpmath.mpf) and mpmath.isfinite(v) else math.nan)
+            except (ZeroDivisionError, ValueError, OverflowError, TypeError):
+                ref.append(math.nan)
+    return np.array(ref)
+
+
+def _rel_error(vals: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """|vals - ref| / |ref| where ref is a usable number (0 elsewhere), inf where vals is not finite."""
+    good = np.isfinite(ref) & (ref != 0)
+    e = np.full(ref.shape, np.inf)
+    with np.errstate(all="ignore"):
+        e[good] = np.abs(vals[good] - ref[good]) / np.abs(ref[good])
+    e[~good] = 0.0
+    return np.where(np.isfinite(e), e, np.inf)
+
+
+def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """Where the Taylor polynomial should replace the direct form: measured against the
+    polynomial itself (40-digit coefficients, evaluated in long double) where its truncation
+    is negligible, with its own truncation and rounding errors modelled from its terms. No
+    mpmath: this is the part of a kernel's calibration every law pays.
+    """
+    tc = np.array([float(c) for c in taylor])
+    tl = np.array([np.longdouble(mpmath.nstr(c, 24)) for c in taylor])
+    nz = [j for j, c in enumerate(taylor) if c != 0]
+    if not nz:
+        return None, 0.0
+    xl = grid.astype(np.longdouble)
+    with np.errstate(all="ignore"):
+        P = _horner(tl, xl.copy())
+        absP = _horner(np.abs(tl), xl.copy())
+        if nz[-1] < len(taylor) - 3:    # exact zeros at the end: a polynomial, nothing truncated
+            trunc = np.zeros_like(xl)
+        else:                           # the tail is about the size of the last two terms kept
+            trunc = sum(np.abs(tl[j]) * xl ** j for j in nz[-2:]) / np.abs(P)
+        e_tay = (trunc + 2 * EPS * absP / np.abs(P)).astype(float)
+        known = np.isfinite(e_tay) & (trunc < 1e-18) & (P != 0)
+        d = direct(grid.copy())
+        e_dir = np.where(known, np.abs((d - P) / P).astype(float), 0.0)
+        e_dir = np.where(np.isfinite(d) | ~known, e_dir, 1.0)
+    e_tay = np.where(np.isfinite(e_tay), e_tay, 1.0)
+    # split index i: Taylor on grid[:i], direct on grid[i:]; minimise the worst error, then the sum
+    n = grid.size
+    head = np.concatenate([[0.0], np.maximum.accumulate(e_tay)])
+    tail = np.concatenate([np.maximum.accumulate(e_dir[::-1])[::-1], [0.0]])
+    csum = np.concatenate([[0.0], np.cumsum(e_tay)]) + np.concatenate([np.cumsum(e_dir[::-1])[::-1], [0.0]])
+    worst = np.maximum(head, tail)
+    i = int(np.lexsort((csum, worst))[0])
+    if i > 0 and worst[i] < 0.5 * tail[0]:
+        return tc, float(grid[i - 1]) if i == n else float(np.sqrt(grid[i - 1] * grid[i]))
+    return None, 0.0
+
+
+def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylor: list | None,
+               grid: np.ndarray) -> _Kernel:
+    """One kernel of a law: its float64 form, chosen once per law shape (the first law of the
+    family measures every candidate against 90-digit mpmath), and its Taylor switch point,
+    chosen per law without mpmath (:func:`_taylor_switch`). Its error is measured against
+    mpmath when first needed (error estimates)."""
+    mp_fn = bind_mpmath(kf.mp, exact)
+    cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
+    ref_box: dict[str, np.ndarray] = {}
+
+    def ref() -> np.ndarray:
+        if "ref" not in ref_box:
+            ref_box["ref"] = _reference(mp_fn, grid, _overflows(cands[0][1], grid) if cands else None)
+        return ref_box["ref"]
+
+    with kf.lock:
+        if kf.best is None:
+            scores = []
+            for _, fn in cands:
+                try:
+                    scores.append(_score(_rel_error(np.asarray(fn(grid.copy()), dtype=float), ref())))
+                except Exception:  # a form numpy cannot evaluate is not a candidate
+                    scores.append((grid.size + 1, math.inf))
+            kf.best = int(min(range(len(scores)), key=scores.__getitem__)) if scores else -1
+    if kf.best < 0:
+        raise LawError(f"the kernel {name} = {kf.expr} cannot be evaluated in float64")
+    source, direct = cands[kf.best]
+    tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
+
+    def measure(kernel: _Kernel) -> tuple[float, np.ndarray]:
+        e = _rel_error(np.asarray(kernel(grid.copy()), dtype=float), ref())
+        # the grid samples the error; between its points a kernel with cancellation can do a few
+        # times worse, so the estimate carries a safety factor (inf where it was not finite)
+        local = np.maximum(_KERNEL_SAFETY * e, EPS)
+        finite = local[np.isfinite(local)]
+        return (float(np.max(finite)) if finite.size else math.inf), local
+    return _Kernel(name, direct, tc, switch, None, source, measure, grid)

@@ -1,0 +1,43 @@
+"""The codes of a float64 evaluation: per-point status and route, and the accuracy promised."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConvergenceError, DomainError, NotInvertibleError, NsimError
+
+EPS = float(np.finfo(float).eps)
+TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
+
+# ---------------------------------------------------------------------------- status
+OK, NEGATIVE, BEYOND_RANGE, SOFTENED, BEYOND_KNL = 0, 1, 2, 3, 4
+NOT_INVERTIBLE, NOT_CONVERGED, NOT_A_NUMBER, OVERFLOW, LOW_ACCURACY = 5, 6, 7, 8, 9
+
+STATUS_MESSAGES: dict[int, str] = {
+    OK: "ok",
+    NEGATIVE: "sigma < 0: NSIM infers tensile stress only",
+    BEYOND_RANGE: "sigma at or beyond sup f: no prestrain gives this stress",
+    SOFTENED: "k_lin <= k0: the spring softens (or stays linear) under this stress, so no probe "
+              "force reproduces its stiffness and NSIM has no answer",
+    BEYOND_KNL: "k_lin beyond sup f~': no probe displacement reaches this stiffness",
+    NOT_INVERTIBLE: "the odd part of f is linear: k_nl is constant and F_eff does not exist",
+    NOT_CONVERGED: "an inversion did not converge",
+    NOT_A_NUMBER: "sigma is NaN",
+    OVERFLOW: "the result is beyond the float64 range even in extended precision",
+    LOW_ACCURACY: "value returned, but its estimated relative error exceeds TARGET_RTOL "
+                  "(use nsim_theory.exact.feff_exact for this point)",
+}
+_STATUS_ERROR: dict[int, type[NsimError]] = {
+    NEGATIVE: DomainError, BEYOND_RANGE: DomainError, SOFTENED: DomainError, BEYOND_KNL: DomainError,
+    NOT_INVERTIBLE: NotInvertibleError, NOT_CONVERGED: ConvergenceError, NOT_A_NUMBER: DomainError,
+    OVERFLOW: DomainError,
+}
+
+# ---------------------------------------------------------------------------- route
+NONE, ZERO, SERIES, CLOSED, ROOT, EDGE, EXTENDED = -1, 0, 1, 2, 3, 4, 5
+ROUTE_NAMES: dict[int, str] = {
+    NONE: "none (invalid point)", ZERO: "sigma = 0 (exact)", SERIES: "weak-regime series",
+    CLOSED: "closed form", ROOT: "root finding", EDGE: "root finding near the domain edge",
+    EXTENDED: "root finding in extended range (long double)",
+}
+METHODS = ("auto", "series", "closed", "root")

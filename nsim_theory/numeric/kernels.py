@@ -1,0 +1,193 @@
+"""The float64 kernels of a law (f, f' - k0, f'', f~, f~' - k0, f~'' and their forms in the
+distance to a finite domain end): candidate forms by rewriting, compiled once per law shape."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Callable
+
+import numpy as np
+import sympy as sp
+from sympy.codegen.rewriting import optimize, optims_c99
+
+from ..domain import NUMPY_MODULES, classical_diff
+from ..forms import abstract_numbers, bounded
+from ..laws import Law, X
+from ..shape_cache import cached_step
+from .series import _horner
+
+
+@dataclass
+class _Kernel:
+    """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above.
+
+    ``error`` (max relative error against 90-digit mpmath on the calibration grid, times a
+    safety factor) is measured on first use: only error estimates need it.
+    """
+
+    name: str
+    direct: Callable
+    taylor: np.ndarray | None
+    switch: float
+    _error: float | None = None       # given, or measured by ``measure`` on first use
+    source: str = ""
+    measure: Callable[["_Kernel"], float] | None = None
+
+    grid: np.ndarray | None = None    # where the error was measured, and the error there
+    _local: np.ndarray | None = None
+
+    @property
+    def error(self) -> float:
+        if self._error is None:
+            self._error, self._local = self.measure(self) if self.measure is not None else (math.inf, None)
+        return self._error
+
+    def error_at(self, x: np.ndarray) -> np.ndarray:
+        """The kernel's error bound for arguments x: the largest (safety-scaled) error measured
+        on the grid up to 4x (so exp(mu x) near overflow does not count against small x; an
+        error near 0 counts everywhere above it)."""
+        worst = self.error
+        if self._local is None or self.grid is None:
+            return np.full(np.shape(x), worst)
+        env = np.maximum.accumulate(self._local)
+        i = np.searchsorted(self.grid, 4 * np.asarray(x, dtype=float), side="right") - 1
+        return np.where(i >= 0, env[np.clip(i, 0, env.size - 1)], env[0])
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.taylor is None or self.switch <= 0:
+            return self.direct(x)
+        out = self.direct(x)
+        small = x < self.switch
+        if np.any(small):
+            out[small] = _horner(self.taylor, x[small])
+        return out
+
+
+def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
+    """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
+    fn = sp.lambdify((X, *params), expr, modules=NUMPY_MODULES, dummify=True)
+    if not expr.has(X):
+        def const(x, *p, _fn=fn):
+            return np.full(np.shape(x), float(_fn(0.0, *p)))
+        return const
+
+    def wrapped(x, *p, _fn=fn):
+        return np.asarray(_fn(x, *p), dtype=np.result_type(x, float))
+    wrapped.__doc__ = f"{expr}"
+    return wrapped
+
+
+def _bind(fn: Callable, values: tuple) -> Callable:
+    """fn(x, *params) with the parameters fixed."""
+    if not values:
+        return fn
+    return lambda x, _fn=fn, _v=values: _fn(x, *_v)
+
+
+def _candidates(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """:func:`_rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
+    def compute():
+        forms, notes = _rewrites(expr)
+        return (forms, notes), not notes
+    return cached_step("rewrites", (expr,), compute)
+
+
+def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """Algebraically equal forms of expr, cheapest first, to be tried against mpmath; and
+    notes on the rewrites skipped.
+
+    The rewrites see the expression with its numbers replaced by symbols
+    (:func:`~nsim_theory.forms.abstract_numbers`) and each runs under a time limit, so
+    their cost is that of the expression's shape, whatever digits its numbers have.
+    """
+    out = [expr]
+    notes: list[str] = []
+    shape, back = abstract_numbers(expr)
+
+    def add(e):
+        if e is not None:
+            e = e.xreplace(back) if back else e
+            if all(e != o for o in out):
+                out.append(e)
+
+    def rewrite(what, fn):
+        got = bounded(fn, seconds=2.0, what=f"kernel rewrite ({what})")
+        if got.ok:
+            add(got.value)
+        elif "sympy could not" not in got.note:   # a rewrite sympy cannot do is simply not a candidate
+            notes.append(got.note)
+
+    if sp.count_ops(shape) > 200:
+        return out, [f"kernel rewrites of a {sp.count_ops(shape)}-operation expression: skipped"]
+    rewrite("expm1/log1p", lambda: optimize(shape, optims_c99))
+    if shape.is_polynomial(X):
+        rewrite("Horner", lambda: sp.horner(sp.expand(shape), X))
+    elif sp.count_ops(shape) < 60 and shape.is_rational_function(X):
+        def cancelled():
+            c = sp.cancel(shape)
+            n, d = sp.fraction(c)
+            return sp.horner(sp.expand(n), X) / sp.horner(sp.expand(d), X) if n.is_polynomial(X) else c
+        rewrite("cancel", cancelled)
+    elif sp.count_ops(shape) < 60:
+        rewrite("cosh", lambda: optimize(sp.simplify(shape.rewrite(sp.cosh)), optims_c99))
+    return out, notes
+
+
+@dataclass
+class _KernelForms:
+    """One kernel of a law shape: its float64 candidate forms and its mpmath reference,
+    compiled once as functions of (x, *parameters)."""
+
+    expr: sp.Expr
+    candidates: list[tuple[str, Callable]]
+    mp: Callable
+    notes: list[str]
+    best: int | None = None    # index of the form chosen by the first law of this shape
+    lock: Any = field(default_factory=threading.Lock)
+
+
+@lru_cache(maxsize=512)
+def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+    forms, notes = _candidates(expr)
+    cands = []
+    for c in forms:
+        try:
+            cands.append((str(c), _lambdify(c, params)))
+        except Exception:  # a form numpy cannot print is not a candidate
+            continue
+    mp = sp.lambdify((X, *params), expr, modules="mpmath", dummify=True)
+    return _KernelForms(expr, cands, mp, notes)
+
+
+@lru_cache(maxsize=256)
+def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
+    """The six kernels of the chain from the two branches (parameters as symbols)."""
+    odd = (fR - fL.subs(X, -X)) / 2
+    return {
+        "f": fR, "D": classical_diff(fR) - k0, "d2f": classical_diff(fR, 2),
+        "odd": odd, "G": classical_diff(odd) - k0, "d2odd": classical_diff(odd, 2),
+    }
+
+
+def _odd_plus(law: Law) -> sp.Expr:
+    return (law.branch(+1) - law.branch(-1).subs(X, -X)) / 2
+
+
+def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
+    """The kernels ``names`` in y = end - x, with the parameters they take.
+
+    Near a pole the cancellation in ``end - (end - y)`` must happen symbolically: when the
+    end is a parameter's value (the worm-like chain's L) it is that symbol; for a law without
+    parameters the exact end; otherwise the kernels get the law's exact values first (one
+    set of forms per law).
+    """
+    sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
+    if sym is not None:
+        return ({k + "_e": exprs[k].subs(X, sym - X) for k in names}, law._symbols, law._floats, law._exact)
+    e_end = sp.Rational(repr(end))
+    if not law._symbols:
+        return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
+    return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()

@@ -1,0 +1,89 @@
+"""Vectorised inversion of an increasing map: Newton from table starts, safeguarded by a bracket."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+
+def _newton(fun: Callable, dfun: Callable, target: np.ndarray, x0: np.ndarray,
+            lo_end: float, hi_end: float, fast_steps: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Solve fun(x) = target for x in (lo_end, hi_end), fun increasing; arrays at once.
+
+    A few plain Newton steps from ``x0`` first, accepted where the step sizes show
+    quadratic convergence below float64 resolution; the rest by Newton safeguarded with
+    a bracket (grown geometrically, then bisection whenever Newton would leave it).
+    Returns (x, converged, estimated relative error).
+    """
+    x = x0.copy()
+    dt = x.dtype
+    eps = float(np.finfo(dt).eps)
+    steps = []
+    with np.errstate(all="ignore"):
+        for _ in range(fast_steps):
+            step = (fun(x) - target) / dfun(x)
+            x = x - step
+            steps.append(step)
+        s1, s2 = np.abs(steps[-2]), np.abs(steps[-1])
+        # quadratic convergence: the next correction is about s2^2/s1^2 * s2 (ratio form: no underflow)
+        q = s2 / s1
+        est = q * q * s2 / np.abs(x)
+        done = (q < 0.5) & (est <= eps) & (x > lo_end) & (x < hi_end) & np.isfinite(x) & (s1 > 0)
+        est = np.where(done, eps, np.inf)
+    if done.all():
+        return x, done, est
+    idx = np.flatnonzero(~done)
+    xs, cs, es = _safeguarded(fun, dfun, target[idx], np.where(np.isfinite(x0[idx]), x0[idx], 0.0),
+                              lo_end, hi_end, eps)
+    x[idx], done[idx], est[idx] = xs, cs, es
+    return x, done, est
+
+
+def _safeguarded(fun, dfun, target, x0, lo_end, hi_end, eps, max_iter: int = 400):
+    n = target.size
+    dt = target.dtype
+    lo = np.full(n, lo_end, dtype=dt)
+    hi = np.full(n, hi_end, dtype=dt)
+    converged = np.zeros(n, bool)
+    est = np.full(n, np.inf)
+    with np.errstate(all="ignore"):
+        # grow a bracket above x0 on an infinite side: double until fun >= target
+        if math.isinf(hi_end):
+            b = np.where((x0 > lo_end) & np.isfinite(x0), x0, 1.0) * 2 + 1e-300
+            for _ in range(2200):
+                gb = fun(b) - target
+                need = ~(gb >= 0)
+                if not need.any():
+                    break
+                lo = np.where(need & (gb < 0), np.maximum(lo, b), lo)
+                b = np.where(need, b * 2, b)
+                b = np.where(np.isfinite(b), b, np.finfo(dt).max)
+            hi = b
+        x = np.where((x0 > lo) & (x0 < hi), x0, lo + (hi - lo) / 2)
+        act = np.arange(n)
+        for _ in range(max_iter):
+            xa = x[act]
+            r = fun(xa) - target[act]
+            slope = dfun(xa)
+            lo_a = np.where(r < 0, xa, lo[act])
+            hi_a = np.where(r > 0, xa, hi[act])
+            lo[act], hi[act] = lo_a, hi_a
+            usable = np.isfinite(slope) & (slope > 0) & np.isfinite(r)
+            step = np.where(usable, r / np.where(usable, slope, 1), np.inf)
+            xn = xa - step
+            bad = ~((xn > lo_a) & (xn < hi_a)) | ~np.isfinite(xn)
+            wide = (lo_a > 0) & (hi_a > 4 * lo_a) & np.isfinite(hi_a)
+            mid = np.where(wide, np.sqrt(lo_a * hi_a), lo_a + (hi_a - lo_a) / 2)
+            xn = np.where(bad, mid, xn)
+            tiny = ((~bad & (np.abs(xn - xa) <= 2 * eps * np.abs(xn)))
+                    | (hi_a - lo_a <= 4 * eps * np.abs(hi_a)) | (r == 0))
+            x[act] = xn
+            fin = tiny
+            est[act[fin]] = np.maximum(2 * eps, np.abs(step[fin] / xn[fin]) ** 2)
+            converged[act[fin]] = True
+            act = act[~fin]
+            if act.size == 0:
+                break
+    return x, converged, est

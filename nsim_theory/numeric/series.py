@@ -1,0 +1,301 @@
+"""The weak regime near sigma = 0: Taylor coefficients of the law at 0, the Puiseux series
+of the chain built from them (mpmath series algebra), and the ``series`` route."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, Callable
+
+import mpmath
+import numpy as np
+import sympy as sp
+
+from ..forms import bind_mpmath, bounded, mp_value
+from ..laws import Law, X
+from ..shape_cache import cached_step
+from .codes import EPS, SERIES
+
+if TYPE_CHECKING:
+    from .plan import Plan
+
+
+# ---------------------------------------------------------------------------- Taylor coefficients at 0
+def _taylor(fn: Callable, n: int) -> list | None:
+    """Taylor coefficients at 0 of an mpmath callable, None where it is not smooth there.
+
+    mpmath at 60 digits, with coefficients at the rounding level of the differentiation
+    (below 1e-48 of the largest) set to 0: such noise in, say, the x^2 coefficient of
+    f' - k0 would swamp a true x^24 term at tiny x.
+    """
+    try:
+        with mpmath.workdps(60):
+            c = mpmath.taylor(fn, 0, n)
+            if not all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c):
+                return None
+            tiny = max(abs(v) for v in c) * mpmath.mpf(10) ** -48
+            return [mpmath.mpf(v) if abs(v) > tiny else mpmath.mpf(0) for v in c]
+    except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+        return None
+
+
+@lru_cache(maxsize=256)
+def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | None, str]:
+    """The first n Taylor coefficients at 0 as one mpmath function of the parameters, from
+    derivatives taken with the parameters as symbols (once per law shape, time limited)."""
+    def derive():
+        coeffs, d = [], expr
+        for k in range(n):
+            coeffs.append(d.subs(X, 0) / sp.factorial(k))
+            d = sp.factor_terms(sp.diff(d, X))   # keeps (1 + x)^(n - k) n (n - 1)... from swelling
+        if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
+            raise ValueError("not analytic at 0")
+        return coeffs
+
+    def compute():
+        got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
+        return (got.value, got.note), got.ok
+    coeffs, note = cached_step("taylor", (expr, params, n), compute)
+    if coeffs is None:
+        return None, note
+    return sp.lambdify(params, coeffs, modules="mpmath", dummify=True), note
+
+
+def _taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
+    """Taylor coefficients at 0 of a branch of the law (40 digits): from its shape's symbolic
+    program, else by mpmath's numerical differentiation."""
+    program, _ = _taylor_program(expr, law._symbols, n)
+    if program is not None:
+        with mpmath.workdps(40):
+            try:
+                c = [mpmath.mpmathify(v) for v in program(*[mp_value(v) for v in law._exact])]
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                return None
+            return c if all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c) else None
+    fn = bind_mpmath(sp.lambdify((X, *law._symbols), expr, modules="mpmath", dummify=True), law._exact)
+    return _taylor(fn, n - 1)
+
+
+# ---------------------------------------------------------------------------- series algebra (mpmath)
+def _smul(a: list, b: list, n: int) -> list:
+    la, lb = min(len(a), n), min(len(b), n)
+    zero = mpmath.mpf(0)
+    return [mpmath.fdot(a[max(0, k - lb + 1):min(k, la - 1) + 1],
+                        b[k - max(0, k - lb + 1):k - min(k, la - 1) - 1 if k - min(k, la - 1) - 1 >= 0 else None:-1])
+            if k < la + lb - 1 else zero for k in range(n)]
+
+
+def _scompose(a: list, b: list, n: int) -> list:
+    """a(b(t)) truncated to n coefficients; b[0] must be 0."""
+    out = [mpmath.mpf(0)] * n
+    for c in reversed(a[:n]):
+        out = _smul(out, b, n)
+        out[0] += c
+    return out
+
+
+def _srecip(a: list, n: int) -> list:
+    """1 / a(t) with a[0] != 0."""
+    r = [mpmath.mpf(0)] * n
+    r[0] = 1 / a[0]
+    for k in range(1, n):
+        r[k] = -mpmath.fdot(a[1:min(k, len(a) - 1) + 1], r[k - 1::-1][:min(k, len(a) - 1)]) / a[0]
+    return r
+
+
+def _srevert(a: list, n: int) -> list:
+    """Compositional inverse of a (a[0] = 0, a[1] != 0), n coefficients (Lagrange inversion)."""
+    q = _srecip(a[1:n + 1], n)            # t / a(t)
+    b = [mpmath.mpf(0)] * n
+    qn = [mpmath.mpf(1)] + [mpmath.mpf(0)] * (n - 1)
+    for k in range(1, n):
+        qn = _smul(qn, q, n)
+        b[k] = qn[k - 1] / k
+    return b
+
+
+def _spow(u: list, alpha, n: int) -> list:
+    """u(t)^alpha with u[0] = 1 (J.C.P. Miller recurrence)."""
+    y = [mpmath.mpf(0)] * n
+    y[0] = mpmath.mpf(1)
+    for k in range(1, n):
+        s = mpmath.mpf(0)
+        for j in range(1, min(k, len(u) - 1) + 1):
+            s += ((alpha + 1) * j - k) * u[j] * y[k - j]
+        y[k] = s / k
+    return y
+
+
+def _lead(c: list, start: int = 0, scale=1) -> int | None:
+    tiny = mpmath.mpf(10) ** (-mpmath.mp.dps + 8) * scale
+    for i in range(start, len(c)):
+        if abs(c[i]) > tiny:
+            return i
+    return None
+
+
+@dataclass(frozen=True)
+class WeakSeries:
+    """F_eff, x_eff in powers of tau = sigma^(1/p); k_lin - k0 in powers of sigma."""
+
+    p: int
+    feff: np.ndarray        # coefficients of tau^j, j = 0..M-1
+    x_eff: np.ndarray
+    dk: np.ndarray          # coefficients of sigma^j
+    radius: float           # sigma below which the truncation error is below eps
+    leading_power: float    # F_eff ~ c sigma^leading_power
+    leading_coefficient: float
+
+    def terms(self, order: int | None = None) -> np.ndarray:
+        """Coefficients truncated to tau^order."""
+        c = self.feff.copy()
+        if order is not None:
+            c[order + 1:] = 0
+        return c
+
+
+def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
+    """Puiseux series of the chain from the Taylor coefficients of the two branches."""
+    n = len(aR)
+    o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(n)]           # f~ on x > 0
+    g = [mpmath.mpf(0)] + [(i + 1) * o[i + 1] for i in range(1, n - 1)]  # f~' - k0
+    d = [mpmath.mpf(0)] + [(i + 1) * aR[i + 1] for i in range(1, n - 1)]  # f' - k0
+    p = _lead(g, 1, k0)
+    if p is None or g[p] <= 0:
+        return None
+    ell0 = _lead(d, 1, k0)      # f' - k0 ~ x^ell0: k_lin - k0 starts at sigma^ell0
+    if ell0 is None:
+        return None
+    ns = ell0 + M // p + 2
+    if len(aR) < ns + 1:
+        return None
+    gam = _srevert(aR[:ns + 1], ns + 1)
+    dk = _scompose(d, gam, ns + 1)
+    ell = _lead(dk, 1, k0)
+    if ell is None or dk[ell] <= 0:
+        return None
+    # Delta k(tau) = dk[ell] tau^(p ell) (1 + r(tau));  w = (Delta k / g_p)^(1/p)
+    r = [mpmath.mpf(0)] * M
+    for j in range(ell, ns + 1):
+        if (j - ell) * p < M:
+            r[(j - ell) * p] = dk[j] / dk[ell]
+    w = [mpmath.mpf(0)] * M
+    wpow = _spow(r, mpmath.mpf(1) / p, M)
+    lead = (dk[ell] / g[p]) ** (mpmath.mpf(1) / p)
+    for j in range(M - ell):
+        w[j + ell] = lead * wpow[j]
+    # G(x) = g_p x^p (1 + h(x)), phi(x) = x (1 + h)^(1/p), x = phi^-1(w)
+    h = [g[p + j] / g[p] if p + j < len(g) else mpmath.mpf(0) for j in range(M)]
+    h[0] = mpmath.mpf(1)
+    hp = _spow(h, mpmath.mpf(1) / p, M)
+    phi = [mpmath.mpf(0)] + hp[:M - 1]
+    x = _scompose(_srevert(phi, M), w, M)
+    F = _scompose(o[:M], x, M)
+    j0 = _lead(F, 1, k0)
+    if j0 is None:
+        return None
+    radius = min(_radius(F, p), _radius(x, p), _radius(dk[:min(ns + 1, M)], 1))
+    dk_sigma = [float(dk[j]) for j in range(min(ns + 1, M))]
+    return WeakSeries(p, np.array([float(c) for c in F]), np.array([float(c) for c in x]),
+                      np.array(dk_sigma), radius, j0 / p, float(F[j0]))
+
+
+def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
+    """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
+
+    The radius is at most that of the k_lin - k0 series alone, which needs only f^-1 composed
+    with f' (float64 numpy: microseconds, not the 40-digit series algebra), so the series is
+    built only when a stress below this bound is asked for. inf where the float64 series
+    cannot tell (then the series is built whenever it may serve).
+    """
+    a = np.array([float(c) for c in aR])
+    o = np.array([float((aR[i] - (-1) ** i * aL[i]) / 2) for i in range(len(aR))])
+    g = np.concatenate([[0.0], np.arange(2, len(o)) * o[2:]])     # f~' - k0
+    d = np.concatenate([[0.0], np.arange(2, len(a)) * a[2:]])     # f' - k0
+    tiny = 1e-10 * abs(k0)
+    lead = next((i for i in range(1, g.size) if abs(g[i]) > tiny), None)
+    if lead is None or g[lead] <= 0 or a[1] == 0:
+        return math.inf
+    ns = M // lead + 2
+    n = ns + 1
+    mul = lambda x, y: np.convolve(x, y)[:n]  # noqa: E731
+    # gamma(sigma) = f^-1 by Lagrange inversion: [s^k] gamma = [t^(k-1)] (t / f(t))^k / k
+    q = np.zeros(n)
+    q[0] = 1 / a[1]
+    head = a[1:n + 1] if a.size > n else np.pad(a[1:], (0, n + 1 - a.size))
+    for k in range(1, n):
+        q[k] = -np.dot(head[1:k + 1], q[k - 1::-1][:k]) / a[1]
+    gam, qn = np.zeros(n), np.eye(1, n)[0]
+    for k in range(1, n):
+        qn = mul(qn, q)
+        gam[k] = qn[k - 1] / k
+    dk = np.zeros(n)
+    for c in reversed(d[:n]):
+        dk = mul(dk, gam)
+        dk[0] += c
+    if not np.all(np.isfinite(dk)):
+        return math.inf
+    return 4 * _radius(list(dk), 1)
+
+
+def _radius(c: list, p: int) -> float:
+    """sigma below which the last two retained terms are below eps of the leading one.
+
+    Coefficients below 1e-28 of the leading one are rounding noise of an exact
+    cancellation (the series terminates), not terms.
+    """
+    j0 = _lead(c, 1)
+    if j0 is None:
+        return math.inf
+    nz = [j for j in range(j0 + 1, len(c)) if abs(c[j]) > abs(c[j0]) * mpmath.mpf(10) ** -28]
+    tau = mpmath.inf
+    for j in nz[-2:]:
+        tau = min(tau, (mpmath.mpf(EPS) / 4 * abs(c[j0] / c[j])) ** (mpmath.mpf(1) / (j - j0)))
+    return float(tau ** p) if mpmath.isfinite(tau) else math.inf
+
+
+# ---------------------------------------------------------------------------- evaluation
+def _horner(c: np.ndarray, t: np.ndarray) -> np.ndarray:
+    out = np.full_like(t, c[-1])
+    for ci in c[-2::-1]:
+        out *= t
+        out += ci
+    return out
+
+
+def _eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
+    """sum_j c_j sigma^(j/p), using Horner in sigma when only one residue class occurs."""
+    nz = np.flatnonzero(c)
+    if nz.size == 0:
+        return np.zeros_like(sigma)
+    j0 = int(nz[0])
+    if np.all((nz - j0) % p == 0):
+        sub = c[j0::p]
+        base = _horner(sub, sigma)
+        if j0 == 0:
+            return base
+        return base * (np.sqrt(sigma) if 2 * j0 == p else sigma ** (j0 / p))
+    tau = np.sqrt(sigma) if p == 2 else sigma ** (1.0 / p)
+    return _horner(c, tau)
+
+
+def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
+    ws = plan.series
+    feff[:] = _eval_tau_series(ws.feff, ws.p, s)
+    x_eff[:] = _eval_tau_series(ws.x_eff, ws.p, s)
+    k_lin[:] = plan.k0 + _horner(ws.dk, s)
+    route.fill(SERIES)
+    if est is not None:
+        nz = np.flatnonzero(ws.feff)
+        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
+        tau = s ** (1.0 / ws.p)
+        trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
+        est[:] = trunc / np.abs(feff) + 8 * EPS
+
+
+def _ratio_at_zero(ws: "WeakSeries | None") -> float:
+    """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
+    if ws is None or ws.leading_power < 1:
+        return math.inf
+    return float(ws.leading_coefficient) if ws.leading_power == 1 else 0.0

@@ -1,0 +1,95 @@
+"""Starting points for Newton: ln(target) -> ln(unknown) tables of each inversion of the chain."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .plan import Plan
+
+
+@dataclass
+class _Table:
+    """ln(target) -> ln(unknown) on a uniform grid, for Newton's starting points."""
+
+    u0: float
+    h: float
+    v: np.ndarray
+    s: np.ndarray
+    lo_slope: float
+    hi_slope: float
+    outer: "_Table | None" = None
+
+    def __call__(self, lt: np.ndarray) -> np.ndarray:
+        t = (lt - self.u0) / self.h
+        n = self.v.size
+        i = np.clip(t, 0, n - 2).astype(np.intp)
+        frac = t - i
+        out = np.take(self.v, i) + frac * np.take(self.s, i)
+        below = t < 0
+        if np.any(below):
+            out[below] = (self.outer(lt[below]) if self.outer is not None
+                          else self.v[0] + (lt[below] - self.u0) * self.lo_slope)
+        above = t > n - 1
+        if np.any(above):
+            out[above] = (self.outer(lt[above]) if self.outer is not None
+                          else self.v[-1] + (lt[above] - (self.u0 + (n - 1) * self.h)) * self.hi_slope)
+        return out
+
+
+def _make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None = 1e24) -> _Table | None:
+    """Table of ln x against ln y from samples of a monotonic map x -> y > 0.
+
+    The fine table spans y in [1/clip, clip] (where the curvature of ln x(ln y) is); a
+    coarse table over every finite sample serves the tails, linear extrapolation beyond.
+    """
+    ok = np.isfinite(y) & (y > 0) & np.isfinite(x) & (x > 0)
+    x, y = x[ok], y[ok]
+    outer = _make_table(x, y, 2048, None) if clip is not None else None
+    if clip is not None:
+        inner = (y > 1 / clip) & (y < clip)
+        x, y = x[inner], y[inner]
+    if x.size < 4:
+        return outer
+    order = np.argsort(y)
+    lx, ly = np.log(x[order]), np.log(y[order])
+    keep = np.concatenate([[True], np.diff(ly) > 0])
+    lx, ly = lx[keep], ly[keep]
+    if ly.size < 4:
+        return outer
+    u = np.linspace(ly[0], ly[-1], n)
+    v = np.interp(u, ly, lx)
+    h = float(u[1] - u[0])
+    s = np.append(np.diff(v), 0.0)
+    lo_slope = float((lx[1] - lx[0]) / (ly[1] - ly[0]))
+    hi_slope = float((lx[-1] - lx[-2]) / (ly[-1] - ly[-2]))
+    return _Table(float(u[0]), h, v, s, lo_slope, hi_slope, outer)
+
+
+def _build_tables(plan: Plan) -> None:
+    k = plan.k
+    top = plan.hi / 2 if math.isfinite(plan.hi) else 1e6
+    xs = np.logspace(-9, np.log10(top), 20000) if top > 1e-9 else np.array([])
+    with np.errstate(all="ignore"):
+        plan.gamma_table = _make_table(xs, k["f"](xs))
+        mt = plan.m / 2 if math.isfinite(plan.m) else 1e6
+        xm = np.logspace(-9, np.log10(mt), 20000)
+        g = k["G"](xm)
+        plan.x_table = _make_table(xm, g)
+        if math.isfinite(plan.hi):
+            ys = np.logspace(-40, np.log10(plan.hi / 2), 20000)
+            fy = k["f_e"](ys)
+            plan.sigma_edge = float(k["f"](np.array([plan.hi / 2]))[0])
+            plan.gamma_edge_table = _make_table(ys, fy)
+        if math.isfinite(plan.m):
+            zs = np.logspace(-40, np.log10(plan.m / 2), 20000)
+            plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
+            plan.x_edge_table = _make_table(zs, k["G_e"](zs))
+            gz = k["G_e"](np.logspace(-160, np.log10(plan.m / 2), 3000))   # bounded k_nl?
+            top_g = gz[np.isfinite(gz)]
+            if top_g.size and not np.any(np.isinf(gz)):
+                plan.dk_max = float(np.max(top_g))
