@@ -93,6 +93,7 @@ class NaturalDomain:
     why_lo: str = ""      # what happens at lo ("" for -inf)
     why_hi: str = ""
     breaks: tuple = (mpmath.ninf, mpmath.inf)   # the ends at 30 digits (lo, hi rounded inside)
+    exact: tuple = (-sp.oo, sp.oo)   # the ends as exact numbers (pi/2 for tan), None where not recognised
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -177,13 +178,15 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
                     if abs(c) >= best[0]:
                         break
                     if _breaks(f_mp, c):
-                        best = (abs(c), what)
+                        best = (abs(c), what, (g, c))
                         break
             ends.append(best)
-    (hi, why_hi), (lo, why_lo) = ends
+    (hi, why_hi, *at_hi), (lo, why_lo, *at_lo) = ends
     return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi,
                          (-mpmath.mpf(lo) if math.isfinite(lo) else mpmath.ninf,
-                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf))
+                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf),
+                         (_exact_zero(*at_lo[0], params, values) if at_lo else -sp.oo,
+                          _exact_zero(*at_hi[0], params, values) if at_hi else sp.oo))
 
 
 @lru_cache(maxsize=512)
@@ -348,6 +351,26 @@ def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
     return bool(gap > noise and gap > 10 * sum(settle))      # a jump
 
 
+def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.Expr | None:
+    """The zero c (30 digits) of the guard g as an exact number (pi/2 for cos(x)), or None.
+
+    A candidate from :func:`sympy.nsimplify` (rationals and rational multiples of pi, E) is
+    accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
+    """
+    from .forms import bounded
+    gv = g.xreplace(dict(zip(params, values))) if params else g
+    with mpmath.workdps(30):
+        text = mpmath.nstr(c, 28)
+
+    def recognise():
+        cand = sp.nsimplify(text, [sp.pi, sp.E], tolerance=sp.Rational(1, 10**24))
+        if not cand.is_number or abs(float(cand) - float(c)) > 1e-20 * max(1.0, abs(float(c))):
+            return None
+        return cand if sp.simplify(gv.subs(X, cand)) == 0 else None
+    got = bounded(recognise, seconds=0.5, what="exact domain end")
+    return got.value if got.ok else None
+
+
 def _inside(t: float) -> float:
     """|end| as a float just inside the open interval (rounded towards 0)."""
     if not math.isfinite(t):
@@ -389,11 +412,19 @@ def parse_domain(text: str) -> tuple[float, float]:
 
 
 def law_domain(expr: sp.Expr, params: tuple, values: tuple,
-               given: tuple[float, float] | None) -> tuple[float, float]:
-    """The domain a Law gets: ``given`` after checking it lies inside the natural domain,
-    else the natural domain itself."""
+               given: tuple[float, float] | None) -> tuple[tuple[float, float], tuple[sp.Expr, sp.Expr]]:
+    """The domain a Law gets, as floats and as the exact numbers its ends stand for.
+
+    ``given`` (after checking it lies inside the natural domain): its ends as typed (0.3 is
+    3/10). Else the natural domain: each end exact where it is recognised (pi/2 for tan),
+    else the float end itself (rounded inside, so f is finite there).
+    """
     natural = natural_domain(expr, params, values)
     if given is None:
-        return natural.interval
+        lo, hi = natural.interval
+        ends = (natural.exact[0] if natural.exact[0] is not None else sp.Rational(lo),
+                natural.exact[1] if natural.exact[1] is not None else sp.Rational(hi))
+        return natural.interval, ends
     check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
-    return given
+    ends = tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)
+    return given, ends

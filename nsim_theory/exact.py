@@ -54,13 +54,16 @@ class EdgeUnresolved(ConvergenceError):
 _SQUARINGS = 40  # an infinite bracket grows by squaring up to 2^(2^40): beyond that, no bracket
 
 
-def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -> mpmath.mpf:
+def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str, pole: bool = False) -> mpmath.mpf:
     """Solve g(x) = target for x in [lo, hi) where g is increasing and g(lo) <= target.
 
     ``hi`` may be ``mpmath.inf``: the bracket then grows by doubling and squaring (any finite
     root is reached in tens of steps). A finite ``hi`` is approached by halving the distance;
     when that distance falls below the working precision, :class:`EdgeUnresolved` is raised
-    (g is never evaluated at ``hi`` itself, where it may have a pole). Wide brackets are
+    (g is never evaluated at ``hi`` itself, where it may have a pole). Where g is bounded at
+    a finite ``hi`` and below the target there, the answer is a DomainError; pass ``pole=True``
+    where g is known to be unbounded at ``hi`` (an irrational end such as pi/2 rounded to the
+    working precision may lie beyond the pole, where g has the wrong sign). Wide brackets are
     narrowed geometrically, then Newton steps on ``dg`` safeguarded by bisection refine the
     root to the current mpmath precision.
     """
@@ -75,7 +78,8 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str) -
         steps = 4 * mpmath.mp.prec
     for _ in range(steps):
         if not mpmath.isinf(hi) and b >= hi:
-            _beyond_end(g, target, hi, what)
+            if not pole:
+                _beyond_end(g, target, hi, what)
             raise EdgeUnresolved(f"{what}: the root is within {mpmath.nstr(abs(hi) * mpmath.eps, 3)} of the end "
                                  f"x = {mpmath.nstr(hi, 8)}, closer than {mpmath.mp.dps} digits resolve")
         if g(b) >= target:
@@ -248,8 +252,9 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)} is beyond the largest tension of {law.name} "
                           f"(sup f = {smax:g})")
     mp = law.mp
-    top = mpmath.inf if math.isinf(hi) else mpmath.mpf(hi)
-    gamma = invert_increasing(mp.f, mp.df, sigma, 0, top, what=f"f^-1({mpmath.nstr(sigma, 8)})")
+    top = mpmath.inf if math.isinf(hi) else mp_value(law._end_exact(hi))    # pi/2 for tan, at this precision
+    gamma = invert_increasing(mp.f, mp.df, sigma, 0, top, what=f"f^-1({mpmath.nstr(sigma, 8)})",
+                              pole=math.isinf(smax))
     edge = _edge_digits(gamma, top)
     k_lin = mp.df(gamma)
     if k_lin < k0:
@@ -259,10 +264,11 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
     if k_lin == k0:   # k_lin - k0 below this precision: provisional, feff_exact raises the precision
         return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps), edge
     piece = knl_profile(law).piece_for(k_lin - k0, k_lin)    # the one monotone piece of k_nl holding k_lin
-    end = mpmath.inf if math.isinf(piece.b) else mpmath.mpf(piece.b)
+    end = (mpmath.inf if math.isinf(piece.b) else
+           mp_value(law._end_exact(piece.b)) if piece.b == law.odd_domain[1] else mpmath.mpf(piece.b))
     what = f"(f~')^-1({mpmath.nstr(k_lin, 8)})"
     if piece.rising:
-        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what)
+        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what, pole=math.isinf(piece.k_b))
     else:   # a unique preimage on a falling piece: solve -k_nl(x) = -k_lin
         x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, piece.a, end, what=what)
     edge = max(edge, _edge_digits(x_eff, end))

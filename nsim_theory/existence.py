@@ -156,7 +156,7 @@ def knl_profile(law) -> KnlProfile:
                 return mpmath.mpf(0)
             if mpmath.isinf(x) or (math.isfinite(m) and x >= m):
                 # the limit at the end: unbounded if it keeps growing between two far points
-                pts = ([mpmath.mpf(m) * (1 - mpmath.mpf(10) ** -e) for e in (20, 28)] if math.isfinite(m)
+                pts = ([mp_value(law._end_exact(m)) * (1 - mpmath.mpf(10) ** -e) for e in (20, 28)] if math.isfinite(m)
                        else [mpmath.mpf(10) ** 100, mpmath.mpf(10) ** 200])
                 with np.errstate(all="ignore"):
                     try:

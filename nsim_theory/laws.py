@@ -172,7 +172,9 @@ class Law:
             raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
         #: the domain as given (None: the natural domain of f, inferred by nsim_theory.domain)
         self._given_domain = None if domain is None else (lo, hi)
-        self.domain: tuple[float, float] = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
+        #: the domain as floats, and the exact numbers its ends stand for (pi/2 for tan: hi is the float below)
+        self.domain: tuple[float, float]
+        self.domain, self._domain_exact = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
         self.name: str = name if name is not None else str(symbolic)
         #: symbolic steps that were skipped (time limit, sympy failure) and the fallback taken
         self.notes: list[str] = []
@@ -299,22 +301,42 @@ class Law:
         m = min(-self.domain[0], self.domain[1])
         return (-m, m)
 
+    def _end_exact(self, end: float) -> sp.Expr:
+        """The exact number that a float end of the domain or of the odd domain stands for
+        (pi/2 for tan's 1.5707963267948966; the float itself where no other is known)."""
+        if math.isinf(end):
+            return sp.oo if end > 0 else -sp.oo
+        if end == self.domain[1]:
+            return self._domain_exact[1]
+        if end == -self.domain[0]:
+            return -self._domain_exact[0]
+        return sp.Rational(end)
+
     @cached_property
     def sigma_max(self) -> float:
         """Supremum of the tension f on the domain (the largest stress NSIM can see).
+
+        The domain is the open interval up to the exact end that ``domain[1]`` stands for
+        (pi/2 for tan, whose float end lies just below it): sup f there is the limit of f at
+        that end, +inf at a pole, and every route reaches stresses up to it (they solve near
+        the end in the distance to it). Where an end of the natural domain is not recognised
+        as an exact number, the domain ends at its float (rounded inside the break, so f is
+        finite there) and sigma_max is f at that float: a finite value, which every route
+        refuses stresses beyond (DomainError, status BEYOND_RANGE).
 
         The limit is taken by sympy with the parameters as symbols of their signs (time
         limited); failing that, from the values of f near the end (:attr:`notes` says so).
         """
         hi = self.domain[1]
         # the end as a parameter when it is one's value (the worm-like chain's L): one limit per family
-        end = sp.oo if math.isinf(hi) else next(
-            (s for s, v in zip(self._symbols, self._floats) if v == hi), None) or _exact(hi)
+        end = next((s for s, v in zip(self._symbols, self._floats) if v == hi), None) or self._end_exact(hi)
         got = _sup_limit(self._branch_symbolic(+1), end, self._symbols, self._signs)
         if got.ok:
             value = self._num(got.value)
             if value.is_finite:
-                return float(value)
+                # at 60 digits: f at the float below a pole loses ~log10(f) of them
+                # (sympy's float() of tan there is wrong in the 7th digit)
+                return float(sp.N(value, 60))
             if value in (sp.oo, sp.zoo) or value.is_infinite:
                 return math.inf
         self.notes.append(f"{got.note or 'sup f: sympy gave no limit'}; sup f taken from values near the end")
@@ -466,7 +488,7 @@ class Law:
         return f"Law({self.name!r}: f(x) = {self.f}{', ' + ps if ps else ''}{dom})"
 
     def __reduce__(self):  # picklable for process pools (lambdified callables are rebuilt)
-        return (_rebuild, (str(self.symbolic), self.domain, self.name, self.params))
+        return (_rebuild, (str(self.symbolic), self._given_domain, self.name, self.params))
 
 
 def _rebuild(text: str, domain, name, params) -> Law:

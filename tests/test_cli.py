@@ -94,6 +94,10 @@ def test_report_writes_the_derivation_documents(tmp_path, capsys):
     (["feff", "cubic", "--sigma", "1e-40", "--digits", "25", "--json"], {"feff": 1e-40}),
     (["feff", "x + x**3", "--sigma", "1e-60", "--digits", "25", "--json"], {"feff": 1e-60}),
     (["feff", "tan(x)", "--sigma", "1", "--domain", "-1,1.2", "--json"], {"feff": 1.0}),
+    # tan is odd, so F_eff = sigma, also beyond tan(1.5707963267948966) = 1.633e16 (x_eff -> pi/2)
+    (["feff", "tan(x)", "--sigma", "1e12", "1e17", "--json"], {"feff": 1e12}),
+    (["feff", "tan(x)", "--sigma", "1e17", "--json"], {"feff": 1e17}),
+    (["feff", "tan(x)", "--sigma", "1e17", "--digits", "20", "--json"], {"feff": 1e17}),
 ])
 def test_issue_examples_give_the_right_answer(capsys, argv, want):
     code, out, _ = run(capsys, *argv)

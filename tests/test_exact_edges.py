@@ -112,22 +112,42 @@ def test_wlc_is_2_to_the_minus_third_at_large_stress(sigma):
         assert _rel(p.ratio, mpmath.cbrt(mpmath.mpf(1) / 2)) < mpmath.mpf("1e-10")
 
 
-def test_tan_up_to_its_largest_tension():
-    """tan on its natural domain: the end is pi/2 rounded inside to a float, so sup f = tan(end)
-    ~ 1.6e16; just below it the root is within 1e-16 of the end and still has all its digits,
-    and above it the answer is a prompt DomainError (not a precision hunt)."""
-    law = _law("tan(x)")
-    end = sp.pi / 2                                          # the edge variable from the pole: tan(pi/2 - u) = cot(u)
-    with mpmath.workdps(40):
-        top = mpmath.tan(mpmath.mpf(law.domain[1]))
-    for sigma in ("1e3", "1e12", mpmath.nstr(top * mpmath.mpf("0.999"), 30)):
+@pytest.mark.parametrize("expr, end", [("tan(x)", sp.pi / 2), ("tan(2*x)/2 + x", sp.pi / 4)])
+def test_a_pole_at_an_irrational_end_is_reached_by_both_routes(expr, end):
+    """tan on its natural domain: the float end 1.5707963267948966 stands for pi/2, so sup f is
+    +inf and every stress has an answer (main said sup f = 5.2e16, refused between tan(float end)
+    = 1.633e16 and it, and the float64 route printed 1000000029078.592 for 1e12). Both routes
+    against the edge route in u = pi/2 - x; the float64 one up to where k_lin = 1 + sigma^2
+    leaves the float64 range."""
+    law = _law(expr)
+    assert law.sigma_max == math.inf
+    sigmas = ["1e3", "1e12", "1.7e16", "1e17", "1e100", "1e300"]
+    fast = evaluate(law, np.array([float(s) for s in sigmas]), errors="flag", estimate_error=True)
+    for i, sigma in enumerate(sigmas):
         p = feff_exact(law, sigma, DIGITS)
-        feff, k_lin, ug, _ = _edge_route("tan(x)", end, sigma, 200)
+        feff, k_lin, _, _ = _edge_route(expr, end, sigma, 2 * DIGITS + 20 + int(2 * mpmath.log10(float(sigma))))
         with mpmath.workdps(60):
             assert _rel(p.feff, feff) < mpmath.mpf(10) ** -(DIGITS - 1), (sigma, p.feff, feff)
             assert _rel(p.k_lin, k_lin) < mpmath.mpf(10) ** -(DIGITS - 1)
+        if float(sigma) < 1e150:
+            assert fast.status[i] == 0, (sigma, fast.message)
+            assert math.isclose(fast.feff[i], float(feff), rel_tol=1e-14), (sigma, fast.feff[i], feff)
+
+
+def test_a_pole_not_recognised_ends_the_domain_at_its_float():
+    """Where the pole of f is not an exact number sympy recognises (x + x^3 = pi/2), the domain
+    ends at the float below it: sup f is f there, finite, and both routes refuse beyond it."""
+    law = _law("tan(x + x**3)")
+    top = law.sigma_max
+    with mpmath.workdps(40):
+        end = mpmath.mpf(law.domain[1])
+        assert math.isfinite(top) and _rel(mpmath.mpf(top), mpmath.tan(end + end**3)) < 1e-15
+    p = feff_exact(law, repr(top * 0.999), DIGITS)
+    with mpmath.workdps(40):
+        assert p.gamma < end
     with pytest.raises(DomainError, match="beyond"):
-        feff_exact(law, mpmath.nstr(top * mpmath.mpf("1.001"), 30), DIGITS)
+        feff_exact(law, repr(top * 1.001), DIGITS)
+    assert list(evaluate(law, [top * 1.001, 2 * top], errors="flag").status) == [2, 2]   # BEYOND_RANGE
 
 
 def test_an_unbounded_law_is_never_beyond_range():

@@ -187,7 +187,7 @@ def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -
     sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
     if sym is not None:
         return ({k + "_e": exprs[k].subs(X, sym - X) for k in names}, law._symbols, law._floats, law._exact)
-    e_end = sp.Rational(repr(end))
+    e_end = law._end_exact(end)    # pi/2 for tan: tan(pi/2 - y) is cot(y), no cancellation left
     if not law._symbols:
         return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
     return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
