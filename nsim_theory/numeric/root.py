@@ -40,52 +40,67 @@ def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
     return f_, k_, x_, st, r_, e_
 
 
-def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
+def _start(table, lt: np.ndarray, fallback: np.ndarray, end: float, edge: bool, dtype) -> np.ndarray:
+    """Newton's starting points from a log-log table (``fallback`` where there is none), kept
+    inside the bracket: below end/2 in the distance to the end, below 3/4 of a finite end."""
+    v0 = (np.exp(table(lt)) if table is not None else fallback).astype(dtype)
+    if edge:
+        return np.minimum(v0, end / 2)
+    return np.minimum(v0, 0.75 * end) if math.isfinite(end) else v0
+
+
+def _invert(fun, slope, target, v0, end: float, edge: bool):
+    """fun(x) = target for x in (0, end), fun increasing with derivative ``slope``; or near a
+    finite end (``edge``) in the distance v = end - x, where fun and slope are the edge kernels
+    (fun decreasing in v) and -fun(v) = -target is solved. Returns (v, converged, error)."""
+    if edge:
+        return _newton(lambda v: -fun(v), slope, -target, v0, 0.0, end)
+    return _newton(fun, slope, target, v0, 0.0, end)
+
+
+def _inverse_map(plan: Plan, sel, edge, target, lt, tables, fallback, end: float, fun: str, slope, then: str,
+                 curvature: str, want_est: bool, solve=None):
+    """One inversion of the chain at the points ``sel``: kernel ``fun`` = target, in x or, where
+    ``edge``, in v = end - x with the edge kernels (name + "_e"). ``slope(suffix)`` gives the
+    derivative; ``solve(target, start)`` replaces the plain solve away from the edge (k_nl on
+    monotone pieces). Returns x, the variable solved in, its error, the converged mask, and the
+    kernels ``then`` (the next map's input) and ``curvature`` (for the error estimate) there."""
     k = plan.k
+    n = target.size
+    x, var = np.full_like(target, np.nan), np.ones_like(target)
+    err, conv = np.zeros(n), np.ones(n, bool)
+    nxt = np.full_like(target, np.nan)
+    curv = np.empty(n, _WIDE) if want_est else None
+    for at_edge, part in ((False, sel & ~edge), (True, sel & edge)):
+        if not part.any():
+            continue
+        i = np.flatnonzero(part)
+        e_ = "_e" if at_edge else ""
+        v0 = _start(tables[at_edge], lt[i], fallback[i], end, at_edge, target.dtype)
+        if solve is not None and not at_edge:
+            v, c, e = solve(target[i], v0)
+        else:
+            v, c, e = _invert(k[fun + e_], slope(e_), target[i], v0, end, at_edge)
+        x[i] = end - v if at_edge else v
+        var[i], err[i], conv[i] = v, e, c
+        nxt[i] = k[then + e_](v)
+        if want_est:
+            curv[i] = k[curvature + e_](v.astype(_WIDE))
+    return x, var, err, conv, nxt, curv
+
+
+def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     n = s.size
     eps = float(np.finfo(s.dtype).eps)
     status = np.zeros(n, np.int8)
     route = np.full(n, ROOT, np.int8)
-    gamma = np.empty_like(s)
-    gvar = np.empty_like(s)      # the variable gamma was solved in (gamma, or y = hi - gamma)
-    err_g = np.zeros(n)
-    ls = np.log(s)
-    # --- gamma = f^-1(sigma), in gamma or near a finite end in y = hi - gamma
+    everywhere = np.ones(n, bool)
+    # --- gamma = f^-1(sigma), in gamma or near a finite end in y = hi - gamma; then Delta k = f' - k0
     edge = s > plan.sigma_edge
-    near = ~edge
-    if near.any():
-        i = np.flatnonzero(near)
-        g0 = np.exp(plan.gamma_table(ls[i])) if plan.gamma_table is not None else s[i] / plan.k0
-        g0 = g0.astype(s.dtype)
-        if math.isfinite(plan.hi):
-            g0 = np.minimum(g0, plan.hi * 0.75)
-        x, conv, e = _newton(k["f"], lambda x: plan.k0 + k["D"](x), s[i], g0, 0.0,
-                             plan.hi if math.isfinite(plan.hi) else math.inf)
-        gamma[i] = x
-        gvar[i] = x
-        err_g[i] = e
-        status[i[~conv]] = NOT_CONVERGED
-    dk = np.empty_like(s)
-    d2 = np.empty(n, _WIDE) if want_est else None
-    if near.any():
-        i = np.flatnonzero(near)
-        dk[i] = k["D"](gamma[i])
-        if want_est:
-            d2[i] = k["d2f"](gamma[i].astype(_WIDE))
-    if edge.any():
-        i = np.flatnonzero(edge)
-        y0 = np.exp(plan.gamma_edge_table(ls[i])).astype(s.dtype)
-        y0 = np.minimum(y0, plan.hi / 2)
-        fe = k["f_e"]
-        y, conv, e = _newton(lambda y: -fe(y), lambda y: plan.k0 + k["D_e"](y), -s[i], y0, 0.0, plan.hi)
-        gamma[i] = plan.hi - y
-        gvar[i] = y
-        err_g[i] = e
-        status[i[~conv]] = NOT_CONVERGED
-        dk[i] = k["D_e"](y)
-        if want_est:
-            d2[i] = k["d2f_e"](y.astype(_WIDE))
-        route[i] = EDGE
+    gamma, gvar, err_g, conv, dk, d2 = _inverse_map(
+        plan, everywhere, edge, s, np.log(s), (plan.gamma_table, plan.gamma_edge_table), s / plan.k0, plan.hi,
+        "f", lambda e_: lambda v, D=plan.k["D" + e_]: plan.k0 + D(v), "D", "d2f", want_est)
+    status[~conv] = NOT_CONVERGED
     k_lin = plan.k0 + dk
     # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
     # not a softened spring, an unresolved one; _root retries it in long double
@@ -96,49 +111,18 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     status[soft] = SOFTENED
     beyond = (status == OK) & np.isfinite(dk) & (dk >= plan.dk_max)   # inf: overflow, retried
     status[beyond] = BEYOND_KNL
-    # --- x_eff = (f~')^-1(k_lin): solve f~'(x) - k0 = Delta k
-    x_eff = np.full_like(s, np.nan)
-    feff = np.full_like(s, np.nan)
-    err_x = np.zeros(n)
-    xvar = np.ones_like(s)        # x_eff, or z = m - x_eff near the edge
+    # --- x_eff = (f~')^-1(k_lin): f~'(x) - k0 = Delta k, in x_eff or in z = m - x_eff; then F_eff = f~(x_eff)
     good = status == OK
-    ldk = np.log(np.where(good, dk, 1.0))
-    ok_near = good & ~(dk > plan.dk_edge)
     ok_edge = good & (dk > plan.dk_edge)
-    dG = np.empty(n, _WIDE) if want_est else None
-    if ok_near.any():
-        i = np.flatnonzero(ok_near)
-        # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling)
-        x0 = (np.exp(plan.x_table(ldk[i])) if plan.x_table is not None else np.ones(i.size)).astype(s.dtype)
-        if math.isfinite(plan.m):
-            x0 = np.minimum(x0, plan.m * 0.75)
-        if plan.profile is None:
-            x, conv, e = _newton(k["G"], k["d2odd"], dk[i], x0, 0.0, plan.m if math.isfinite(plan.m) else math.inf)
-        else:
-            x, conv, e = _solve_on_pieces(plan, dk[i], x0, plan.k0 + dk[i])
-            status[i[x < -1.5]] = NOT_INVERTIBLE
-            status[i[(x < 0) & (x > -1.5)]] = BEYOND_KNL
-            x = np.where(x < 0, np.nan, x)
-        x_eff[i] = x
-        xvar[i] = x
-        err_x[i] = e
-        status[i[~conv]] = NOT_CONVERGED
-        feff[i] = k["odd"](x)
-        if want_est:
-            dG[i] = k["d2odd"](x.astype(_WIDE))
-    if ok_edge.any():
-        i = np.flatnonzero(ok_edge)
-        z0 = np.minimum(np.exp(plan.x_edge_table(ldk[i])).astype(s.dtype), plan.m / 2)
-        ge = k["G_e"]
-        z, conv, e = _newton(lambda z: -ge(z), k["d2odd_e"], -dk[i], z0, 0.0, plan.m)
-        x_eff[i] = plan.m - z
-        xvar[i] = z
-        err_x[i] = e
-        status[i[~conv]] = NOT_CONVERGED
-        feff[i] = k["odd_e"](z)
-        if want_est:
-            dG[i] = k["d2odd_e"](z.astype(_WIDE))
-        route[i] = EDGE
+    pieces = None if plan.profile is None else (lambda t, x0: _solve_on_pieces(plan, t, x0, plan.k0 + t))
+    # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling): start at 1
+    x_eff, xvar, err_x, conv, feff, dG = _inverse_map(
+        plan, good, ok_edge, dk, np.log(np.where(good, dk, 1.0)), (plan.x_table, plan.x_edge_table), np.ones(n),
+        plan.m, "G", lambda e_: plan.k["d2odd" + e_], "odd", "d2odd", want_est, pieces)
+    status[good & (x_eff < -1.5)] = NOT_INVERTIBLE     # _solve_on_pieces: no unique preimage, or none
+    status[good & (x_eff < 0) & (x_eff > -1.5)] = BEYOND_KNL
+    status[good & ~conv] = NOT_CONVERGED
+    route[(edge | ok_edge) & (status == OK)] = EDGE
     bad = status != OK
     feff[bad] = np.nan
     x_eff[bad] = np.nan
