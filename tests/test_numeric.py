@@ -268,3 +268,22 @@ def test_a_family_plan_gives_the_values_of_a_law_prepared_on_its_own(family):
     ok = own.usable
     tol = np.maximum(shared.error_estimate[ok] + own.error_estimate[ok], 4 * np.finfo(float).eps)
     assert np.all(np.abs(shared.feff[ok] - own.feff[ok]) <= tol * own.feff[ok])
+
+
+@pytest.mark.parametrize("text", [
+    "x + exp(x) + Piecewise((x, x >= 1), (1, True)) - 2",      # found by tests/test_expression_fuzz.py
+    "Piecewise((x + x**3, x < 1), (4*x + x**5 - 3, True))",
+    "Piecewise((x + x**3, Abs(x) < 1), (x + x**3 + (Abs(x) - 1)**3*sign(x), True))",   # both sides switch
+])
+def test_a_piecewise_law_switching_away_from_0_is_right_beyond_the_switch(text):
+    """The kernels were built from the branch at 0 and used beyond the switch: main gave
+    F_eff(3) = 4.486 flagged ok for the first law (the exact route: 5.5652). Against feff_exact
+    below and above the switch, and the values marked usable must hold their estimate."""
+    law = Law(text)
+    sigma = np.array([1e-6, 0.3, 2.0, 3.0, 100.0])
+    res = evaluate(law, sigma, errors="flag", estimate_error=True)
+    assert res.usable.sum() >= 4, res.message
+    for i, s in enumerate(sigma):
+        if res.usable[i]:
+            ref = float(feff_exact(law, float(s), 20).feff)
+            assert abs(res.feff[i] / ref - 1) <= max(1e-12, 2 * res.error_estimate[i]), (s, res.feff[i], ref)

@@ -176,6 +176,71 @@ def _odd_plus(law: Law) -> sp.Expr:
     return (law.branch(+1) - law.branch(-1).subs(X, -X)) / 2
 
 
+def _side_exprs(law: Law) -> tuple[sp.Expr, sp.Expr, float, float]:
+    """The expressions the kernels use right and left of 0 (parameters as symbols), and how
+    far from 0 the law's branches there are f (inf: on the whole domain).
+
+    A Piecewise law is worked on through its branches at 0 (sympy rewrites and inverts a
+    branch, not a Piecewise), which are f itself only where their pieces are selected:
+    ``x + Piecewise((x, x >= 1), (1, True))`` switches at x = 1, and its branch at 0 used
+    beyond gave F_eff(3) = 4.486 flagged ok (the truth is 5.565). Where a branch stops before
+    the end of the domain the kernels take the whole f; the Taylor blends, which describe the
+    branches, are used only below where they stop (the caller caps them), the weak series not.
+    """
+    fR, fL = law._branch_symbolic(+1), law._branch_symbolic(-1)
+    if not law.symbolic.has(sp.Piecewise) or _switches_at_0_only(law.symbolic):
+        return fR, fL, math.inf, math.inf
+    lo, hi = law.domain
+    right, left = _branch_extent(law.f, +1), _branch_extent(law.f, -1)
+    if right >= hi and left >= min(-lo, hi):
+        return fR, fL, math.inf, math.inf
+    return law.symbolic, law.symbolic, right, left
+
+
+def _switches_at_0_only(expr: sp.Expr) -> bool:
+    """Whether every Piecewise condition in expr is x <, <=, >, >= 0 (or True): the catalog's
+    tension/compression laws, decided without sympy's sets."""
+    zero_x = {X, sp.Integer(0)}
+    return all(c is sp.true or (isinstance(c, sp.core.relational.Relational) and {c.lhs, c.rhs} == zero_x)
+               for pw in expr.atoms(sp.Piecewise) for _, c in pw.args)
+
+
+@lru_cache(maxsize=512)
+def _branch_extent(f: sp.Expr, side: int) -> float:
+    """How far from 0 on ``side`` the piece of f (numbers in) selected just beside 0 stays
+    selected (inf: on the whole half line; 0 where sympy cannot tell)."""
+    f = sp.piecewise_fold(f)
+    if not isinstance(f, sp.Piecewise):
+        return 0.0 if f.has(sp.Piecewise) else math.inf
+    probe = sp.Rational(side, 10**12)
+    half = sp.Interval.open(0, sp.oo) if side > 0 else sp.Interval.open(-sp.oo, 0)
+
+    def extent() -> float:
+        taken = sp.S.EmptySet            # where an earlier piece is selected
+        for _, cond in f.args:
+            where = _condition_set(cond)
+            if bool(cond.subs(X, probe)):
+                rest = sp.Complement(half, sp.Complement(where, taken))   # where another piece is
+                if rest.is_empty:
+                    return math.inf
+                return float(rest.inf) if side > 0 else float(-rest.sup)
+            taken = sp.Union(taken, where)
+        return 0.0
+    got = bounded(extent, seconds=2.0, what="the pieces of a Piecewise law (as_set)")
+    return got.value if got.ok else 0.0
+
+
+def _condition_set(cond) -> sp.Set:
+    """The real x where a Piecewise condition holds; ``x >= c`` and the like without sympy's solver."""
+    if cond is sp.true:
+        return sp.S.Reals
+    if isinstance(cond, sp.core.relational.Relational) and cond.lhs == X and cond.rhs.is_number:
+        c = cond.rhs
+        return {">=": sp.Interval(c, sp.oo), ">": sp.Interval.open(c, sp.oo), "<=": sp.Interval(-sp.oo, c),
+                "<": sp.Interval.open(-sp.oo, c)}.get(cond.rel_op) or cond.as_set()
+    return cond.as_set()
+
+
 def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
     """The kernels ``names`` in y = end - x, with the parameters they take.
 

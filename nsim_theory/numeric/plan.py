@@ -16,7 +16,7 @@ from ..existence import knl_profile
 from ..laws import Law, X, as_law
 from .calibration import _calibrate
 from .closed import _build_closed, _closed_error_vs_mpmath
-from .kernels import _edge_exprs, _Kernel, _kernel_exprs, _kernel_forms
+from .kernels import _edge_exprs, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
 from .series import WeakSeries, _series_bound, _taylor_of, _weak_series
 from .tables import _build_tables, _Table
 
@@ -33,6 +33,7 @@ class Plan:
     invertible: bool
     k: dict[str, _Kernel] = field(default_factory=dict)
     series_bound: float = 0.0        # the weak series' radius is below this (it is built on demand)
+    series_reach: float = math.inf   # the series route serves no stress above this (0: a Piecewise switch)
     _series_input: tuple | None = None   # (Taylor coefficients of both branches, k0) at 40 digits
     _series: Any = None                  # WeakSeries | None once built; the string "unbuilt" before
     closed: dict[str, Callable] | None = None
@@ -50,7 +51,7 @@ class Plan:
     profile: Any = None            # nsim_theory.existence.KnlProfile: set where k_nl is not monotonic
 
     def trusted_series_radius(self) -> float:
-        return self.series.radius if self.series is not None else 0.0
+        return min(self.series.radius, self.series_reach) if self.series is not None else 0.0
 
     @property
     def series(self) -> WeakSeries | None:
@@ -116,12 +117,17 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         plan.invertible = False
         return plan
     plan.profile = None if profile.monotonic else profile
-    fR_s, fL_s = law._branch_symbolic(+1), law._branch_symbolic(-1)
-    exprs = _kernel_exprs(fR_s, fL_s, law._k0_symbolic)
+    kR, kL, reach_r, reach_l = _side_exprs(law)
+    branches = math.isinf(reach_r)      # the kernels are the branches at 0 (else the whole Piecewise)
+    if not branches:
+        plan.notes.append(f"a Piecewise piece switches at x = {min(reach_r, reach_l):.6g}: kernels of the "
+                          "whole f, Taylor blends only below it, no weak-series route")
+    exprs = _kernel_exprs(kR, kL, law._k0_symbolic)
     params, floats, exact = law._symbols, law._floats, law._exact
     forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
-    fR_t, fL_t = one_sided(fR_s, +1), one_sided(fL_s, -1)     # x*Abs(x): x**2 right, -x**2 left
+    # Taylor coefficients at 0: of the branches there (x*Abs(x): x**2 right, -x**2 left)
+    fR_t, fL_t = one_sided(law._branch_symbolic(+1), +1), one_sided(law._branch_symbolic(-1), -1)
     aR = _taylor_of(fR_t, law, NT + 3)
     aL = _taylor_of(fL_t, law, NT + 3) if fL_t != fR_t else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
@@ -137,6 +143,8 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
                        "d2odd": der(o, 2)[:NT]}
         plan._series_input, plan._series = (aR, aL, k0), "unbuilt"
         plan.series_bound = _series_bound(aR, aL, k0, 22)
+        if not branches:   # the series of the branches at 0 gives the limit at 0, not a route beyond it
+            plan.series_reach = 0.0
     # calibration grids: dense near 0, out to the edge of each variable's domain
     def grid_to(end):
         top = min(end, 1e3) if math.isfinite(end) else 1e3
@@ -144,9 +152,10 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         return g[g < end]
     gx, gm = grid_to(hi), grid_to(m)
     for k, kf in forms.items():
-        grid = gm if k in ("odd", "G", "d2odd") else gx
+        odd = k in ("odd", "G", "d2odd")
         plan.notes.extend(kf.notes)
-        plan.k[k] = _calibrate(k, kf, floats, exact, taylors[k], grid)
+        plan.k[k] = kernel = _calibrate(k, kf, floats, exact, taylors[k], gm if odd else gx)
+        kernel.switch = min(kernel.switch, min(reach_r, reach_l) if odd else reach_r)   # the branches' reach
     # edge forms: y = end - x
     for end, names in ((hi, ("f", "D", "d2f")), (m, ("odd", "G", "d2odd"))):
         if not math.isfinite(end):
