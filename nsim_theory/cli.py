@@ -219,10 +219,14 @@ def _feff(args: argparse.Namespace) -> int:
                              for k in ("sigma", "feff", "k_lin", "x_eff")})
     else:
         import numpy as np
-        from .numeric import evaluate
-        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="raise")
+        from .exact import feff_exact
+        from .numeric import LOW_ACCURACY, evaluate
+        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="raise", estimate_error=True)
         rows = [{"sigma": float(res.sigma[i]), "feff": float(res.feff[i]), "k_lin": float(res.k_lin[i]),
                  "x_eff": float(res.x_eff[i])} for i in range(len(sigmas))]
+        for i in np.flatnonzero(res.status == LOW_ACCURACY):    # 16 digits printed must be 16 digits had
+            p = feff_exact(law, sigmas[i], 17)
+            rows[i].update({k: float(getattr(p, k)) for k in ("feff", "k_lin", "x_eff")})
     if args.json:
         dump_json(rows)
         return 0

@@ -98,6 +98,8 @@ def test_report_writes_the_derivation_documents(tmp_path, capsys):
     (["feff", "tan(x)", "--sigma", "1e12", "1e17", "--json"], {"feff": 1e12}),
     (["feff", "tan(x)", "--sigma", "1e17", "--json"], {"feff": 1e17}),
     (["feff", "tan(x)", "--sigma", "1e17", "--digits", "20", "--json"], {"feff": 1e17}),
+    # the float64 edge kernels of this pole cancel (error estimate 6e-4): printed 707106579961.5239
+    (["feff", "x + tan(exp(x) - 1)", "--sigma", "1e12", "--json"], {"feff": 707106781187.13401}),
 ])
 def test_issue_examples_give_the_right_answer(capsys, argv, want):
     code, out, _ = run(capsys, *argv)
