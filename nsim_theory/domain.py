@@ -93,7 +93,23 @@ class NaturalDomain:
     why_lo: str = ""      # what happens at lo ("" for -inf)
     why_hi: str = ""
     breaks: tuple = (mpmath.ninf, mpmath.inf)   # the ends at 30 digits (lo, hi rounded inside)
-    exact: tuple = (-sp.oo, sp.oo)   # the ends as exact numbers (pi/2 for tan), None where not recognised
+    zeros: tuple = (None, None)      # (guard, its zero at 30 digits) that ends the domain at lo, hi
+    params: tuple = ()
+    values: tuple = ()
+
+    @property
+    def exact(self) -> tuple:
+        """The ends as exact numbers where recognised (pi/2 for tan), else the float ends
+        (rounded inside the break, so f is finite there); +-oo where unbounded. Computed
+        when asked for: a Law with a given domain never needs it."""
+        ends = []
+        for end, zero in zip(self.interval, self.zeros):
+            if math.isinf(end):
+                ends.append(sp.oo if end > 0 else -sp.oo)
+                continue
+            got = _exact_zero(*zero, self.params, self.values) if zero is not None else None
+            ends.append(got if got is not None else sp.Rational(end))
+        return tuple(ends)
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -185,8 +201,7 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
     return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi,
                          (-mpmath.mpf(lo) if math.isfinite(lo) else mpmath.ninf,
                           mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf),
-                         (_exact_zero(*at_lo[0], params, values) if at_lo else -sp.oo,
-                          _exact_zero(*at_hi[0], params, values) if at_hi else sp.oo))
+                         (at_lo[0] if at_lo else None, at_hi[0] if at_hi else None), params, values)
 
 
 @lru_cache(maxsize=512)
@@ -238,9 +253,9 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
         except (sp.PolynomialError, mpmath.libmp.NoConvergence, ValueError):
             roots = []
         for r in roots:
-            r = complex(r)
-            if abs(r.imag) <= 1e-25 * max(1.0, abs(r.real)) and r.real * side > 0:
-                found.append(mpmath.mpf(r.real))
+            re_, im_ = r.as_real_imag()
+            if abs(im_) <= 1e-25 * max(1, abs(re_)) and re_ * side > 0:
+                found.append(mpmath.mpf(str(re_)))     # all 30 digits (a float would put sqrt(2) above itself)
         return sorted(found, key=abs)
     xs = side * _SCAN
     with np.errstate(all="ignore"):
@@ -354,19 +369,32 @@ def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
 def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.Expr | None:
     """The zero c (30 digits) of the guard g as an exact number (pi/2 for cos(x)), or None.
 
-    A candidate from :func:`sympy.nsimplify` (rationals and rational multiples of pi, E) is
-    accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
+    Candidates: the shortest decimal of c (an end typed as a parameter, 1 - x/L with L = 0.735),
+    then, for a guard with transcendental functions, :func:`sympy.nsimplify` against pi and e;
+    one is accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
     """
-    from .forms import bounded
+    from .forms import bounded, mp_value
     gv = g.xreplace(dict(zip(params, values))) if params else g
     with mpmath.workdps(30):
         text = mpmath.nstr(c, 28)
 
+    def vanishes(cand) -> bool:
+        v = gv.subs(X, cand)
+        if v == 0:
+            return True
+        with mpmath.workdps(60):   # a candidate off by 1e-28 is told apart here, without simplify
+            near = _value(_mp_callable(g, params, values), mp_value(cand))
+        return near is not None and abs(near) < mpmath.mpf(10) ** -50 and bool(sp.simplify(v) == 0)
+
     def recognise():
-        cand = sp.nsimplify(text, [sp.pi, sp.E], tolerance=sp.Rational(1, 10**24))
+        rational = sp.Rational(text)
+        if vanishes(rational):
+            return rational
+        transcendental = gv.has(sp.cos, sp.sin, sp.tan, sp.exp, sp.log)
+        cand = sp.nsimplify(text, [sp.pi, sp.E] if transcendental else [], tolerance=sp.Rational(1, 10**24))
         if not cand.is_number or abs(float(cand) - float(c)) > 1e-20 * max(1.0, abs(float(c))):
             return None
-        return cand if sp.simplify(gv.subs(X, cand)) == 0 else None
+        return cand if vanishes(cand) else None
     got = bounded(recognise, seconds=0.5, what="exact domain end")
     return got.value if got.ok else None
 
@@ -412,19 +440,12 @@ def parse_domain(text: str) -> tuple[float, float]:
 
 
 def law_domain(expr: sp.Expr, params: tuple, values: tuple,
-               given: tuple[float, float] | None) -> tuple[tuple[float, float], tuple[sp.Expr, sp.Expr]]:
-    """The domain a Law gets, as floats and as the exact numbers its ends stand for.
-
-    ``given`` (after checking it lies inside the natural domain): its ends as typed (0.3 is
-    3/10). Else the natural domain: each end exact where it is recognised (pi/2 for tan),
-    else the float end itself (rounded inside, so f is finite there).
-    """
+               given: tuple[float, float] | None) -> tuple[tuple[float, float], "tuple | NaturalDomain"]:
+    """The domain a Law gets, as floats, and what its ends stand for exactly: for ``given``
+    (after checking it lies inside the natural domain) the ends as typed (0.3 is 3/10); else
+    the natural domain, whose :attr:`NaturalDomain.exact` says (on demand)."""
     natural = natural_domain(expr, params, values)
     if given is None:
-        lo, hi = natural.interval
-        ends = (natural.exact[0] if natural.exact[0] is not None else sp.Rational(lo),
-                natural.exact[1] if natural.exact[1] is not None else sp.Rational(hi))
-        return natural.interval, ends
+        return natural.interval, natural
     check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
-    ends = tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)
-    return given, ends
+    return given, tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)

@@ -172,9 +172,8 @@ class Law:
             raise LawError(f"the domain must contain x = 0 in its interior, got ({lo}, {hi})")
         #: the domain as given (None: the natural domain of f, inferred by nsim_theory.domain)
         self._given_domain = None if domain is None else (lo, hi)
-        #: the domain as floats, and the exact numbers its ends stand for (pi/2 for tan: hi is the float below)
         self.domain: tuple[float, float]
-        self.domain, self._domain_exact = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
+        self.domain, self._ends = law_domain(symbolic, self._symbols, self._exact, self._given_domain)
         self.name: str = name if name is not None else str(symbolic)
         #: symbolic steps that were skipped (time limit, sympy failure) and the fallback taken
         self.notes: list[str] = []
@@ -300,6 +299,11 @@ class Law:
         """Where f~ is defined: the largest interval symmetric about 0 inside the domain."""
         m = min(-self.domain[0], self.domain[1])
         return (-m, m)
+
+    @cached_property
+    def _domain_exact(self) -> tuple[sp.Expr, sp.Expr]:
+        """The exact numbers the domain's ends stand for (pi/2 for tan, whose hi is the float below)."""
+        return self._ends if isinstance(self._ends, tuple) else self._ends.exact
 
     def _end_exact(self, end: float) -> sp.Expr:
         """The exact number that a float end of the domain or of the odd domain stands for

@@ -134,6 +134,23 @@ def test_a_pole_at_an_irrational_end_is_reached_by_both_routes(expr, end):
             assert math.isclose(fast.feff[i], float(feff), rel_tol=1e-14), (sigma, fast.feff[i], feff)
 
 
+def test_an_algebraic_end_is_inside_the_break_and_exact():
+    """x/sqrt(2 - x^2): main rounded the root of 2 - x^2 through a float to 1.4142135623730951,
+    above sqrt(2), and sigma_max raised TypeError (f there is complex). The end is sqrt(2) now:
+    F_eff = sigma (an odd law), beyond f at the float end (~1.3e16). The float64 edge kernels
+    keep the cancellation 2 - (sqrt(2) - y)^2 (sympy does not expand it): there the float64
+    route must flag, never return a wrong value as ok."""
+    law = _law("x/sqrt(2 - x**2)")
+    assert law.domain[1] < math.sqrt(2) * (1 + 1e-16) and sp.sqrt(2) - sp.Rational(law.domain[1]) > 0
+    assert law.sigma_max == math.inf
+    for sigma in ("1e10", "1e20"):
+        with mpmath.workdps(30):
+            assert _rel(feff_exact(law, sigma, DIGITS).feff, mpmath.mpf(sigma)) < mpmath.mpf(10) ** -(DIGITS - 1)
+    sigma = np.array([1.0, 1e3, 1e10, 1e20])
+    fast = evaluate(law, sigma, errors="flag", estimate_error=True)
+    assert fast.ok[0] and np.allclose(fast.feff[fast.ok], sigma[fast.ok], rtol=1e-13, atol=0), fast.message
+
+
 def test_a_pole_not_recognised_ends_the_domain_at_its_float():
     """Where the pole of f is not an exact number sympy recognises (x + x^3 = pi/2), the domain
     ends at the float below it: sup f is f there, finite, and both routes refuse beyond it."""
