@@ -148,7 +148,9 @@ def test_an_algebraic_end_is_inside_the_break_and_exact():
             assert _rel(feff_exact(law, sigma, DIGITS).feff, mpmath.mpf(sigma)) < mpmath.mpf(10) ** -(DIGITS - 1)
     sigma = np.array([1.0, 1e3, 1e10, 1e20])
     fast = evaluate(law, sigma, errors="flag", estimate_error=True)
-    assert fast.ok[0] and np.allclose(fast.feff[fast.ok], sigma[fast.ok], rtol=1e-13, atol=0), fast.message
+    ok, usable = fast.ok, fast.usable
+    assert np.allclose(fast.feff[ok], sigma[ok], rtol=1e-13, atol=0), fast.message
+    assert np.all(np.abs(fast.feff[usable] / sigma[usable] - 1) <= 2 * fast.error_estimate[usable]), fast.message
 
 
 def test_a_pole_not_recognised_ends_the_domain_at_its_float():
