@@ -93,6 +93,23 @@ class NaturalDomain:
     why_lo: str = ""      # what happens at lo ("" for -inf)
     why_hi: str = ""
     breaks: tuple = (mpmath.ninf, mpmath.inf)   # the ends at 30 digits (lo, hi rounded inside)
+    zeros: tuple = (None, None)      # (guard, its zero at 30 digits) that ends the domain at lo, hi
+    params: tuple = ()
+    values: tuple = ()
+
+    @property
+    def exact(self) -> tuple:
+        """The ends as exact numbers where recognised (pi/2 for tan), else the float ends
+        (rounded inside the break, so f is finite there); +-oo where unbounded. Computed
+        when asked for: a Law with a given domain never needs it."""
+        ends = []
+        for end, zero in zip(self.interval, self.zeros):
+            if math.isinf(end):
+                ends.append(sp.oo if end > 0 else -sp.oo)
+                continue
+            got = _exact_zero(*zero, self.params, self.values) if zero is not None else None
+            ends.append(got if got is not None else sp.Rational(end))
+        return tuple(ends)
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -177,13 +194,14 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
                     if abs(c) >= best[0]:
                         break
                     if _breaks(f_mp, c):
-                        best = (abs(c), what)
+                        best = (abs(c), what, (g, c))
                         break
             ends.append(best)
-    (hi, why_hi), (lo, why_lo) = ends
+    (hi, why_hi, *at_hi), (lo, why_lo, *at_lo) = ends
     return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi,
                          (-mpmath.mpf(lo) if math.isfinite(lo) else mpmath.ninf,
-                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf))
+                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf),
+                         (at_lo[0] if at_lo else None, at_hi[0] if at_hi else None), params, values)
 
 
 @lru_cache(maxsize=512)
@@ -235,9 +253,9 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
         except (sp.PolynomialError, mpmath.libmp.NoConvergence, ValueError):
             roots = []
         for r in roots:
-            r = complex(r)
-            if abs(r.imag) <= 1e-25 * max(1.0, abs(r.real)) and r.real * side > 0:
-                found.append(mpmath.mpf(r.real))
+            re_, im_ = r.as_real_imag()
+            if abs(im_) <= 1e-25 * max(1, abs(re_)) and re_ * side > 0:
+                found.append(mpmath.mpf(str(re_)))     # all 30 digits (a float would put sqrt(2) above itself)
         return sorted(found, key=abs)
     xs = side * _SCAN
     with np.errstate(all="ignore"):
@@ -348,6 +366,39 @@ def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
     return bool(gap > noise and gap > 10 * sum(settle))      # a jump
 
 
+def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.Expr | None:
+    """The zero c (30 digits) of the guard g as an exact number (pi/2 for cos(x)), or None.
+
+    Candidates: the shortest decimal of c (an end typed as a parameter, 1 - x/L with L = 0.735),
+    then, for a guard with transcendental functions, :func:`sympy.nsimplify` against pi and e;
+    one is accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
+    """
+    from .forms import bounded, mp_value
+    gv = g.xreplace(dict(zip(params, values))) if params else g
+    with mpmath.workdps(30):
+        text = mpmath.nstr(c, 28)
+
+    def vanishes(cand) -> bool:
+        v = gv.subs(X, cand)
+        if v == 0:
+            return True
+        with mpmath.workdps(60):   # a candidate off by 1e-28 is told apart here, without simplify
+            near = _value(_mp_callable(g, params, values), mp_value(cand))
+        return near is not None and abs(near) < mpmath.mpf(10) ** -50 and bool(sp.simplify(v) == 0)
+
+    def recognise():
+        rational = sp.Rational(text)
+        if vanishes(rational):
+            return rational
+        transcendental = gv.has(sp.cos, sp.sin, sp.tan, sp.exp, sp.log)
+        cand = sp.nsimplify(text, [sp.pi, sp.E] if transcendental else [], tolerance=sp.Rational(1, 10**24))
+        if not cand.is_number or abs(float(cand) - float(c)) > 1e-20 * max(1.0, abs(float(c))):
+            return None
+        return cand if vanishes(cand) else None
+    got = bounded(recognise, seconds=0.5, what="exact domain end")
+    return got.value if got.ok else None
+
+
 def _inside(t: float) -> float:
     """|end| as a float just inside the open interval (rounded towards 0)."""
     if not math.isfinite(t):
@@ -389,11 +440,12 @@ def parse_domain(text: str) -> tuple[float, float]:
 
 
 def law_domain(expr: sp.Expr, params: tuple, values: tuple,
-               given: tuple[float, float] | None) -> tuple[float, float]:
-    """The domain a Law gets: ``given`` after checking it lies inside the natural domain,
-    else the natural domain itself."""
+               given: tuple[float, float] | None) -> tuple[tuple[float, float], "tuple | NaturalDomain"]:
+    """The domain a Law gets, as floats, and what its ends stand for exactly: for ``given``
+    (after checking it lies inside the natural domain) the ends as typed (0.3 is 3/10); else
+    the natural domain, whose :attr:`NaturalDomain.exact` says (on demand)."""
     natural = natural_domain(expr, params, values)
     if given is None:
-        return natural.interval
+        return natural.interval, natural
     check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
-    return given
+    return given, tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)
