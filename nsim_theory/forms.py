@@ -171,20 +171,35 @@ def signed_symbols(symbols: tuple, values: tuple) -> dict:
 
 
 # ---------------------------------------------------------------------------- callables
-def bind_numpy(fn: Callable, values: tuple, expr: sp.Expr, doc: str = "") -> Callable:
-    """``fn(x, *params)`` as a numpy callable of x with the parameters fixed (floats)."""
+class _Bound:
+    """A compiled callable of x with its parameters fixed. Its docstring (the expression
+    with the values put in) is formatted when read: printing a sympy expression costs more
+    than a new law's first F_eff may (issue 15)."""
+
+    __slots__ = ("_call", "_doc")
+
+    def __init__(self, call: Callable, doc: "str | Callable[[], str]") -> None:
+        self._call, self._doc = call, doc
+
+    def __call__(self, x):
+        return self._call(x)
+
+    @property
+    def __doc__(self) -> str:  # type: ignore[override]
+        return self._doc() if callable(self._doc) else self._doc
+
+
+def bind_numpy(fn: Callable, values: tuple, expr: sp.Expr, doc: "str | Callable[[], str]" = "") -> Callable:
+    """``fn(x, *params)`` as a numpy callable of x with the parameters fixed (floats);
+    ``doc`` a docstring or a function that makes it when it is read."""
     vals = tuple(float(v) for v in values)
     if not expr.has(X):
         const = float(fn(0.0, *vals))
-        return lambda x, _c=const: np.full(np.shape(x), _c, dtype=float)
-
-    def bound(x, _fn=fn, _v=vals):
-        return _fn(x, *_v)
-    bound.__doc__ = doc
-    return bound
+        return _Bound(lambda x, _c=const: np.full(np.shape(x), _c, dtype=float), doc)
+    return _Bound(lambda x, _fn=fn, _v=vals: _fn(x, *_v), doc)
 
 
-def bind_mpmath(fn: Callable, values: tuple, doc: str = "") -> Callable:
+def bind_mpmath(fn: Callable, values: tuple, doc: "str | Callable[[], str]" = "") -> Callable:
     """``fn(x, *params)`` as an mpmath callable of x with the parameters fixed to their exact
     values, converted at the working precision of each call (so 0.1 means 1/10 at 90 digits)."""
     cache: dict[int, tuple] = {}
@@ -195,8 +210,7 @@ def bind_mpmath(fn: Callable, values: tuple, doc: str = "") -> Callable:
         if vals is None:
             vals = cache[prec] = tuple(mp_value(v) for v in values)
         return _fn(x, *vals)
-    bound.__doc__ = doc
-    return bound
+    return _Bound(bound, doc)
 
 
 # ---------------------------------------------------------------------------- form

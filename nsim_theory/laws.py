@@ -337,7 +337,8 @@ class Law:
             return self._energy_callable(module)
         expr = self._form.derived(which)
         fn = self._form.compiled(expr, module)
-        doc = f"{which}(x) = {getattr(self, which)}"
+        def doc() -> str:   # formatted when read (printing costs more than a first F_eff)
+            return f"{which}(x) = {getattr(self, which)}"
         if module == "numpy":
             return bind_numpy(fn, self._floats, expr, doc)
         return bind_mpmath(fn, self._exact, doc)

@@ -276,6 +276,29 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
                       np.array(dk_sigma), radius, j0 / p, float(F[j0]))
 
 
+def _leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
+    """lim F_eff/sigma at sigma -> 0 (as :func:`_ratio_at_zero` of :func:`_weak_series`) from
+    the leading Taylor terms alone, without the series algebra: F_eff ~ k0 x_eff with
+    g_p x_eff^p ~ d_l (sigma/k0)^l. None where only the series can tell (rounding noise
+    below the leading term of f' - k0)."""
+    with mpmath.workdps(40):
+        n = len(aR)
+        o1 = (aR[1] + aL[1]) / 2
+        g = [mpmath.mpf(0)] + [(i + 1) * (aR[i + 1] - (-1) ** (i + 1) * aL[i + 1]) / 2 for i in range(1, n - 1)]
+        d = [mpmath.mpf(0)] + [(i + 1) * aR[i + 1] for i in range(1, n - 1)]
+        p = _lead(g, 1, k0)
+        ell = _lead(d, 1, k0)
+        if p is None or g[p] <= 0 or ell is None or len(aR) < ell + M // p + 3:
+            return math.inf                   # _weak_series gives no series: no finite limit
+        if any(d[j] != 0 for j in range(1, ell)):
+            return None
+        if d[ell] <= 0:
+            return math.inf
+        if ell != p:
+            return 0.0 if ell > p else math.inf
+        return float(o1 * (d[ell] / aR[1] ** ell / g[p]) ** (mpmath.mpf(1) / p))
+
+
 def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
     """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
 
@@ -693,6 +716,16 @@ class Plan:
             except (ZeroDivisionError, ValueError):
                 self._series = None
         return self._series
+
+    @property
+    def ratio_at_zero(self) -> float:
+        """lim F_eff/sigma at sigma -> 0: from the leading terms while the series is unbuilt
+        (a first F_eff away from 0 need not pay the 40-digit series algebra)."""
+        if self._series == "unbuilt":
+            got = _leading_ratio(*self._series_input, 22)
+            if got is not None:
+                return got
+        return _ratio_at_zero(self.series)
 
     @property
     def closed_error(self) -> float:
@@ -1237,7 +1270,7 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
                      None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes),
-                     _ratio_at_zero(plan.series))
+                     plan.ratio_at_zero)
     if errors == "raise":
         _raise_first(res, law)
     return res
