@@ -106,6 +106,24 @@ class KnlProfile:
         return np.where(hits > 1, -2, idx)
 
 
+def _sign_in_two_precisions(law, xs: np.ndarray, fast: np.ndarray) -> np.ndarray:
+    """The sign of f~'' at xs (0: undecided, left to mpmath) where float64 and long double
+    agree to 1e-6: rounding then moved the float64 value by less than that, so its sign is
+    the true one. What rounding could flip (cancellation, f~'' = 0, NaN, overflow) disagrees
+    and is left to 30-digit mpmath; so is everything where long double is no wider than float64."""
+    out = np.zeros(xs.shape)
+    if np.finfo(np.longdouble).eps >= np.finfo(float).eps:
+        return out
+    try:
+        wide = np.asarray(law.np.d2odd(xs.astype(np.longdouble)))
+    except Exception:
+        return out
+    if wide.dtype != np.longdouble or wide.shape != xs.shape:   # computed in float64 after all
+        return out
+    ok = np.isfinite(fast) & np.isfinite(wide) & (fast != 0) & (np.abs(fast - wide) <= 1e-6 * np.abs(wide))
+    return np.where(ok, np.sign(fast), 0.0)
+
+
 @lru_cache(maxsize=256)
 def knl_profile(law) -> KnlProfile:
     """The monotone pieces of k_nl = f~' of ``law`` on (0, m) (cached per law)."""
@@ -119,7 +137,9 @@ def knl_profile(law) -> KnlProfile:
             fast = np.asarray(law.np.d2odd(np.array(xs)), dtype=float) * np.ones(len(xs))
         except Exception:
             fast = np.full(len(xs), np.nan)
-    fast_sign = dict(zip(xs, np.where(np.isinf(fast), np.sign(fast), 0.0)))
+        decided = np.where(np.isinf(fast), np.sign(fast), 0.0)
+        decided = np.where(decided == 0, _sign_in_two_precisions(law, np.array(xs), fast), decided)
+    fast_sign = dict(zip(xs, decided))
     with mpmath.workdps(30):
         d2 = law.mp.d2odd
         dk = law.mp.dodd
