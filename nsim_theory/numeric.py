@@ -299,42 +299,101 @@ def _leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
         return float(o1 * (d[ell] / aR[1] ** ell / g[p]) ** (mpmath.mpf(1) / p))
 
 
+def _f64_mul(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    return np.convolve(a[:n], b[:n])[:n]
+
+
+def _f64_revert(a: np.ndarray, n: int) -> np.ndarray:
+    """:func:`_srevert` in float64: [s^k] a^-1 = [t^(k-1)] (t / a(t))^k / k (Lagrange)."""
+    head = np.zeros(n + 1)
+    head[:min(a.size - 1, n + 1)] = a[1:n + 2]
+    q = np.zeros(n)
+    q[0] = 1 / head[0]
+    for k in range(1, n):
+        q[k] = -np.dot(head[1:k + 1], q[k - 1::-1][:k]) / head[0]
+    b, qn = np.zeros(n), np.eye(1, n)[0]
+    for k in range(1, n):
+        qn = _f64_mul(qn, q, n)
+        b[k] = qn[k - 1] / k
+    return b
+
+
+def _f64_compose(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n)
+    for c in a[:n][::-1]:
+        out = _f64_mul(out, b, n)
+        out[0] += c
+    return out
+
+
+def _f64_pow(u: np.ndarray, alpha: float, n: int) -> np.ndarray:
+    y = np.zeros(n)
+    y[0] = 1.0
+    for k in range(1, n):
+        j = np.arange(1, min(k, u.size - 1) + 1)
+        y[k] = np.sum(((alpha + 1) * j - k) * u[j] * y[k - j]) / k
+    return y
+
+
+def _f64_radius(c: np.ndarray, p: int, noise: float = 1e-13) -> float:
+    """:func:`_radius` of float64 coefficients (below ``noise`` of the leading one: rounding)."""
+    nz = np.flatnonzero(c[1:]) + 1
+    if nz.size == 0:
+        return math.inf
+    j0 = int(nz[0])
+    tail = [j for j in range(j0 + 1, c.size) if abs(c[j]) > noise * abs(c[j0])]
+    tau = min((EPS / 4 * abs(c[j0] / c[j])) ** (1.0 / (j - j0)) for j in tail[-2:]) if tail else math.inf
+    return tau ** p if math.isfinite(tau) else math.inf
+
+
 def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
     """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
 
-    The radius is at most that of the k_lin - k0 series alone, which needs only f^-1 composed
-    with f' (float64 numpy: microseconds, not the 40-digit series algebra), so the series is
-    built only when a stress below this bound is asked for. inf where the float64 series
-    cannot tell (then the series is built whenever it may serve).
+    The series of :func:`_weak_series` done in float64 numpy (a millisecond, not the 40-digit
+    series algebra), so the series is built only when a stress below this bound is asked
+    for; never above 4 times the radius of the k_lin - k0 series alone. inf where the
+    float64 series cannot tell (then the series is built whenever it may serve).
     """
     a = np.array([float(c) for c in aR])
     o = np.array([float((aR[i] - (-1) ** i * aL[i]) / 2) for i in range(len(aR))])
     g = np.concatenate([[0.0], np.arange(2, len(o)) * o[2:]])     # f~' - k0
     d = np.concatenate([[0.0], np.arange(2, len(a)) * a[2:]])     # f' - k0
     tiny = 1e-10 * abs(k0)
-    lead = next((i for i in range(1, g.size) if abs(g[i]) > tiny), None)
-    if lead is None or g[lead] <= 0 or a[1] == 0:
+
+    def lead(c):
+        return next((i for i in range(1, c.size) if abs(c[i]) > tiny), None)
+    p = lead(g)
+    if p is None or g[p] <= 0 or a[1] == 0:
         return math.inf
-    ns = M // lead + 2
-    n = ns + 1
-    mul = lambda x, y: np.convolve(x, y)[:n]  # noqa: E731
-    # gamma(sigma) = f^-1 by Lagrange inversion: [s^k] gamma = [t^(k-1)] (t / f(t))^k / k
-    q = np.zeros(n)
-    q[0] = 1 / a[1]
-    head = a[1:n + 1] if a.size > n else np.pad(a[1:], (0, n + 1 - a.size))
-    for k in range(1, n):
-        q[k] = -np.dot(head[1:k + 1], q[k - 1::-1][:k]) / a[1]
-    gam, qn = np.zeros(n), np.eye(1, n)[0]
-    for k in range(1, n):
-        qn = mul(qn, q)
-        gam[k] = qn[k - 1] / k
-    dk = np.zeros(n)
-    for c in reversed(d[:n]):
-        dk = mul(dk, gam)
-        dk[0] += c
+    n = M // p + 3
+    gam = _f64_revert(a, n)           # gamma(sigma) = f^-1
+    dk = _f64_compose(d, gam, n)
     if not np.all(np.isfinite(dk)):
         return math.inf
-    return 4 * _radius(list(dk), 1)
+    bound = 4 * _radius(list(dk), 1)
+    # the whole chain, as _weak_series: dk -> w = (dk / g_p)^(1/p) -> x_eff -> F_eff
+    ell0 = lead(d)
+    if ell0 is None:
+        return bound
+    n = ell0 + M // p + 3
+    dk = _f64_compose(d, _f64_revert(a, n), n)
+    ell = lead(dk)
+    if ell is None or dk[ell] <= 0:
+        return bound
+    r = np.zeros(M)
+    for j in range(ell, n):
+        if (j - ell) * p < M:
+            r[(j - ell) * p] = dk[j] / dk[ell]
+    w = np.zeros(M)
+    w[ell:] = (dk[ell] / g[p]) ** (1.0 / p) * _f64_pow(r, 1.0 / p, M)[:M - ell]
+    h = np.array([g[p + j] / g[p] if p + j < g.size else 0.0 for j in range(M)])
+    h[0] = 1.0
+    phi = np.concatenate([[0.0], _f64_pow(h, 1.0 / p, M)[:M - 1]])
+    x = _f64_compose(_f64_revert(phi, M), w, M)
+    F = _f64_compose(o[:M], x, M)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(F))):
+        return bound
+    return min(bound, 4 * min(_f64_radius(F, p), _f64_radius(x, p), _f64_radius(dk[:M], 1)))
 
 
 def _radius(c: list, p: int) -> float:
@@ -693,9 +752,9 @@ class Plan:
     closed_trust: tuple[float, float] = (math.inf, -math.inf)
     _closed_error: float | None = None   # measured against mpmath on first use (closed_error)
     gamma_table: _Table | None = None
-    gamma_edge_table: _Table | None = None
+    gamma_edge_table: "_Table | _Lazy | None" = None
     x_table: _Table | None = None
-    x_edge_table: _Table | None = None
+    x_edge_table: "_Table | _Lazy | None" = None
     sigma_edge: float = math.inf   # sigma above which gamma is solved in y = hi - gamma
     dk_edge: float = math.inf      # Delta k above which x_eff is solved in z = m - x_eff
     dk_max: float = math.inf       # sup (f~' - k0) on (0, m)
@@ -951,18 +1010,34 @@ def _build_tables(plan: Plan) -> None:
         g = k["G"](xm)
         plan.x_table = _make_table(xm, g)
         if math.isfinite(plan.hi):
-            ys = np.logspace(-40, np.log10(plan.hi / 2), 20000)
-            fy = k["f_e"](ys)
             plan.sigma_edge = float(k["f"](np.array([plan.hi / 2]))[0])
-            plan.gamma_edge_table = _make_table(ys, fy)
+            plan.gamma_edge_table = _Lazy(lambda: _edge_table(k["f_e"], plan.hi))
         if math.isfinite(plan.m):
-            zs = np.logspace(-40, np.log10(plan.m / 2), 20000)
             plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
-            plan.x_edge_table = _make_table(zs, k["G_e"](zs))
+            plan.x_edge_table = _Lazy(lambda: _edge_table(k["G_e"], plan.m))
             gz = k["G_e"](np.logspace(-160, np.log10(plan.m / 2), 3000))   # bounded k_nl?
             top_g = gz[np.isfinite(gz)]
             if top_g.size and not np.any(np.isinf(gz)):
                 plan.dk_max = float(np.max(top_g))
+
+
+def _edge_table(kernel: _Kernel, end: float) -> _Table | None:
+    ys = np.logspace(-40, np.log10(end / 2), 20000)
+    return _make_table(ys, kernel(ys))
+
+
+class _Lazy:
+    """A table built on its first call: the edge tables serve only stresses near a finite
+    end, which a law's first F_eff need not ask for (issue 15)."""
+
+    def __init__(self, build: Callable[[], _Table | None]) -> None:
+        self._build, self._table = build, None
+
+    def __call__(self, lt: np.ndarray) -> np.ndarray:
+        if self._build is not None:
+            with np.errstate(all="ignore"):
+                self._table, self._build = self._build(), None
+        return self._table(lt)
 
 
 # ---------------------------------------------------------------------------- closed form
