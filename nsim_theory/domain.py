@@ -225,9 +225,30 @@ def _value(fn: Callable, x) -> mpmath.mpf | None:
     return v
 
 
+@lru_cache(maxsize=512)
+def _linear_root(g: sp.Expr) -> sp.Expr | None:
+    """The zero -c0/c1 of a guard linear in x (1 - x/L: L), the parameters as symbols; else None."""
+    if not g.is_polynomial(X):
+        return None
+    try:
+        coeffs = sp.Poly(g, X).all_coeffs()
+    except sp.PolynomialError:
+        return None
+    return -coeffs[1] / coeffs[0] if len(coeffs) == 2 else None
+
+
 def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple, values: tuple):
     """Zeros of the guard g on one side of 0 (x = side * t, t > 0), nearest first."""
     found: list[mpmath.mpf] = []
+    lin = _linear_root(g)       # solved once per shape: the values go into -c0/c1, not into nroots
+    if lin is not None:
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        try:
+            rf = float(r) if r.is_number and r.is_real else math.nan
+        except (TypeError, ValueError):
+            rf = math.nan
+        if math.isfinite(rf):
+            return [mpmath.mpf(rf)] if rf * side > 0 else []
     gv = g.xreplace(dict(zip(params, values))) if params else g
     if gv.is_polynomial(X):
         try:

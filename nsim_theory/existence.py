@@ -24,7 +24,7 @@ import mpmath
 import numpy as np
 
 from .errors import DomainError, NotInvertibleError
-from .forms import mp_value
+from .forms import abstract_numbers, mp_value
 
 __all__ = ["FEFF_EXISTS", "Piece", "KnlProfile", "knl_profile"]
 
@@ -108,20 +108,42 @@ class KnlProfile:
 
 def _sign_in_two_precisions(law, xs: np.ndarray, fast: np.ndarray) -> np.ndarray:
     """The sign of f~'' at xs (0: undecided, left to mpmath) where float64 and long double
-    agree to 1e-6: rounding then moved the float64 value by less than that, so its sign is
-    the true one. What rounding could flip (cancellation, f~'' = 0, NaN, overflow) disagrees
-    and is left to 30-digit mpmath; so is everything where long double is no wider than float64."""
+    agree to 1e-6.
+
+    The long double evaluation gets every input to 64 bits too: the parameters and the
+    expression's own constants (1/3 as a long double, not the float64 that numpy code would
+    print), so an agreement means neither the rounding of the inputs nor that of the
+    arithmetic moved the float64 value by 1e-6 of itself, and its sign is the true one. What
+    rounding could flip (cancellation, f~'' = 0, NaN, overflow) disagrees and is left to
+    30-digit mpmath; so is everything where long double is no wider than float64.
+    """
     out = np.zeros(xs.shape)
     if np.finfo(np.longdouble).eps >= np.finfo(float).eps:
         return out
+    form = law._form
+    shape, consts = _wide_form(form)
     try:
-        wide = np.asarray(law.np.d2odd(xs.astype(np.longdouble)))
+        fn = form.compiled(shape, "numpy", tuple(consts))
+        args = [_wide(v) for v in (*law._exact, *consts.values())]
+        wide = np.asarray(fn(xs.astype(np.longdouble), *args))
     except Exception:
         return out
     if wide.dtype != np.longdouble or wide.shape != xs.shape:   # computed in float64 after all
         return out
     ok = np.isfinite(fast) & np.isfinite(wide) & (fast != 0) & (np.abs(fast - wide) <= 1e-6 * np.abs(wide))
     return np.where(ok, np.sign(fast), 0.0)
+
+
+@lru_cache(maxsize=256)
+def _wide_form(form) -> tuple:
+    """f~'' of a form with its non-integer constants as symbols (and their values)."""
+    return abstract_numbers(form.d2odd)
+
+
+def _wide(v) -> np.longdouble:
+    """An exact sympy number as a long double (from 25 digits)."""
+    with mpmath.workdps(25):
+        return np.longdouble(mpmath.nstr(mp_value(v), 25, min_fixed=1, max_fixed=0))
 
 
 @lru_cache(maxsize=256)

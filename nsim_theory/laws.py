@@ -453,7 +453,10 @@ class Law:
         return Law(self.symbolic, domain=self._given_domain, name=self.name, **{**self.params, **params})
 
     def _key(self) -> tuple:
-        return (sp.srepr(self.f), self.domain)
+        key = self.__dict__.get("_key_cache")
+        if key is None:     # once: the plan cache and every lru_cache over laws hash it
+            key = self.__dict__["_key_cache"] = (self.f, self.domain)
+        return key
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Law) and self._key() == other._key()

@@ -941,8 +941,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     lo, hi = law.domain
     m = min(-lo, hi)
     k0 = law.k0
-    d2odd = law.d2odd
-    invertible = not (not d2odd.has(X) and _is_zero(d2odd))
+    invertible = _d2odd_nonzero_at(law, min(m / 2, 0.5)) or not (not law.d2odd.has(X) and _is_zero(law.d2odd))
     plan = Plan(law, k0, hi, m, law.sigma_max, invertible)
     plan.notes.extend(law.notes)
     if not invertible:
@@ -997,6 +996,17 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     if want_closed != "none":
         _build_closed(plan, symbolic=want_closed == "symbolic")
     return plan
+
+
+def _d2odd_nonzero_at(law: Law, x: float) -> bool:
+    """Whether f~''(x) is clearly nonzero at 30 digits (so f~ is not linear): one mpmath
+    value instead of putting the parameter values into f~'' symbolically (a few ms per law)."""
+    with mpmath.workdps(30):
+        try:
+            v = law.mp.d2odd(mpmath.mpf(x))
+        except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+            return False
+        return isinstance(v, mpmath.mpf) and mpmath.isfinite(v) and abs(v) > mpmath.mpf(10) ** -20
 
 
 def _build_tables(plan: Plan) -> None:
