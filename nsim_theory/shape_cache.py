@@ -16,15 +16,16 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import sympy as sp
 
 from .atomic import write_atomic
 
-__all__ = ["cache_dir", "cached_step", "enabled"]
+__all__ = ["cache_dir", "cached_step", "enabled", "using"]
 
 _SWITCH = {"on": True}
 
@@ -34,6 +35,23 @@ def enabled(on: bool | None = None) -> bool:
     if on is not None:
         _SWITCH["on"] = bool(on)
     return _SWITCH["on"] and cache_dir() is not None
+
+
+@contextmanager
+def using(folder: str | os.PathLike | None) -> Iterator[None]:
+    """The disk cache in ``folder`` for the block (None: off); the setting before is restored."""
+    was, env = _SWITCH["on"], os.environ.get("NSIM_CACHE_DIR")
+    _SWITCH["on"] = folder is not None
+    if folder is not None:
+        os.environ["NSIM_CACHE_DIR"] = os.fspath(folder)
+    try:
+        yield
+    finally:
+        _SWITCH["on"] = was
+        if env is None:
+            os.environ.pop("NSIM_CACHE_DIR", None)
+        else:
+            os.environ["NSIM_CACHE_DIR"] = env
 
 
 def cache_dir() -> Path | None:

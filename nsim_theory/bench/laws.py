@@ -1,26 +1,29 @@
 """What a new law costs: construction to its first float64 F_eff, per family (issue 15).
 
-``run(quick=...)`` returns a dict (the rows of the table in docs/numeric.md); ``nsim bench laws``
-runs it as a suite:
+``run(quick=...)`` returns a dict (the tables of docs/numeric.md); ``nsim bench laws`` runs it
+as a suite. Per family, on the same full-precision parameter draws, side by side:
 
-* ``new_law_ms`` — a law of a family whose shape has been seen before in this process
-  (the symbolic work, compiled kernels and the choice of forms are shared), median over
-  parameter sets drawn with every float digit;
-* ``own_ms`` — the same laws, each prepared on its own: every per-shape cache cleared first,
-  so it pays the shape's symbolic work too (what every law paid before plans were shared);
-* ``disk_ms`` — the same laws in a process that has seen no law but finds the shape's
-  symbolic results in the disk cache (:mod:`nsim_theory.shape_cache`; the other columns are
-  measured with the disk cache off);
-* ``max_rel_error`` — of those first F_eff values against 30-digit mpmath (``feff_exact``);
-* ``property_test_s`` — a property test of ``examples`` laws from
-  :func:`nsim_theory.strategies.laws` (derandomized), one F_eff each.
+* ``own_ms`` (*before*) — each law prepared on its own: every per-shape cache cleared and the
+  disk cache off, so it pays its shape's symbolic work (what every law paid before laws of a
+  family shared it);
+* ``disk_ms`` (*after*, new process) — no shape in memory, the shape's symbolic results found
+  in the disk cache (:mod:`nsim_theory.shape_cache`);
+* ``new_law_ms`` (*after*, family known) — another law of a family whose shape this process has
+  prepared (forms, compiled kernels and the choice of forms shared);
+* ``max_rel_error`` — of the shared-shape first F_eff values against 30-digit mpmath.
+
+``property`` times :func:`property_test` (100 laws from :func:`nsim_theory.strategies.laws`,
+derandomized; F_eff finite, positive and increasing over a few stresses of each) in three
+states: ``cold`` (no shape known, an empty disk cache: the first run ever), ``disk`` (a new
+process, the disk cache filled) and ``shared`` (every shape known, every law new); medians of
+repeats.
 """
 
 from __future__ import annotations
 
 import math
-import platform
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -29,7 +32,7 @@ import numpy as np
 
 from . import Suite, table
 
-__all__ = ["SUITE", "run", "render", "clear_shape_caches", "FAMILY_DRAWS"]
+__all__ = ["SUITE", "run", "render", "clear_shape_caches", "clear_law_caches", "property_test", "FAMILY_DRAWS"]
 
 
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -47,17 +50,26 @@ FAMILY_DRAWS: dict[str, Callable[[np.random.Generator], dict[str, float]]] = {
 }
 
 
-def clear_shape_caches() -> None:
-    """Forget every per-shape cache (forms, kernels, plans, parsed strings): a cold start."""
-    from .. import forms, laws, numeric, strategies
-    for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
-               numeric._tree_closed_form, numeric._taylor_program, strategies.law_from_family):
-        fn.cache_clear()
+def clear_law_caches() -> None:
+    """Forget every law and its plan, keep what is shared per shape (a new law of a known family)."""
+    from .. import existence, numeric, strategies
+    strategies.law_from_family.cache_clear()
+    existence.knl_profile.cache_clear()
     numeric._PLANS.clear()
     numeric._STRING_LAWS.clear()
 
 
+def clear_shape_caches() -> None:
+    """Forget every per-shape cache (forms, kernels, plans, parsed strings) and every law: a cold start."""
+    from .. import domain, existence, forms, laws, numeric
+    for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
+               numeric._tree_closed_form, numeric._taylor_program, domain._linear_root, existence._wide_form):
+        fn.cache_clear()
+    clear_law_caches()
+
+
 def _first_feff(family: str, params: dict) -> tuple[float, float, Any]:
+    """(seconds to the Law, seconds to its first F_eff, (law, value)) for a new law of ``family``."""
     from ..numeric import evaluate
     from ..strategies import law_from_family
     t0 = time.perf_counter()
@@ -69,72 +81,55 @@ def _first_feff(family: str, params: dict) -> tuple[float, float, Any]:
 
 
 def run(quick: bool = False, seed: int = 0) -> dict:
-    """Per family: new law to first F_eff, shared shape vs on its own; and a property test."""
-    import os
-    import tempfile
-
+    """Per family: new law to first F_eff before (on its own) and after (shape on disk, shape
+    shared), on the same draws; and the 100-example property test in three process states."""
     from .. import shape_cache
     from ..exact import feff_exact
     rng = np.random.default_rng(seed)
-    was = shape_cache.enabled()
-    shape_cache.enabled(False)
-    try:
-        rows = _rows(rng, 3 if quick else 8, feff_exact)
-        with tempfile.TemporaryDirectory() as tmp:
-            old_env = os.environ.get("NSIM_CACHE_DIR")
-            os.environ["NSIM_CACHE_DIR"] = tmp
-            shape_cache.enabled(True)
-            try:
-                for family, draw in FAMILY_DRAWS.items():
-                    p = rows[family].pop("_sets")
-                    clear_shape_caches()
-                    _first_feff(family, p[0])           # fills the disk cache
-                    times = []
-                    for q in p[1:]:
-                        clear_shape_caches()
-                        times.append(_first_feff(family, q)[1])
-                    rows[family]["disk_ms"] = 1e3 * statistics.median(times)
-            finally:
-                shape_cache.enabled(False)
-                if old_env is None:
-                    os.environ.pop("NSIM_CACHE_DIR", None)
-                else:
-                    os.environ["NSIM_CACHE_DIR"] = old_env
-        examples = 20 if quick else 100
-        prop = _property_test(examples)
-    finally:
-        shape_cache.enabled(was)
-    return {"families": rows, "property_test_s": prop, "examples": examples,
-            "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "quick": quick}
-
-
-def _rows(rng: np.random.Generator, per_family: int, feff_exact) -> dict:
-    rows = {}
-    for family, draw in FAMILY_DRAWS.items():
-        sets = [draw(rng) for _ in range(per_family + 1)]
-        own, own_law = [], []
-        for p in sets[1:]:
+    per_family = 3 if quick else 8
+    sets = {family: [draw(rng) for _ in range(per_family + 1)] for family, draw in FAMILY_DRAWS.items()}
+    rows: dict[str, dict] = {}
+    with shape_cache.using(None):
+        for family, p in sets.items():
+            own, own_law = [], []
+            for q in p[1:]:
+                clear_shape_caches()
+                t_law, t_all, _ = _first_feff(family, q)
+                own.append(t_all)
+                own_law.append(t_law)
             clear_shape_caches()
-            t_law, t_all, _ = _first_feff(family, p)
-            own.append(t_all)
-            own_law.append(t_law)
-        clear_shape_caches()
-        _first_feff(family, sets[0])           # the shape is seen once
-        new, new_law, worst = [], [], 0.0
-        for p in sets[1:]:
-            t_law, t_all, (law, value) = _first_feff(family, p)
-            new.append(t_all)
-            new_law.append(t_law)
-            ref = float(feff_exact(law, 1.0, digits=30).feff)
-            worst = max(worst, abs(value - ref) / ref)
-        rows[family] = {"laws": per_family, "own_ms": 1e3 * statistics.median(own),
-                        "own_law_ms": 1e3 * statistics.median(own_law),
-                        "new_law_ms": 1e3 * statistics.median(new), "new_law_construct_ms": 1e3 * statistics.median(new_law),
-                        "max_rel_error": worst, "_sets": sets}
-    return rows
+            _first_feff(family, p[0])           # the shape is seen once
+            new, new_law, worst = [], [], 0.0
+            for q in p[1:]:
+                t_law, t_all, (law, value) = _first_feff(family, q)
+                new.append(t_all)
+                new_law.append(t_law)
+                ref = float(feff_exact(law, 1.0, digits=30).feff)
+                worst = max(worst, abs(value - ref) / ref)
+            rows[family] = {"laws": per_family, "own_ms": 1e3 * statistics.median(own),
+                            "own_law_ms": 1e3 * statistics.median(own_law),
+                            "new_law_ms": 1e3 * statistics.median(new),
+                            "new_law_construct_ms": 1e3 * statistics.median(new_law),
+                            "new_law_runs_ms": [1e3 * t for t in new], "max_rel_error": worst}
+    with tempfile.TemporaryDirectory() as tmp, shape_cache.using(tmp):
+        for family, p in sets.items():
+            clear_shape_caches()
+            _first_feff(family, p[0])           # fills the disk cache
+            times = []
+            for q in p[1:]:
+                clear_shape_caches()
+                times.append(_first_feff(family, q)[1])
+            rows[family]["disk_ms"] = 1e3 * statistics.median(times)
+    examples, repeats = 100, 1 if quick else 3
+    prop = _property_times(examples, repeats)
+    clear_shape_caches()
+    return {"families": rows, "property": prop, "examples": examples, "repeats": repeats, "quick": quick,
+            "seed": seed}
 
 
-def _property_test(examples: int) -> float:
+def property_test(examples: int = 100) -> Callable[[], None]:
+    """A derandomized hypothesis test over ``examples`` laws of :func:`nsim_theory.strategies.laws`:
+    F_eff finite, positive and increasing over a few stresses of each drawn law."""
     from hypothesis import HealthCheck, given, settings
     from hypothesis import strategies as st
 
@@ -145,28 +140,64 @@ def _property_test(examples: int) -> float:
               suppress_health_check=list(HealthCheck))
     @given(laws(), st.data())
     def prop(law, data):
-        sigma = data.draw(stresses(law, min_value=1e-6, max_value=1e4))
-        assert evaluate(law, np.array([sigma])).feff[0] > 0
+        sigma = np.unique(data.draw(st.lists(stresses(law, min_value=1e-6, max_value=1e4), min_size=1,
+                                             max_size=6)))
+        feff = evaluate(law, sigma).feff
+        assert np.all(np.isfinite(feff)) and np.all(feff > 0)
+        apart = np.diff(sigma) > 1e-6 * sigma[1:]
+        assert np.all(np.diff(feff) >= 0) and np.all(np.diff(feff)[apart] > 0)
+    return prop
 
-    clear_shape_caches()
-    t = time.perf_counter()
-    prop()
-    return time.perf_counter() - t
+
+def _property_times(examples: int, repeats: int) -> dict:
+    """Wall seconds of :func:`property_test`, median of ``repeats``: cold (no shape known, an empty
+    disk cache), disk (no shape in memory, the disk cache filled by a cold run) and shared (every
+    shape in memory, every law new)."""
+    from .. import shape_cache
+    prop = property_test(examples)
+
+    def timed(clear: Callable[[], None]) -> float:
+        clear()
+        t = time.perf_counter()
+        prop()
+        return time.perf_counter() - t
+    runs: dict[str, list[float]] = {"cold": [], "disk": [], "shared": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            with shape_cache.using(Path(tmp) / f"cold{r}"):
+                runs["cold"].append(timed(clear_shape_caches))
+        with shape_cache.using(Path(tmp) / "cold0"):
+            for _ in range(repeats):
+                runs["disk"].append(timed(clear_shape_caches))
+            for _ in range(repeats):
+                runs["shared"].append(timed(clear_law_caches))
+    return {k: statistics.median(v) for k, v in runs.items()} | {"runs": runs}
 
 
 def render(res: dict, out: Path) -> str:
-    """The per-family table (milliseconds, medians) and the property-test time."""
-    rows = [[fam, r["laws"], f"{r['own_ms']:.0f}", f"{r.get('disk_ms', float('nan')):.0f}",
-             f"{r['new_law_ms']:.1f}", f"{r['new_law_construct_ms']:.1f}", f"{r['max_rel_error']:.1e}"]
+    """The per-family table (milliseconds, medians) and the property-test times."""
+    rows = [[fam, r["laws"], f"{r['own_ms']:.0f}", f"{r['disk_ms']:.0f}", f"{r['new_law_ms']:.1f}",
+             f"{r['new_law_construct_ms']:.1f}", f"{r['max_rel_error']:.1e}"]
             for fam, r in res["families"].items()]
+    p = res["property"]
+    n, k = res["examples"], res["repeats"]
+    prow = [[state, f"{p[state]:.1f}", f"{1e3 * p[state] / n:.0f}", " ".join(f"{t:.1f}" for t in p["runs"][state])]
+            for state in ("cold", "disk", "shared")]
     return "\n".join([
-        "New law of a family to its first float64 F_eff (ms, median over parameter sets drawn with every",
-        "float digit): prepared on its own (every per-shape cache cleared), from the disk cache in a",
-        "fresh state, and with the family's shape already seen in this process.", "",
-        table(rows, ["family", "laws", "on its own", "shape from disk", "shape shared", "of which Law()",
-                     "max rel. error vs mpmath"]), "",
-        f"Property test over `strategies.laws()`: {res['examples']} examples in {res['property_test_s']:.1f} s."])
+        "New law of a family to its first float64 F_eff (`law_from_family(...)`, then `evaluate(law, [1.0])`;",
+        "ms, median over parameter sets drawn with every float digit, the same draws in every column):",
+        "*before* = prepared on its own (every per-shape cache cleared, disk cache off); *after* = with the",
+        "family's plan: from the disk cache in a fresh process state, or with the shape already prepared in",
+        "this process.", "",
+        table(rows, ["family", "laws", "before: on its own", "after: shape from disk", "after: shape shared",
+                     "of which Law()", "max rel. error vs mpmath"]), "",
+        f"Property test over `strategies.laws()` (`nsim_theory.bench.laws.property_test`: {n} examples, "
+        "derandomized; F_eff finite, positive and increasing over up to 6 stresses of each law), "
+        f"wall seconds, median of {k}: *cold* = no shape known and an empty disk cache (a first run ever), "
+        "*disk* = a new process with the disk cache filled, *shared* = every shape known, every law new.", "",
+        table(prow, ["state", "seconds", "ms per example", "runs (s)"])])
 
 
 SUITE = Suite("laws", "New-law cost (issue 15)", run, render,
-              "construction to first F_eff per family, shared shape vs on its own; a property test")
+              "new law to first F_eff per family, before (on its own) and after (plan shared or on disk); "
+              "the 100-example property test")
