@@ -416,5 +416,8 @@ def law_domain(expr: sp.Expr, params: tuple, values: tuple,
     natural = natural_domain(expr, params, values)
     if given is None:
         return natural.interval
-    check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
+    try:
+        check_domain(given, natural, expr)
+    except LawError:        # say it with the values put in (only then: a substitution costs ms)
+        check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
     return given

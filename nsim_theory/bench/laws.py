@@ -63,7 +63,8 @@ def clear_shape_caches() -> None:
     """Forget every per-shape cache (forms, kernels, plans, parsed strings) and every law: a cold start."""
     from .. import domain, existence, forms, laws, numeric
     for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
-               numeric._tree_closed_form, numeric._taylor_program, domain._linear_root, existence._wide_form):
+               numeric._tree_closed_form, numeric._taylor_program, numeric.kernels._in_distance_to,
+               domain._linear_root, existence._wide_form):
         fn.cache_clear()
     clear_law_caches()
 

@@ -185,9 +185,15 @@ def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -
     set of forms per law).
     """
     sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
-    if sym is not None:
-        return ({k + "_e": exprs[k].subs(X, sym - X) for k in names}, law._symbols, law._floats, law._exact)
+    if sym is not None:   # the same for every law of the shape: substituted once
+        return ({k + "_e": _in_distance_to(exprs[k], sym) for k in names}, law._symbols, law._floats, law._exact)
     e_end = sp.Rational(repr(end))
     if not law._symbols:
         return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
     return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
+
+
+@lru_cache(maxsize=512)
+def _in_distance_to(expr: sp.Expr, end: sp.Symbol) -> sp.Expr:
+    """expr in y = end - x, the end a parameter symbol."""
+    return expr.subs(X, end - X)

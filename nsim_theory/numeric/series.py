@@ -209,8 +209,13 @@ def _leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
     with mpmath.workdps(40):
         n = len(aR)
         o1 = (aR[1] + aL[1]) / 2
-        g = [mpmath.mpf(0)] + [(i + 1) * (aR[i + 1] - (-1) ** (i + 1) * aL[i + 1]) / 2 for i in range(1, n - 1)]
-        d = [mpmath.mpf(0)] + [(i + 1) * aR[i + 1] for i in range(1, n - 1)]
+        tiny = mpmath.mpf(10) ** (-mpmath.mp.dps + 8) * k0        # as _lead
+        g, d = [mpmath.mpf(0)], [mpmath.mpf(0)]
+        for i in range(1, n - 1):       # the coefficients up to both leading ones (not all 30)
+            g.append((i + 1) * (aR[i + 1] - (-1) ** (i + 1) * aL[i + 1]) / 2)
+            d.append((i + 1) * aR[i + 1])
+            if any(abs(v) > tiny for v in g[1:]) and any(abs(v) > tiny for v in d[1:]):
+                break
         p = _lead(g, 1, k0)
         ell = _lead(d, 1, k0)
         if p is None or g[p] <= 0 or ell is None or len(aR) < ell + M // p + 3:
