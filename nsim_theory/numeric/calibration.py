@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import LawError
 from ..forms import bind_mpmath
 from .codes import EPS
+from ..shape_cache import cached_step
 from .kernels import _bind, _Kernel, _KernelForms
 from .series import _horner
 
@@ -63,6 +64,14 @@ def _rel_error(vals: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(e), e, np.inf)
 
 
+def _long_double(c: mpmath.mpf, h: float) -> np.longdouble:
+    """c as a long double: its float64 h plus the float64 of the rest (106 bits, rounded once to
+    64); a decimal string (slower) where float64 cannot hold it (beyond its range or subnormal)."""
+    if math.isfinite(h) and (h == 0 or abs(h) > 1e-290):
+        return np.longdouble(h) + np.longdouble(float(c - mpmath.mpf(h)))
+    return np.longdouble(mpmath.nstr(c, 24))
+
+
 def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np.ndarray | None, float]:
     """Where the Taylor polynomial should replace the direct form: measured against the
     polynomial itself (40-digit coefficients, evaluated in long double) where its truncation
@@ -70,7 +79,7 @@ def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np
     mpmath: this is the part of a kernel's calibration every law pays.
     """
     tc = np.array([float(c) for c in taylor])
-    tl = np.array([np.longdouble(mpmath.nstr(c, 24)) for c in taylor])
+    tl = np.array([_long_double(c, h) for c, h in zip(taylor, tc)])
     nz = [j for j, c in enumerate(taylor) if c != 0]
     if not nz:
         return None, 0.0
@@ -100,33 +109,46 @@ def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np
     return None, 0.0
 
 
+def _choice(kf: _KernelForms, floats: tuple, grid: np.ndarray, ref: Callable[[], np.ndarray]) -> int:
+    """The index of the candidate form with the smallest error against mpmath at this (the
+    shape's first) law, -1 if none can be evaluated; kept on disk with the shape's other
+    symbolic results (:mod:`nsim_theory.shape_cache`), so a new process compiles only that form."""
+    def compute() -> tuple[int, bool]:
+        scores = {}
+        for i in range(len(kf.forms)):
+            fn = kf.candidate(i)
+            if fn is None:      # numpy cannot print it: not a candidate
+                continue
+            try:
+                scores[i] = _score(_rel_error(np.asarray(_bind(fn, floats)(grid.copy()), dtype=float), ref()))
+            except Exception:  # a form numpy cannot evaluate scores last
+                scores[i] = (grid.size + 1, math.inf)
+        return (min(scores, key=scores.__getitem__) if scores else -1), True
+    return cached_step("form-choice", (kf.expr, kf.params, *kf.forms), compute)
+
+
 def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylor: list | None,
                grid: np.ndarray) -> _Kernel:
     """One kernel of a law: its float64 form, chosen once per law shape (the first law of the
     family measures every candidate against 90-digit mpmath), and its Taylor switch point,
     chosen per law without mpmath (:func:`_taylor_switch`). Its error is measured against
     mpmath when first needed (error estimates)."""
-    mp_fn = bind_mpmath(kf.mp, exact)
-    cands = [(src, _bind(fn, floats)) for src, fn in kf.candidates]
     ref_box: dict[str, np.ndarray] = {}
 
     def ref() -> np.ndarray:
         if "ref" not in ref_box:
-            ref_box["ref"] = _reference(mp_fn, grid, _overflows(cands[0][1], grid) if cands else None)
+            first = kf.candidate(0)
+            ref_box["ref"] = _reference(bind_mpmath(kf.mp, exact), grid,
+                                        _overflows(_bind(first, floats), grid) if first is not None else None)
         return ref_box["ref"]
 
     with kf.lock:
         if kf.best is None:
-            scores = []
-            for _, fn in cands:
-                try:
-                    scores.append(_score(_rel_error(np.asarray(fn(grid.copy()), dtype=float), ref())))
-                except Exception:  # a form numpy cannot evaluate is not a candidate
-                    scores.append((grid.size + 1, math.inf))
-            kf.best = int(min(range(len(scores)), key=scores.__getitem__)) if scores else -1
-    if kf.best < 0:
+            kf.best = _choice(kf, floats, grid, ref)
+    fn = kf.candidate(kf.best) if kf.best >= 0 else None
+    if fn is None:
         raise LawError(f"the kernel {name} = {kf.expr} cannot be evaluated in float64")
-    source, direct = cands[kf.best]
+    source, direct = kf.source(kf.best), _bind(fn, floats)
     tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
 
     def measure(kernel: _Kernel) -> tuple[float, np.ndarray]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any, Callable
 
 import numpy as np
@@ -138,28 +138,43 @@ def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
 
 @dataclass
 class _KernelForms:
-    """One kernel of a law shape: its float64 candidate forms and its mpmath reference,
-    compiled once as functions of (x, *parameters)."""
+    """One kernel of a law shape: its candidate forms as functions of (x, *parameters), each
+    compiled (float64) on first use, and its mpmath reference, compiled on first use: a
+    shape whose choice of form comes from the disk cache compiles only the chosen form."""
 
     expr: sp.Expr
-    candidates: list[tuple[str, Callable]]
-    mp: Callable
+    params: tuple
+    forms: list[sp.Expr]
     notes: list[str]
     best: int | None = None    # index of the form chosen by the first law of this shape
     lock: Any = field(default_factory=threading.Lock)
+    _fns: dict = field(default_factory=dict)
+
+    @cached_property
+    def mp(self) -> Callable:
+        return sp.lambdify((X, *self.params), self.expr, modules="mpmath", dummify=True)
+
+    def source(self, i: int) -> str:
+        """Form i as text (printed once)."""
+        key = ("source", i)
+        if key not in self._fns:
+            self._fns[key] = str(self.forms[i])
+        return self._fns[key]
+
+    def candidate(self, i: int) -> Callable | None:
+        """Form i compiled for numpy, None where numpy cannot print it (not a candidate)."""
+        if i not in self._fns:
+            try:
+                self._fns[i] = _lambdify(self.forms[i], self.params)
+            except Exception:
+                self._fns[i] = None
+        return self._fns[i]
 
 
 @lru_cache(maxsize=512)
 def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
     forms, notes = _candidates(expr)
-    cands = []
-    for c in forms:
-        try:
-            cands.append((str(c), _lambdify(c, params)))
-        except Exception:  # a form numpy cannot print is not a candidate
-            continue
-    mp = sp.lambdify((X, *params), expr, modules="mpmath", dummify=True)
-    return _KernelForms(expr, cands, mp, notes)
+    return _KernelForms(expr, params, list(forms), notes)
 
 
 @lru_cache(maxsize=256)
