@@ -379,6 +379,11 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
     accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
     """
     from .forms import bounded
+    lin = _linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition: it costs 0.5 s a law)
+    if lin is not None:
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        if r.is_number and r.is_finite and r.is_real:
+            return r
     gv = g.xreplace(dict(zip(params, values))) if params else g
     with mpmath.workdps(30):
         text = mpmath.nstr(c, 28)

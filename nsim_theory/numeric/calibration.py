@@ -64,12 +64,22 @@ def _rel_error(vals: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(e), e, np.inf)
 
 
-def _long_double(c: mpmath.mpf, h: float) -> np.longdouble:
-    """c as a long double: its float64 h plus the float64 of the rest (106 bits, rounded once to
-    64); a decimal string (slower) where float64 cannot hold it (beyond its range or subnormal)."""
-    if math.isfinite(h) and (h == 0 or abs(h) > 1e-290):
-        return np.longdouble(h) + np.longdouble(float(c - mpmath.mpf(h)))
-    return np.longdouble(mpmath.nstr(c, 24))
+def _long_double(c: mpmath.mpf) -> np.longdouble:
+    """c rounded once (to nearest, ties to even) to a long double, from its binary mantissa and
+    exponent: no decimal string, no mpmath arithmetic (168 of them a law)."""
+    sign, man, exp, bc = c._mpf_
+    if not man:
+        return np.longdouble(0.0) if bc == 0 else np.longdouble(mpmath.nstr(c, 24))   # inf, nan
+    bits = np.finfo(np.longdouble).nmant + 1
+    if bc > bits:
+        shift = bc - bits
+        half, rest = 1 << (shift - 1), man & ((1 << shift) - 1)
+        man >>= shift
+        if rest > half or (rest == half and man & 1):
+            man += 1
+        exp += shift
+    v = np.ldexp(np.longdouble(man >> 32) * np.longdouble(2 ** 32) + np.longdouble(man & 0xFFFFFFFF), exp)
+    return -v if sign else v
 
 
 def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np.ndarray | None, float]:
@@ -79,7 +89,7 @@ def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np
     mpmath: this is the part of a kernel's calibration every law pays.
     """
     tc = np.array([float(c) for c in taylor])
-    tl = np.array([_long_double(c, h) for c, h in zip(taylor, tc)])
+    tl = np.array([_long_double(c if isinstance(c, mpmath.mpf) else mpmath.mpf(c)) for c in taylor])
     nz = [j for j, c in enumerate(taylor) if c != 0]
     if not nz:
         return None, 0.0
