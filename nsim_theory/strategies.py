@@ -36,14 +36,15 @@ from hypothesis.strategies import SearchStrategy
 from .errors import DomainError, LawError, NotInvertibleError, NotMonotonicError, NsimError, ParseError
 from .laws import Law
 
-__all__ = ["FAMILIES", "laws", "stresses", "invalid_laws", "InvalidLaw", "law_from_family"]
+__all__ = ["FAMILIES", "laws", "stresses", "invalid_laws", "InvalidLaw", "law_from_family", "buckling_knl_rises"]
 
 FAMILIES: dict[str, str] = {
     "polynomial": "k0 (x + a2/2 x^2 + a3/3 x^3 + a5/5 x^5), a2 >= 0, a3 > 0, a5 >= 0 (SI Eq. 17)",
     "exponential": "k0 (exp(mu x) - 1) / mu, mu > 0 (the paper's spring)",
     "wlc": "worm-like-chain-like, diverging at x = L: k0 (2L/3) (1/(4 (1 - x/L)^2) - 1/4 + x/L)",
     "powerlaw_buckling": "k0 ((1 + x)^n - 1)/n in tension, k0 x/(1 - x/fb) in compression, "
-                         "n > 1, fb >= 2/(n - 1) (so k_nl rises from k0)",
+                         "n > 1, fb >= 2/(n - 1) and, for n < 2 and fb > 3/(2 - n), large enough that k_nl "
+                         "keeps rising (see buckling_knl_rises)",
     "piecewise": "exponential (mu) or polynomial (a2, a3) tension branch, cubic or buckling (fb) "
                  "compression branch; with buckling, mu or a2 >= 2/fb (so k_nl rises from k0)",
     "log_stiffening": "k0 (x + x^2 + x^2 log(1 + x)) in tension, k0 x/(1 - x) in compression: S(k) ~ "
@@ -147,8 +148,9 @@ def laws(*, families: Iterable[str] | None = None, k0: Any = None, a2: Any = Non
         Maximum extension of the worm-like chain (``wlc``).
     n, fb
         Tension exponent and compression (buckling) force (``powerlaw_buckling``;
-        fb also ``piecewise``). Draws with fb < 2/(n - 1) are rejected (k_nl would dip
-        below k0 first).
+        fb also ``piecewise``). Draws where k_nl of ``powerlaw_buckling`` would not rise
+        everywhere are rejected (:func:`buckling_knl_rises`: fb < 2/(n - 1) dips below k0
+        first; n near 1 with a large fb falls again); two such fixed values are refused now.
     """
     names = list(FAMILIES) if families is None else list(families)
     if isinstance(families, str):
@@ -158,6 +160,11 @@ def laws(*, families: Iterable[str] | None = None, k0: Any = None, a2: Any = Non
         raise InvalidArgument(f"families={names!r}: unknown {unknown!r}; choose one or more of "
                               f"{', '.join(FAMILIES)}" if unknown else "families must not be empty")
     ps = {k: _param(k, v) for k, v in dict(k0=k0, a2=a2, a3=a3, a5=a5, mu=mu, L=L, n=n, fb=fb).items()}
+    if ("powerlaw_buckling" in names and isinstance(n, (int, float)) and isinstance(fb, (int, float))
+            and not buckling_knl_rises(n, fb)):
+        raise InvalidArgument(f"n={n!r}, fb={fb!r}: k_nl of powerlaw_buckling does not rise everywhere there "
+                              f"(fb must be >= 2/(n - 1) = {2 / (n - 1):.6g}, and not so large that k_nl falls "
+                              "again); pass values that strategies.buckling_knl_rises accepts")
 
     def family(name: str) -> SearchStrategy[Law]:
         if name == "polynomial":
@@ -174,10 +181,27 @@ def laws(*, families: Iterable[str] | None = None, k0: Any = None, a2: Any = Non
             return _piecewise(ps)
         strat = st.fixed_dictionaries({k: ps[k] for k in keys})
         if name == "powerlaw_buckling":
-            strat = strat.filter(lambda d: d["fb"] >= 2 / (d["n"] - 1))
+            strat = strat.filter(lambda d: buckling_knl_rises(d["n"], d["fb"]))
         return strat.map(lambda d, _n=name: law_from_family(_n, **d))
 
     return st.one_of([family(f) for f in names])
+
+
+def buckling_knl_rises(n: float, fb: float) -> bool:
+    """Whether k_nl of ``powerlaw_buckling`` rises on all of x > 0, so F_eff exists at every stress.
+
+    2 f~''(x)/k0 = (n - 1)(1 + x)^(n-2) - 2 fb^2/(fb + x)^3 >= 0 for every x > 0, i.e.
+    h(x) = (n - 1)(1 + x)^(n-2)(fb + x)^3 >= 2 fb^2. At x = 0 that is fb >= 2/(n - 1) (k_nl rises
+    from k0); h decreases first only where (n - 2) fb + 3 < 0, down to its one minimum at
+    x* = ((2 - n) fb - 3)/(n + 1) (n = 1.1, fb = 100: k_nl falls from x = 6.3 to 177 and F_eff does
+    not exist for sigma above about 0.3).
+    """
+    if not (n > 1 and fb > 0) or fb < 2 / (n - 1):
+        return False
+    if (n - 2) * fb + 3 >= 0:
+        return True
+    x = ((2 - n) * fb - 3) / (n + 1)
+    return (n - 1) * (1 + x) ** (n - 2) * (fb + x) ** 3 >= 2 * fb * fb
 
 
 def _piecewise(ps: dict) -> SearchStrategy[Law]:

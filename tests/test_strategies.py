@@ -53,6 +53,8 @@ def test_fixed_values_and_strategies_are_both_accepted():
     (lambda: laws(a2=-0.5), "a2 >= 0"),
     (lambda: laws(k0="1"), "pass a number or a hypothesis strategy"),
     (lambda: laws(a3=float("nan")), "out of range"),
+    (lambda: laws(n=1.1, fb=100.0), "does not rise everywhere"),
+    (lambda: laws(n=3.0, fb=0.5), "fb must be >= 2/"),
     (lambda: stresses(Law("cubic"), min_value=0.0), "allow_zero=True"),
     (lambda: stresses(Law("cubic"), min_value=10.0, max_value=1.0), "must be below"),
     (lambda: stresses(Law("x + x**3/3", domain=(-1, 1)), min_value=2.0), "sup f"),
@@ -60,6 +62,20 @@ def test_fixed_values_and_strategies_are_both_accepted():
 def test_bad_calls_fail_eagerly_and_say_how_to_fix(call, fix):
     with pytest.raises(InvalidArgument, match=fix.replace("(", r"\(")):
         call()
+
+
+@pytest.mark.parametrize("n", [1.05, 1.1, 1.2, 1.5, 2.0, 3.0])
+def test_the_buckling_condition_is_where_knl_profile_finds_k_nl_rising(n):
+    """buckling_knl_rises (closed form) against the monotone pieces found by sampling f~''."""
+    from nsim_theory.existence import knl_profile
+    from nsim_theory.strategies import buckling_knl_rises
+    for fb in np.geomspace(2 / (n - 1) * 1.001, 2000.0, 9):
+        x = ((2 - n) * fb - 3) / (n + 1)
+        if x > 0 and abs((n - 1) * (1 + x) ** (n - 2) * (fb + x) ** 3 / (2 * fb * fb) - 1) < 1e-2:
+            continue        # at the boundary the 40-per-decade grid cannot tell
+        law = law_from_family("powerlaw_buckling", k0=1.0, n=float(n), fb=float(fb))
+        assert buckling_knl_rises(n, fb) == knl_profile(law).monotonic, (n, fb)
+    assert not buckling_knl_rises(n, 2 / (n - 1) * 0.99)
 
 
 @settings(max_examples=40, deadline=None)
