@@ -243,9 +243,28 @@ def _value(fn: Callable, x) -> mpmath.mpf | None:
     return v
 
 
+@lru_cache(maxsize=512)
+def _linear_root(g: sp.Expr) -> sp.Expr | None:
+    """The zero -c0/c1 of a guard linear in x (1 - x/L: L), the parameters as symbols; else None."""
+    if not g.is_polynomial(X):
+        return None
+    try:
+        coeffs = sp.Poly(g, X).all_coeffs()
+    except sp.PolynomialError:
+        return None
+    return -coeffs[1] / coeffs[0] if len(coeffs) == 2 else None
+
+
 def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple, values: tuple):
     """Zeros of the guard g on one side of 0 (x = side * t, t > 0), nearest first."""
     found: list[mpmath.mpf] = []
+    lin = _linear_root(g)       # solved once per shape: the values go into -c0/c1, not into nroots
+    if lin is not None:
+        from .forms import mp_value
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        if r.is_number and r.is_real and r.is_finite:
+            v = mp_value(r)         # exact, at the working precision (30 digits here)
+            return [v] if v * side > 0 else []
     gv = g.xreplace(dict(zip(params, values))) if params else g
     if gv.is_polynomial(X):
         try:
@@ -374,6 +393,11 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
     one is accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
     """
     from .forms import bounded, mp_value
+    lin = _linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition needed)
+    if lin is not None:
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        if r.is_number and r.is_finite and r.is_real:
+            return r
     gv = g.xreplace(dict(zip(params, values))) if params else g
     with mpmath.workdps(30):
         text = mpmath.nstr(c, 28)
@@ -447,5 +471,8 @@ def law_domain(expr: sp.Expr, params: tuple, values: tuple,
     natural = natural_domain(expr, params, values)
     if given is None:
         return natural.interval, natural
-    check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
+    try:
+        check_domain(given, natural, expr)
+    except LawError:        # say it with the values put in (only then: a substitution costs ms)
+        check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
     return given, tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)

@@ -363,7 +363,8 @@ class Law:
             return self._energy_callable(module)
         expr = self._form.derived(which)
         fn = self._form.compiled(expr, module)
-        doc = f"{which}(x) = {getattr(self, which)}"
+        def doc() -> str:   # formatted when read (printing costs more than a first F_eff)
+            return f"{which}(x) = {getattr(self, which)}"
         if module == "numpy":
             return bind_numpy(fn, self._floats, expr, doc)
         return bind_mpmath(fn, self._exact, doc)
@@ -478,7 +479,10 @@ class Law:
         return Law(self.symbolic, domain=self._given_domain, name=self.name, **{**self.params, **params})
 
     def _key(self) -> tuple:
-        return (sp.srepr(self.f), self.domain)
+        key = self.__dict__.get("_key_cache")
+        if key is None:     # once: the plan cache and every lru_cache over laws hash it
+            key = self.__dict__["_key_cache"] = (self.f, self.domain)
+        return key
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Law) and self._key() == other._key()

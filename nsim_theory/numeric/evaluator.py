@@ -15,7 +15,7 @@ from .codes import (_STATUS_ERROR, BEYOND_KNL, BEYOND_RANGE, LOW_ACCURACY, METHO
 from .plan import Plan, prepare
 from .result import FeffArrays
 from .root import _root
-from .series import _ratio_at_zero, _series
+from .series import _series
 
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
@@ -74,7 +74,7 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
     res = FeffArrays(flat.reshape(shape), feff.reshape(shape), k_lin.reshape(shape), x_eff.reshape(shape),
                      status.reshape(shape), route.reshape(shape),
                      None if est is None else est.reshape(shape), law.name, method, tuple(plan.notes),
-                     _ratio_at_zero(plan.series))
+                     plan.ratio_at_zero)
     if errors == "raise":
         _raise_first(res, law)
     return res

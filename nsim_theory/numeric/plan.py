@@ -17,8 +17,8 @@ from ..laws import Law, X, as_law
 from .calibration import _calibrate
 from .closed import _build_closed, _closed_error_vs_mpmath
 from .kernels import _edge_exprs, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
-from .series import WeakSeries, _series_bound, _taylor_of, _weak_series
-from .tables import _build_tables, _Table
+from .series import WeakSeries, _leading_ratio, _ratio_at_zero, _series_bound, _taylor_of, _weak_series
+from .tables import _build_tables, _Lazy, _Table
 
 
 @dataclass
@@ -41,9 +41,9 @@ class Plan:
     closed_trust: tuple[float, float] = (math.inf, -math.inf)
     _closed_error: float | None = None   # measured against mpmath on first use (closed_error)
     gamma_table: _Table | None = None
-    gamma_edge_table: _Table | None = None
+    gamma_edge_table: "_Table | _Lazy | None" = None
     x_table: _Table | None = None
-    x_edge_table: _Table | None = None
+    x_edge_table: "_Table | _Lazy | None" = None
     sigma_edge: float = math.inf   # sigma above which gamma is solved in y = hi - gamma
     dk_edge: float = math.inf      # Delta k above which x_eff is solved in z = m - x_eff
     dk_max: float = math.inf       # sup (f~' - k0) on (0, m)
@@ -64,6 +64,16 @@ class Plan:
             except (ZeroDivisionError, ValueError):
                 self._series = None
         return self._series
+
+    @property
+    def ratio_at_zero(self) -> float:
+        """lim F_eff/sigma at sigma -> 0: from the leading terms while the series is unbuilt
+        (a first F_eff away from 0 need not pay the 40-digit series algebra)."""
+        if self._series == "unbuilt":
+            got = _leading_ratio(*self._series_input, 22)
+            if got is not None:
+                return got
+        return _ratio_at_zero(self.series)
 
     @property
     def closed_error(self) -> float:
@@ -106,8 +116,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     lo, hi = law.domain
     m = min(-lo, hi)
     k0 = law.k0
-    d2odd = law.d2odd
-    invertible = not (not d2odd.has(X) and _is_zero(d2odd))
+    invertible = _d2odd_nonzero_at(law, min(m / 2, 0.5)) or not (not law.d2odd.has(X) and _is_zero(law.d2odd))
     plan = Plan(law, k0, hi, m, law.sigma_max, invertible)
     plan.notes.extend(law.notes)
     if not invertible:
@@ -170,3 +179,14 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     if want_closed != "none":
         _build_closed(plan, symbolic=want_closed == "symbolic")
     return plan
+
+
+def _d2odd_nonzero_at(law: Law, x: float) -> bool:
+    """Whether f~''(x) is clearly nonzero at 30 digits (so f~ is not linear): one mpmath
+    value instead of putting the parameter values into f~'' symbolically (a few ms per law)."""
+    with mpmath.workdps(30):
+        try:
+            v = law.mp.d2odd(mpmath.mpf(x))
+        except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+            return False
+        return isinstance(v, mpmath.mpf) and mpmath.isfinite(v) and abs(v) > mpmath.mpf(10) ** -20

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from .kernels import _Kernel
     from .plan import Plan
 
 
@@ -81,15 +82,31 @@ def _build_tables(plan: Plan) -> None:
         g = k["G"](xm)
         plan.x_table = _make_table(xm, g)
         if math.isfinite(plan.hi):
-            ys = np.logspace(-40, np.log10(plan.hi / 2), 20000)
-            fy = k["f_e"](ys)
             plan.sigma_edge = float(k["f"](np.array([plan.hi / 2]))[0])
-            plan.gamma_edge_table = _make_table(ys, fy)
+            plan.gamma_edge_table = _Lazy(lambda: _edge_table(k["f_e"], plan.hi))
         if math.isfinite(plan.m):
-            zs = np.logspace(-40, np.log10(plan.m / 2), 20000)
             plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
-            plan.x_edge_table = _make_table(zs, k["G_e"](zs))
+            plan.x_edge_table = _Lazy(lambda: _edge_table(k["G_e"], plan.m))
             gz = k["G_e"](np.logspace(-160, np.log10(plan.m / 2), 3000))   # bounded k_nl?
             top_g = gz[np.isfinite(gz)]
             if top_g.size and not np.any(np.isinf(gz)):
                 plan.dk_max = float(np.max(top_g))
+
+
+def _edge_table(kernel: _Kernel, end: float) -> _Table | None:
+    ys = np.logspace(-40, np.log10(end / 2), 20000)
+    return _make_table(ys, kernel(ys))
+
+
+class _Lazy:
+    """A table built on its first call: the edge tables serve only stresses near a finite
+    end, which a law's first F_eff need not ask for (issue 15)."""
+
+    def __init__(self, build: Callable[[], _Table | None]) -> None:
+        self._build, self._table = build, None
+
+    def __call__(self, lt: np.ndarray) -> np.ndarray:
+        if self._build is not None:
+            with np.errstate(all="ignore"):
+                self._table, self._build = self._build(), None
+        return self._table(lt)
