@@ -13,6 +13,7 @@ import math
 
 import mpmath
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -128,3 +129,18 @@ def test_weak_prefactor_with_a2_zero_float64_route(a3, a4, e):
     assert r.ok[0], r.message
     want = sigma * (1 + a4 / (2 * a3) * sigma)
     assert abs(r.feff[0] / want - 1) < 1e-14 + 100 * (a4 / a3) ** 2 * sigma ** 2, (a3, a4, sigma, r.feff)
+
+
+@pytest.mark.parametrize("a2", [1.17549e-38, 1e-100, 5e-300])
+def test_a_tiny_quadratic_term_leads_at_small_sigma_in_both_routes(a2):
+    """a2 far below the series' noise floor is still exact, and it leads as sigma -> 0
+    (F_eff ~ sqrt(a2/a3) sqrt(sigma) below sigma ~ a2/a3): hypothesis found the float64 series
+    dropping it (F_eff = sigma flagged ok at 1e-80, 20 orders of magnitude off)."""
+    law = law_from_family("polynomial", a2=a2, a3=0.25, a5=0.1, k0=1.0)
+    sigmas = np.array([1e-300, 1e-200, 1e-80, 1e-40, 1e-27, 1e-5, 1e-1])
+    r = evaluate(law, sigmas, errors="flag", estimate_error=True)
+    for s, value, status in zip(sigmas, r.feff, r.status):
+        truth = feff_exact(law, float(s), 20).feff
+        if status == OK:
+            assert abs(value / float(truth) - 1) < 1e-12, (a2, s, value, truth)
+    assert (r.status == OK).mean() >= 0.8, r.status

@@ -127,6 +127,11 @@ def _spow(u: list, alpha, n: int) -> list:
     return y
 
 
+def _below_noise(c: list, lead: int) -> bool:
+    """Whether c has a nonzero term before its leading one (one :func:`_lead` took for noise)."""
+    return any(c[j] != 0 for j in range(1, lead))
+
+
 def _lead(c: list, start: int = 0, scale=1) -> int | None:
     tiny = mpmath.mpf(10) ** (-mpmath.mp.dps + 8) * scale
     for i in range(start, len(c)):
@@ -166,6 +171,11 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
         return None
     ell0 = _lead(d, 1, k0)      # f' - k0 ~ x^ell0: k_lin - k0 starts at sigma^ell0
     if ell0 is None:
+        return None
+    if _below_noise(g, p) or _below_noise(d, ell0):
+        # a lower term too small to tell from rounding (a2 = 1e-38 beside a3 = 0.25) is real
+        # for an exact coefficient, and it is the one that leads as sigma -> 0: a series that
+        # left it out would be wrong by orders of magnitude there, so none is built (root route)
         return None
     ns = ell0 + M // p + 2
     if len(aR) < ns + 1:
