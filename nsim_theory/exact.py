@@ -52,6 +52,9 @@ class EdgeUnresolved(ConvergenceError):
 
 
 _SQUARINGS = 40  # an infinite bracket grows by squaring up to 2^(2^40): beyond that, no bracket
+#: ... and never past x = 2^(2^17) ~ 1e39456: one mpmath exp(-x) there costs 0.5 s and grows
+#: with the bits of x (28 s at 2^(2^20)), so a bounded g hunted further hangs instead of failing
+_MAX_MAG = 2 ** 17
 
 
 def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str, pole: bool = False) -> mpmath.mpf:
@@ -82,6 +85,9 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str, p
                 _beyond_end(g, target, hi, what)
             raise EdgeUnresolved(f"{what}: the root is within {mpmath.nstr(abs(hi) * mpmath.eps, 3)} of the end "
                                  f"x = {mpmath.nstr(hi, 8)}, closer than {mpmath.mp.dps} digits resolve")
+        if mpmath.isinf(hi) and mpmath.mag(b) > _MAX_MAG:
+            raise ConvergenceError(f"{what}: no bracket for the target {mpmath.nstr(target, 8)} up to "
+                                   f"x = {mpmath.nstr(a, 3)} (the function stays below it: bounded?)")
         if g(b) >= target:
             break
         a, b = b, grow(b)

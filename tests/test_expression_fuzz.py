@@ -125,3 +125,15 @@ def test_known_hard_expressions_answer(text):
     except NsimError:
         return
     assert res.status.shape == SIGMAS.shape
+
+
+def test_a_stiffness_beyond_a_bounded_knl_is_an_error_not_a_hang():
+    """Found by the fuzz: k_nl of this law jumps at x = 1 and stays below 1.68, so k_lin = 2
+    (sigma = 3) has no preimage; the exact route hunted a bracket up to x = 2^(2^40), where one
+    mpmath exp(-x) takes minutes."""
+    law = Law("x + Min(exp(x), Piecewise((x, x >= 1), (1, True))) - 1")
+    with _alarm(EXAMPLE_SECONDS):
+        with pytest.raises(NsimError):
+            feff_exact(law, 3, 16)
+        res = evaluate(law, np.array([3.0]), errors="flag")
+        assert res.status[0] != OK
