@@ -1,0 +1,273 @@
+"""Stress decay against sphere size (issue 14): does the true radial stress around a contracted
+cell keep decaying as r⁻² for exponential springs while linear springs approach the Lamé r⁻³ as
+the clamped shell recedes (R = 25.5, 40, 55)?
+
+One *record* per (radius, law): the pinned sphere relaxed (:func:`lattice.scenes.pinned_sphere`
+with no probes), the true radial stress at every free node between the cell and the shell fitted
+by :func:`lattice.nsim3d.binned_decay`, the Lamé solution of the same geometry over the same bins,
+the solver's outcome and its cost. Records are JSON-able dicts, stored one file per run
+(:func:`save_record`); the table and the figure of ``docs/lattice.md`` are drawn from those files
+only (:func:`decay_table`, :func:`decay_figure`, :func:`update_doc`).
+
+Face: ``python -m lattice.decay_study run --radius 40 --law exponential --out DIR`` and
+``python -m lattice.decay_study render DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nsim_theory.atomic import write_atomic
+from nsim_theory.errors import DomainError, NsimError
+
+__all__ = ["LAWS", "field_decay", "decay_record", "save_record", "load_records", "decay_table",
+           "decay_figure", "update_doc"]
+
+#: the two spring laws compared, both with k0 = 50 (so one Lamé solution serves both)
+LAWS = {"exponential": "exp(50*x) - 1", "linear": "50*x"}
+TABLE_START, TABLE_END = "<!-- decay-vs-radius:start -->", "<!-- decay-vs-radius:end -->"
+
+
+def field_decay(energy, x: np.ndarray, fixed: np.ndarray, cell_radius: float, radius: float, *,
+                contraction: float, inner: float | None = None, margin: float = 5.0, bins: int = 8,
+                n_boot: int = 200, rng: int = 0) -> dict:
+    """Decay of the true radial stress over every free node with ``inner < r < radius - margin``
+    (``inner`` defaults to one bond beyond the cell, ``cell_radius + 1.1``): local stress
+    projected on the direction to the centre in the equilibrium configuration ``x``, ``r`` in the
+    reference frame, ``bins`` logarithmic bins; the Lamé control (pure power and power + constant)
+    over the same bins."""
+    from .nsim3d import binned_decay, lame_sphere
+    from .probes import directions_to_center
+    from .stress import local_stress, project
+    r = np.linalg.norm(energy.network.positions, axis=1)
+    lo = cell_radius + 1.1 if inner is None else float(inner)
+    nodes = np.nonzero(~np.asarray(fixed, bool) & (r > lo) & (r < radius - margin))[0]
+    if len(nodes) < 6:
+        raise DomainError(f"only {len(nodes)} free nodes between r = {lo:g} and {radius - margin:g}")
+    sig = project(local_stress(energy, x)[nodes], directions_to_center(x, nodes))
+    edges = np.geomspace(float(r[nodes].min()), float(r[nodes].max()) * (1 + 1e-9), bins + 1)
+    d = binned_decay(r[nodes], sig, bins=edges, n_boot=n_boot, rng=rng).to_dict()
+    lame = lame_sphere(cell_radius, radius, contraction, k0=energy.law.k0)
+    dl = binned_decay(r[nodes], lame.sigma_rr(r[nodes]), bins=edges, n_boot=0).to_dict()
+    return {"nodes_used": int(len(nodes)), "r_range": [lo, radius - margin], "edges": edges.tolist(),
+            "decay": d, "lame": {"p": dl["p"], "p_power_plus_constant": dl["p_power_plus_constant"],
+                                 **lame.to_dict()}}
+
+
+def _cpu_s() -> float:
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+
+
+def decay_record(radius: float, law: str = "exponential", *, contraction: float = 0.55,
+                 cell_radius: float = 5.1, fiber_length: int = 22, seed: int = 0, margin: float = 5.0,
+                 bins: int = 8, n_boot: int = 200) -> dict:
+    """Relax one pinned sphere (``law``: a key of :data:`LAWS`) and measure its decay: a
+    JSON-able record with the parameters, the solver's outcome (success, relative residual,
+    max local residual, load path), the decay fits, the Lamé values, wall/CPU time and peak RSS."""
+    from .nsim3d import max_local_residual
+    from .scenes import pinned_sphere
+    from .solver import peak_memory_mb
+    if law not in LAWS:
+        raise DomainError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
+    t0, c0 = time.perf_counter(), _cpu_s()
+    sc = pinned_sphere(radius, contraction, cell_radius=cell_radius, fiber_length=fiber_length, seed=seed,
+                       probes=0, margin=margin, law=LAWS[law])
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    from .boundaries import contracted_ball
+    from .energy import SpringEnergy
+    net = sc.network
+    energy = SpringEnergy(net, LAWS[law])
+    fixed = contracted_ball(net, cell_radius, contraction).fixed
+    x = np.asarray(sc.positions)
+    res = sc.solve.result if hasattr(sc.solve, "result") else sc.solve
+    rec = {"radius": float(net.radius), "law": law, "law_expression": LAWS[law], "contraction": contraction,
+           "cell_radius": cell_radius, "fiber_length": fiber_length, "seed": seed, "margin": margin,
+           "nodes": int(net.n_nodes), "free_nodes": int((~fixed).sum()), "bonds": int(len(net.bonds)),
+           "success": bool(sc.success), "message": sc.solve.message,
+           "relative_residual": float(res.relative_residual), "max_local_residual":
+           float(max_local_residual(energy, x, fixed)), "max_bond_force": float(res.max_bond_force),
+           "solver": _plain(sc.solve.summary()), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
+           "peak_rss_mb": peak_memory_mb(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "load_average_start_end": None}
+    if sc.success:
+        rec.update(field_decay(energy, x, fixed, cell_radius, float(net.radius), contraction=contraction,
+                               margin=margin, bins=bins, n_boot=n_boot))
+    return rec
+
+
+def _plain(obj):
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(float(obj)) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def save_record(record: dict, out: str | Path) -> Path:
+    """Write ``record`` atomically as ``OUT/R{radius}-{law}.json``."""
+    path = Path(out) / f"R{record['radius']:g}-{record['law']}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(_plain(record), indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def load_records(folder: str | Path) -> list[dict]:
+    """Every ``R*-*.json`` record in ``folder``, sorted by radius then law."""
+    recs = [json.loads(p.read_text()) for p in sorted(Path(folder).glob("R*-*.json"))]
+    return sorted(recs, key=lambda d: (d["radius"], d["law"]))
+
+
+def _by_radius(records: list[dict]) -> dict[float, dict[str, dict]]:
+    out: dict[float, dict[str, dict]] = {}
+    for d in records:
+        out.setdefault(float(d["radius"]), {})[d["law"]] = d
+    return out
+
+
+def _p(d: dict | None) -> str:
+    if d is None:
+        return "not run"
+    if not d.get("success") or "decay" not in d:
+        return f"failed ({d.get('message', '')[:60]})"
+    dec = d["decay"]
+    lo, hi = dec["p_ci"]
+    return f"{dec['p']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def _ppc(d: dict | None) -> str:
+    return f"{d['decay']['p_power_plus_constant']:.2f}" if d and "decay" in d else "–"
+
+
+def _cost(d: dict | None) -> str:
+    if d is None:
+        return "–"
+    return (f"{d['minimize_cpu_s']:.0f} s / {d['minimize_wall_s']:.0f} s, "
+            f"{(d.get('peak_rss_mb') or float('nan')) / 1024:.1f} GB")
+
+
+def decay_table(records: list[dict]) -> str:
+    """Markdown table: per radius, the exponent p (σ ∝ r⁻ᵖ) with its 95 % interval for each law,
+    the power + constant exponents, the Lamé values over the same bins, and the solver's cost."""
+    rows = ["| R | nodes | exponential: p [95 %] | exp. power + constant | linear `50*x`: p [95 %] | "
+            "lin. power + constant | Lamé (pure power, same bins) | Lamé power + constant | "
+            "rel. residual exp / lin | CPU / wall, peak RSS (exp; lin) |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for radius, laws in sorted(_by_radius(records).items()):
+        e, lin = laws.get("exponential"), laws.get("linear")
+        some = e or lin
+        lame = (e if e and "lame" in e else lin if lin and "lame" in lin else None)
+        lp = f"{lame['lame']['p']:.2f}" if lame else "–"
+        lpc = f"{lame['lame']['p_power_plus_constant']:.2f}" if lame else "–"
+        rr = " / ".join(f"{d['relative_residual']:.1e}" if d else "–" for d in (e, lin))
+        rows.append(f"| {radius:g} | {some['nodes']:,} | {_p(e)} | {_ppc(e)} | {_p(lin)} | {_ppc(lin)} | {lp} | "
+                    f"{lpc} | {rr} | {_cost(e)}; {_cost(lin)} |")
+    return "\n".join(rows) + "\n"
+
+
+def decay_figure(records: list[dict], path: str | Path) -> Path:
+    """Exponent p against R: each law with its 95 % interval, the Lamé pure-power value of each
+    geometry over the same bins, and r⁻² / r⁻³ for reference. Written atomically (PNG)."""
+    import io
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    by = _by_radius(records)
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    for law, colour, shift in (("exponential", "C3", -0.3), ("linear", "C0", 0.3)):
+        pts = [(r, laws[law]["decay"]) for r, laws in sorted(by.items()) if law in laws and "decay" in laws[law]]
+        if pts:
+            rr = np.array([r for r, _ in pts]) + shift
+            p = np.array([d["p"] for _, d in pts])
+            err = np.array([[d["p"] - d["p_ci"][0], d["p_ci"][1] - d["p"]] for _, d in pts]).T
+            ax.errorbar(rr, p, yerr=err, fmt="o-", color=colour, capsize=3, label=f"{law} springs ({LAWS[law]})")
+    lame = [(r, next(d for d in laws.values() if "lame" in d)["lame"]["p"]) for r, laws in sorted(by.items())
+            if any("lame" in d for d in laws.values())]
+    if lame:
+        ax.plot([r for r, _ in lame], [p for _, p in lame], "s--", color="k", mfc="none",
+                label="Lamé, same geometry and bins")
+    for level in (2, 3):
+        ax.axhline(level, color="0.7", lw=0.8, zorder=0)
+    ax.set_xlabel("sphere radius R (lattice units)")
+    ax.set_ylabel("decay exponent p  (σ_rr ∝ r⁻ᵖ)")
+    ax.set_title("Pinned sphere, 55 % contraction, cell 5.1, L_f = 22", fontsize=9)
+    ax.legend(fontsize=8, loc="center right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130)
+    plt.close(fig)
+    path = Path(path)
+    write_atomic(path, buf.getvalue())
+    return path
+
+
+def update_doc(records: list[dict], doc: str | Path) -> bool:
+    """Replace the table between the decay-vs-radius markers of ``doc`` by :func:`decay_table`;
+    True when the file changed. Refuses a document without the markers."""
+    doc = Path(doc)
+    text = doc.read_text()
+    if TABLE_START not in text or TABLE_END not in text:
+        raise DomainError(f"{doc} has no {TABLE_START} ... {TABLE_END} block")
+    head, rest = text.split(TABLE_START, 1)
+    _, tail = rest.split(TABLE_END, 1)
+    new = f"{head}{TABLE_START}\n{decay_table(records)}{TABLE_END}{tail}"
+    if new != text:
+        write_atomic(doc, new)
+    return new != text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lattice.decay_study", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    run = sub.add_parser("run", help="relax one pinned sphere and store its record")
+    run.add_argument("--radius", type=float, required=True)
+    run.add_argument("--law", choices=list(LAWS), default="exponential")
+    run.add_argument("--out", type=Path, required=True)
+    run.add_argument("--boot", type=int, default=200)
+    ren = sub.add_parser("render", help="table into the doc and the figure, from the stored records")
+    ren.add_argument("folder", type=Path)
+    ren.add_argument("--doc", type=Path, default=Path("docs/lattice.md"))
+    ren.add_argument("--figure", type=Path, default=Path("docs/decay_vs_radius.png"))
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "run":
+            load0 = os.getloadavg()
+            rec = decay_record(args.radius, args.law, n_boot=args.boot)
+            rec["load_average_start_end"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
+            path = save_record(rec, args.out)
+            print(f"{path}: success={rec['success']} rel={rec['relative_residual']:.2e} "
+                  f"p={rec.get('decay', {}).get('p')} cpu={rec['minimize_cpu_s']} s wall={rec['minimize_wall_s']} s")
+            return 0 if rec["success"] else 1
+        recs = load_records(args.folder)
+        if not recs:
+            raise DomainError(f"no records in {args.folder}")
+        update_doc(recs, args.doc)
+        decay_figure(recs, args.figure)
+        print(f"{len(recs)} records -> {args.doc}, {args.figure}")
+        return 0
+    except NsimError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
