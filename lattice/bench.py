@@ -29,7 +29,12 @@ from .scenes import homogeneous_prestrain, pinned_sphere
 __all__ = ["lbfgs_baseline", "run_case", "machine_info", "TARGETS", "LATTICE", "SCENES", "PROBES", "SWEEP"]
 
 #: (scene, radius) -> wall-time target in seconds from issue 5 (None: only scaling / ratio)
-TARGETS = {("homogeneous-prestrain", 25.5): 20.0, ("pinned-sphere", 16.0): 30.0, ("pinned-sphere", 25.5): 300.0}
+TARGETS = {("homogeneous-prestrain", 25.5): 20.0, ("pinned-sphere", 16.0): 30.0, ("pinned-sphere", 25.5): 300.0,
+           ("pinned-sphere", 55.0): 900.0}     # issue 14: R = 55 (about 10^6 nodes) in under 15 minutes
+
+#: beyond the paper's size (issue 14): pinned sphere only, Newton only (L-BFGS-B is hopeless there),
+#: not in ``--quick``; each case also with linear springs of the same k0
+LARGE_RADII = (40.0, 55.0)
 
 
 def machine_info() -> dict:
@@ -87,8 +92,16 @@ def lbfgs_baseline(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray, *, m
 
 def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: float = 0.1, mu: float = 50.0,
              fiber_length: int | None = None, seed: int = 0, baseline: bool = True,
-             baseline_max_seconds: float = 300.0, progress: Callable[[str], None] | None = None) -> dict:
-    """Time one scene at one radius with both minimisers (probes off: minimisation only)."""
+             baseline_max_seconds: float = 300.0, law: str | None = None,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """Time one scene at one radius with both minimisers (probes off: minimisation only);
+    ``law`` replaces exp(mu x) - 1 (pinned sphere only, e.g. the linear control ``"50*x"``).
+    Records the minimisation's wall time, the CPU time of build + minimisation and the process's
+    peak RSS after it."""
+    from .solver import peak_memory_mb
+    if law is not None and scene != "pinned-sphere":
+        raise ValueError("law= applies to the pinned sphere only")
+    cpu0 = _cpu_s()
     if scene == "homogeneous-prestrain":
         lf = 10 if fiber_length is None else fiber_length
         net = fcc_sphere(radius, fiber_length=lf, seed=seed)
@@ -100,13 +113,16 @@ def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: fl
     elif scene == "pinned-sphere":
         lf = 22 if fiber_length is None else fiber_length
         net = fcc_sphere(radius, fiber_length=lf, seed=seed)
-        ours = pinned_sphere(radius, contraction, mu=mu, fiber_length=lf, seed=seed, probes=0, network=net)
-        energy = SpringEnergy(net, "exponential", mu=mu)
+        ours = pinned_sphere(radius, contraction, mu=mu, fiber_length=lf, seed=seed, probes=0, network=net, law=law)
+        energy = SpringEnergy(net, law) if law is not None else SpringEnergy(net, "exponential", mu=mu)
         bnd = contracted_ball(net, 5.1, contraction)
         x0, fixed = radial_guess(net, 5.1, contraction), bnd.fixed
         params = {"contraction": contraction, "mu": mu, "fiber_length": lf, "cell_radius": 5.1}
+        if law is not None:
+            params = {"contraction": contraction, "law": law, "fiber_length": lf, "cell_radius": 5.1}
     else:
         raise ValueError(f"unknown scene {scene!r}")
+    cpu = _cpu_s() - cpu0
     s = ours.summary()
     row = {"scene": scene, "radius": radius, "nodes": net.n_nodes, "bonds": net.n_bonds,
            "free_nodes": int((~fixed).sum()), "params": params,
@@ -115,7 +131,8 @@ def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: fl
                       "max_residual": s["max_residual"], "max_bond_force": s["max_bond_force"],
                       "relative_residual": s["relative_residual"], "success": s["success"],
                       "message": s["message"], "load_steps": s.get("load_steps"),
-                      "solver_timings": s["solver_timings"]}}
+                      "solver_timings": s["solver_timings"], "cpu_s": round(cpu, 1),
+                      "peak_rss_mb": peak_memory_mb()}}
     if progress:
         progress(f"{scene} R={radius}: newton {s['wall_s']:.1f} s, rel. residual {s['relative_residual']:.1e}")
     if baseline:
@@ -133,6 +150,12 @@ def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: fl
     return row
 
 
+def _cpu_s() -> float:
+    import resource
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+
+
 # ----------------------------------------------------------------------------- suites
 def _suite_tools():
     from nsim_theory.bench import Suite, speed_accuracy_chart, table
@@ -140,14 +163,19 @@ def _suite_tools():
 
 
 def run_lattice(quick: bool = False) -> dict:
-    """Both scenes over radii, Newton and L-BFGS-B (quick: R = 6, 8 / 8, 10, L-BFGS-B capped at 60 s)."""
+    """Both scenes over radii, Newton and L-BFGS-B (quick: R = 6, 8 / 8, 10, L-BFGS-B capped at 60 s);
+    the full run adds the pinned sphere at :data:`LARGE_RADII` (Newton only, exponential and linear
+    springs; R = 55 is about 10^6 nodes, 8 GB and tens of minutes on 2 cores)."""
     radii = {"homogeneous-prestrain": [6.0, 8.0], "pinned-sphere": [8.0, 10.0]} if quick else \
         {s: [8.0, 12.0, 16.0, 25.5] for s in ("homogeneous-prestrain", "pinned-sphere")}
     cases = [run_case(scene, r, baseline=True, baseline_max_seconds=60.0 if quick else 300.0)
              for scene, rs in radii.items() for r in rs]
+    if not quick:
+        cases += [run_case("pinned-sphere", r, baseline=False, law=law) for r in LARGE_RADII
+                  for law in (None, "50*x")]
     scaling = {}
     for scene in sorted({c["scene"] for c in cases}):
-        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"]]
+        rows = [c for c in cases if c["scene"] == scene and c["newton"]["success"] and "law" not in c["params"]]
         if len(rows) >= 2:
             n = np.log([c["free_nodes"] for c in rows])
             t = np.log([c["newton"]["minimize_s"] for c in rows])
@@ -159,7 +187,7 @@ def render_lattice(res: dict, out) -> str:
     _, chart, table = _suite_tools()
     pts = []
     for c in res["cases"]:
-        g = f"{c['scene']} R={c['radius']:g}"
+        g = f"{c['scene']} R={c['radius']:g}" + (f" {c['params']['law']}" if "law" in c["params"] else "")
         pts.append({"method": "Newton-Krylov (AMG-CG)", "group": g, "seconds": c["newton"]["minimize_s"],
                     "error": c["newton"]["relative_residual"]})
         if "lbfgs" in c:
@@ -174,7 +202,10 @@ def render_lattice(res: dict, out) -> str:
         tgt = ""
         if "target_s" in c:
             tgt = f"< {c['target_s']:g} s: {'met' if c['target_met'] else 'MISSED x' + str(c['target_excess'])}"
-        rows.append([c["scene"], f"{c['radius']:g}", c["free_nodes"], f"{nw['minimize_s']:.1f}",
+        peak = nw.get("peak_rss_mb")
+        rows.append([c["scene"] + (f" ({c['params']['law']})" if "law" in c["params"] else ""), f"{c['radius']:g}",
+                     c["free_nodes"], f"{nw['minimize_s']:.1f}", nw.get("cpu_s", "-"),
+                     "-" if peak is None else f"{peak / 1024:.1f}",
                      f"{nw['iterations']} ({nw['cg_iterations']})",
                      f"{nw['relative_residual']:.1e}{'' if nw['success'] else ' FAILED'}",
                      f"{lb['wall_s']:.1f}" if lb else "-", lb["iterations"] if lb else "-",
@@ -183,7 +214,8 @@ def render_lattice(res: dict, out) -> str:
     lines = ["Residual = largest force norm on a free node, relative = residual / largest bond force. Newton time "
              "is the minimisation alone (network built once, shared by both methods); L-BFGS-B runs with "
              "ftol = gtol = 0 until it stalls or hits its time cap.", "",
-             table(rows, ["scene", "R", "free nodes", "Newton s", "its (CG)", "rel. residual", "L-BFGS-B s", "its",
+             table(rows, ["scene", "R", "free nodes", "Newton s", "CPU s", "peak RSS GB", "its (CG)", "rel. residual",
+                          "L-BFGS-B s", "its",
                           "rel. residual", "ratio", "target"])]
     if res["scaling"]:
         lines += ["", "Fitted exponent of Newton wall time against free nodes (target <= 1.3): "
