@@ -31,7 +31,7 @@ from nsim_theory.atomic import write_atomic
 from nsim_theory.errors import DomainError, NsimError
 
 __all__ = ["LAWS", "field_decay", "decay_record", "save_record", "load_records", "decay_table",
-           "decay_figure", "update_doc"]
+           "decay_figure", "update_doc", "cost_scaling", "benchmark_page"]
 
 #: the two spring laws compared, both with k0 = 50 (so one Lamé solution serves both)
 LAWS = {"exponential": "exp(50*x) - 1", "linear": "50*x"}
@@ -62,6 +62,12 @@ def field_decay(energy, x: np.ndarray, fixed: np.ndarray, cell_radius: float, ra
     return {"nodes_used": int(len(nodes)), "r_range": [lo, radius - margin], "edges": edges.tolist(),
             "decay": d, "lame": {"p": dl["p"], "p_power_plus_constant": dl["p_power_plus_constant"],
                                  **lame.to_dict()}}
+
+
+def _machine() -> str:
+    from .bench import machine_info
+    m = machine_info()
+    return f"{m['cpu'] or platform.machine()}, {m['cores']} cores, numpy {m['numpy']}, scipy {m['scipy']}, pyamg {m['pyamg']}"
 
 
 def _cpu_s() -> float:
@@ -97,13 +103,16 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
            "success": bool(sc.success), "message": sc.solve.message,
            "relative_residual": float(res.relative_residual), "max_local_residual":
            float(max_local_residual(energy, x, fixed)), "max_bond_force": float(res.max_bond_force),
-           "solver": _plain(sc.solve.summary()), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
+           "solver": _plain({**sc.solve.summary(), "step_iterations": list(getattr(sc.solve, "step_iterations", ()))}), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
            "peak_rss_mb": peak_memory_mb(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "machine": _machine(),
            "load_average_start_end": None}
     if sc.success:
-        rec.update(field_decay(energy, x, fixed, cell_radius, float(net.radius), contraction=contraction,
-                               margin=margin, bins=bins, n_boot=n_boot))
+        try:
+            rec.update(field_decay(energy, x, fixed, cell_radius, float(net.radius), contraction=contraction,
+                                   margin=margin, bins=bins, n_boot=n_boot))
+        except DomainError as exc:          # keep the relaxed run's record; say why there is no fit
+            rec["decay_error"] = str(exc)
     return rec
 
 
@@ -147,8 +156,10 @@ def _by_radius(records: list[dict]) -> dict[float, dict[str, dict]]:
 def _p(d: dict | None) -> str:
     if d is None:
         return "not run"
-    if not d.get("success") or "decay" not in d:
+    if not d.get("success"):
         return f"failed ({d.get('message', '')[:60]})"
+    if "decay" not in d:
+        return f"no fit ({d.get('decay_error', '')[:60]})"
     dec = d["decay"]
     lo, hi = dec["p_ci"]
     return f"{dec['p']:.2f} [{lo:.2f}, {hi:.2f}]"
@@ -235,6 +246,56 @@ def update_doc(records: list[dict], doc: str | Path) -> bool:
     return new != text
 
 
+def cost_scaling(records: list[dict], key: str = "minimize_cpu_s") -> dict[str, float]:
+    """Per law, the exponent a of ``key`` (CPU or wall seconds) ∝ N^a over the converged runs
+    (N = free nodes; least squares in log-log; needs two radii)."""
+    out = {}
+    for law in LAWS:
+        rows = [d for d in records if d["law"] == law and d["success"]]
+        if len({d["radius"] for d in rows}) >= 2:
+            n = np.log([d["free_nodes"] for d in rows])
+            t = np.log([d[key] for d in rows])
+            out[law] = round(float(np.polyfit(n, t, 1)[0]), 2)
+    return out
+
+
+def _load_steps(d: dict) -> str:
+    s = d.get("solver", {})
+    loads, its = s.get("loads"), s.get("step_iterations")
+    if loads and its and len(loads) == len(its):
+        return ", ".join(f"{a:g} ({b})" for a, b in zip(loads, its))
+    return str(s.get("iterations", "–"))
+
+
+def benchmark_page(records: list[dict]) -> str:
+    """The benchmark page of the large pinned spheres (issue 14), from the stored records: per
+    run the size, outcome, load path, CPU, wall, peak RSS, load average and the command."""
+    rows = ["| R | law | nodes (free) | success | rel. residual | max local residual | load steps (Newton its) "
+            "| CPU s | wall s | peak RSS GB | load avg start → end | BLAS threads |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for d in records:
+        la = d.get("load_average_start_end") or ["?", "?"]
+        rows.append(f"| {d['radius']:g} | {d['law_expression']} | {d['nodes']:,} ({d['free_nodes']:,}) | "
+                    f"{'yes' if d['success'] else 'NO: ' + d['message'][:80]} | {d['relative_residual']:.1e} | "
+                    f"{d['max_local_residual']:.1e} | {_load_steps(d)} | {d['minimize_cpu_s']:.0f} | "
+                    f"{d['minimize_wall_s']:.0f} | {(d.get('peak_rss_mb') or float('nan')) / 1024:.1f} | "
+                    f"{la[0]} → {la[1]} | {d.get('blas_threads') or 'unset'} |")
+    lines = ["# Pinned sphere beyond the paper's size (issue 14)", "",
+             "Generated by `python -m lattice.decay_study render` from the run records in `docs/decay/` "
+             "(one per radius and law, written by `nice -n 10 python -m lattice.decay_study run --radius R "
+             "--law LAW --out docs/decay`). Scene: `lattice.scenes.pinned_sphere(R, 0.55, cell_radius=5.1, "
+             "fiber_length=22, seed=0, probes=0)`; CPU = user + system time of the process for build and "
+             "minimisation (`resource.getrusage`), wall = the same span; peak RSS of the process.", "",
+             f"Machine: {records[0].get('machine', '?') if records else '?'}, shared with other jobs "
+             "(load averages per row).", "", *rows, ""]
+    for key, name in (("minimize_cpu_s", "CPU"), ("minimize_wall_s", "wall")):
+        sc = cost_scaling(records, key)
+        if sc:
+            lines.append(f"{name} time against free nodes over the converged radii: "
+                         + ", ".join(f"{k} N^{v}" for k, v in sc.items()) + " (target N^1.3).")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lattice.decay_study", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -247,6 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     ren.add_argument("folder", type=Path)
     ren.add_argument("--doc", type=Path, default=Path("docs/lattice.md"))
     ren.add_argument("--figure", type=Path, default=Path("docs/decay_vs_radius.png"))
+    ren.add_argument("--bench", type=Path, default=Path("docs/benchmarks/lattice-large.md"))
     args = ap.parse_args(argv)
     try:
         if args.cmd == "run":
@@ -262,7 +324,8 @@ def main(argv: list[str] | None = None) -> int:
             raise DomainError(f"no records in {args.folder}")
         update_doc(recs, args.doc)
         decay_figure(recs, args.figure)
-        print(f"{len(recs)} records -> {args.doc}, {args.figure}")
+        write_atomic(args.bench, benchmark_page(recs))
+        print(f"{len(recs)} records -> {args.doc}, {args.figure}, {args.bench}")
         return 0
     except NsimError as exc:
         print(f"error: {exc}", file=sys.stderr)
