@@ -77,10 +77,11 @@ def _cpu_s() -> float:
 
 def decay_record(radius: float, law: str = "exponential", *, contraction: float = 0.55,
                  cell_radius: float = 5.1, fiber_length: int = 22, seed: int = 0, margin: float = 5.0,
-                 bins: int = 8, n_boot: int = 200) -> dict:
+                 bins: int = 8, n_boot: int = 200, callback=None) -> dict:
     """Relax one pinned sphere (``law``: a key of :data:`LAWS`) and measure its decay: a
     JSON-able record with the parameters, the solver's outcome (success, relative residual,
-    max local residual, load path), the decay fits, the Lamé values, wall/CPU time and peak RSS."""
+    max local residual, load path), the decay fits, the Lamé values, wall/CPU time and peak RSS.
+    ``callback(load, result)`` after each converged load step (progress of long runs)."""
     from .nsim3d import max_local_residual
     from .scenes import pinned_sphere
     from .solver import peak_memory_mb
@@ -88,7 +89,7 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
         raise DomainError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
     t0, c0 = time.perf_counter(), _cpu_s()
     sc = pinned_sphere(radius, contraction, cell_radius=cell_radius, fiber_length=fiber_length, seed=seed,
-                       probes=0, margin=margin, law=LAWS[law])
+                       probes=0, margin=margin, law=LAWS[law], callback=callback)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
     from .boundaries import contracted_ball
     from .energy import SpringEnergy
@@ -313,7 +314,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cmd == "run":
             load0 = os.getloadavg()
-            rec = decay_record(args.radius, args.law, n_boot=args.boot)
+            t0 = time.perf_counter()
+
+            def progress(load, res):
+                print(f"{time.perf_counter() - t0:8.1f} s wall, {_cpu_s():8.1f} s CPU: load {load:.4g} converged in "
+                      f"{res.iterations} Newton its, rel. residual {res.relative_residual:.1e}", file=sys.stderr,
+                      flush=True)
+            rec = decay_record(args.radius, args.law, n_boot=args.boot, callback=progress)
             rec["load_average_start_end"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
             path = save_record(rec, args.out)
             print(f"{path}: success={rec['success']} rel={rec['relative_residual']:.2e} "
