@@ -1,0 +1,29 @@
+"""The lattice bench suite's cases: the linear-spring variant and the recorded cost (issue 14)."""
+
+import inspect
+
+import pytest
+
+from lattice import bench
+from lattice.scenes import pinned_sphere
+
+
+def test_linear_case_runs_the_given_law_and_records_cost():
+    row = bench.run_case("pinned-sphere", 8.0, baseline=False, law="50*x")
+    assert row["params"]["law"] == "50*x" and row["newton"]["success"]
+    assert row["newton"]["relative_residual"] <= 1e-8
+    assert row["newton"]["cpu_s"] >= 0 and row["newton"]["peak_rss_mb"] > 0
+    # the same scene solved directly with linear springs: same energy (a different route: the scene function)
+    direct = pinned_sphere(8.0, 0.55, probes=0, law="50*x")
+    assert row["newton"]["max_bond_force"] == pytest.approx(direct.solve.result.max_bond_force, rel=1e-6)
+
+
+def test_law_only_for_the_pinned_sphere():
+    with pytest.raises(ValueError):
+        bench.run_case("homogeneous-prestrain", 6.0, baseline=False, law="50*x")
+
+
+def test_large_radii_only_in_the_full_run():
+    src = inspect.getsource(bench.run_lattice)
+    assert bench.LARGE_RADII == (40.0, 55.0) and "if not quick" in src
+    assert bench.TARGETS[("pinned-sphere", 55.0)] == 900.0
