@@ -261,7 +261,7 @@ _SUMMARY_KEYS = ("success", "message", "decay_exponent", "decay_exponent_ci", "d
                  "body_torque_residual", "stiffening_parallel", "stiffening_parallel_control",
                  "stiffening_perpendicular", "stiffening_perpendicular_control", "proportionality_prefactor",
                  "k0_err", "K0", "calibration_a_theory", "nodes", "bonds", "iterations", "energy", "max_residual",
-                 "status", "frame")
+                 "status", "frame", "relative_residual")
 
 
 def _scene_run(args) -> int:
@@ -280,6 +280,8 @@ def _scene_run(args) -> int:
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}
     summary.update({k: full[k] for k in _SUMMARY_KEYS if k in full})
     summary.update({"wall_s": full["wall_s"], "timings": full["timings"]})
+    from .solver import peak_memory_mb
+    summary["peak_memory_mb"] = full["peak_memory_mb"] = peak_memory_mb()     # issue 14: time and memory
     if args.out is not None:
         import io
         _atomic_write(args.out / f"{run.scene}.json", json.dumps(full, indent=1, default=str).encode())

@@ -27,3 +27,13 @@ def test_large_radii_only_in_the_full_run():
     src = inspect.getsource(bench.run_lattice)
     assert bench.LARGE_RADII == (40.0, 55.0) and "if not quick" in src
     assert bench.TARGETS[("pinned-sphere", 55.0)] == 900.0
+
+
+def test_scene_run_json_reports_residual_and_memory(capsys, tmp_path):
+    import json
+    from nsim_theory.cli import main
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--param", "probes=0", "--json",
+                 "--cache", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] and 0 < out["relative_residual"] <= 1e-8
+    assert out["peak_memory_mb"] > 0 and out["wall_s"] > 0
