@@ -305,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--law", choices=list(LAWS), default="exponential")
     run.add_argument("--out", type=Path, required=True)
     run.add_argument("--boot", type=int, default=200)
+    run.add_argument("--keep-freed-memory", action="store_true",
+                     help="serve allocations from the heap and keep freed pages (lattice.linalg.keep_freed_memory)")
     ren = sub.add_parser("render", help="table into the doc and the figure, from the stored records")
     ren.add_argument("folder", type=Path)
     ren.add_argument("--doc", type=Path, default=Path("docs/lattice.md"))
@@ -314,6 +316,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cmd == "run":
             load0 = os.getloadavg()
+            kept = False
+            if args.keep_freed_memory:
+                from .linalg import keep_freed_memory
+                kept = keep_freed_memory()
             t0 = time.perf_counter()
 
             def progress(load, res):
@@ -322,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
                       flush=True)
             rec = decay_record(args.radius, args.law, n_boot=args.boot, callback=progress)
             rec["load_average_start_end"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
+            rec["malloc"] = "heap, freed memory kept" if kept else "default"
             path = save_record(rec, args.out)
             print(f"{path}: success={rec['success']} rel={rec['relative_residual']:.2e} "
                   f"p={rec.get('decay', {}).get('p')} cpu={rec['minimize_cpu_s']} s wall={rec['minimize_wall_s']} s")

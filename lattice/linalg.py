@@ -19,7 +19,29 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 __all__ = ["AMGPreconditioner", "CGInfo", "pcg", "TrustRegionStep", "steihaug", "rigid_body_modes",
-           "cholmod_available"]
+           "cholmod_available", "keep_freed_memory"]
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's malloc to serve every allocation from the heap and never give freed memory
+    back (``mallopt``: no mmap, no trimming): the process then reuses its own pages for the
+    large temporaries of each Newton iteration instead of having the kernel map and zero fresh
+    ones. Measured on the pinned sphere R = 25.5 (2-core VM): system time 24.7 → 2.4 s of
+    66 → 47 s CPU, peak RSS 0.88 → 0.93 GB. Process-wide and irreversible, so only the
+    command-line faces call it (never the library on import). False where glibc is absent."""
+    import ctypes
+    import ctypes.util
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_top_pad, m_mmap_max = -1, -2, -4
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2 ** 31 - 1)) \
+        and bool(mallopt(m_top_pad, 64 << 20))
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
