@@ -221,7 +221,10 @@ def decay_figure(records: list[dict], path: str | Path) -> Path:
         ax.axhline(level, color="0.7", lw=0.8, zorder=0)
     ax.set_xlabel("sphere radius R (lattice units)")
     ax.set_ylabel("decay exponent p  (σ_rr ∝ r⁻ᵖ)")
-    ax.set_title("Pinned sphere, 55 % contraction, cell 5.1, L_f = 22", fontsize=9)
+    if records:
+        d0 = records[0]
+        ax.set_title(f"Pinned sphere, {100 * d0['contraction']:g} % contraction, cell {d0['cell_radius']:g}, "
+                     f"L_f = {d0['fiber_length']}, seed {d0['seed']}; 95 % intervals", fontsize=9)
     ax.legend(fontsize=8, loc="center right")
     fig.tight_layout()
     buf = io.BytesIO()
