@@ -251,15 +251,17 @@ def update_doc(records: list[dict], doc: str | Path) -> bool:
 
 
 def cost_scaling(records: list[dict], key: str = "minimize_cpu_s") -> dict[str, float]:
-    """Per law, the exponent a of ``key`` (CPU or wall seconds) ∝ N^a over the converged runs
-    (N = free nodes; least squares in log-log; needs two radii)."""
+    """Per law and malloc setting, the exponent a of ``key`` (CPU or wall seconds) ∝ N^a over the
+    converged runs (N = free nodes; least squares in log-log; needs two radii with the same
+    setting: the system time differs between them)."""
     out = {}
     for law in LAWS:
-        rows = [d for d in records if d["law"] == law and d["success"]]
-        if len({d["radius"] for d in rows}) >= 2:
-            n = np.log([d["free_nodes"] for d in rows])
-            t = np.log([d[key] for d in rows])
-            out[law] = round(float(np.polyfit(n, t, 1)[0]), 2)
+        for malloc in sorted({d.get("malloc", "default") for d in records}):
+            rows = [d for d in records if d["law"] == law and d["success"] and d.get("malloc", "default") == malloc]
+            if len({d["radius"] for d in rows}) >= 2:
+                n = np.log([d["free_nodes"] for d in rows])
+                t = np.log([d[key] for d in rows])
+                out[f"{law} (malloc {malloc})"] = round(float(np.polyfit(n, t, 1)[0]), 2)
     return out
 
 
