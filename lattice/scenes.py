@@ -27,10 +27,13 @@ from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
 from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
+from .scene_checks import (SceneGeometryError, check_ellipsoid_cell, check_pinned_sphere, check_prestrain,
+                           max_bond_strain, physical_flags)
 from .solver import ContinuationResult, IterationInfo, MinimizeResult, continuation, minimize
 from .stress import local_stress, project
 
-__all__ = ["SceneResult", "BodySceneResult", "homogeneous_prestrain", "homogeneous_prestrain_series",
+__all__ = ["SceneResult", "BodySceneResult", "SceneGeometryError", "homogeneous_prestrain",
+           "homogeneous_prestrain_series",
            "pinned_sphere", "ellipsoid_cell", "SCENES", "PRESETS", "SceneRun", "run_scene", "preset_params"]
 
 AXIS_111 = np.ones(3) / math.sqrt(3.0)
@@ -52,10 +55,20 @@ class SceneResult:
     distance: np.ndarray            # distance of each probe node from the centre (reference)
     wall_s: float
     timings: dict = field(default_factory=dict)
+    #: why the relaxed network is not physical (:func:`lattice.scene_checks.physical_flags`); empty if it is
+    flags: tuple = ()
+    #: largest bond strain l/l0 - 1 over bonds with a free end
+    max_bond_strain: float = math.nan
 
     @property
     def success(self) -> bool:
-        return bool(self.solve.success)
+        """The solver converged and the result is physical (no :attr:`flags`)."""
+        return bool(self.solve.success) and not self.flags
+
+    @property
+    def message(self) -> str:
+        """The solver's message, with the flags that refuse success."""
+        return "; ".join((self.solve.message, *self.flags))
 
     def summary(self) -> dict:
         """The JSON object of ``nsim scene run --json``."""
@@ -63,7 +76,8 @@ class SceneResult:
         res = self.solve.result if isinstance(self.solve, ContinuationResult) else self.solve
         out = {"scene": self.scene, "params": self.params, "nodes": self.network.n_nodes,
                "bonds": self.network.n_bonds, "wall_s": round(self.wall_s, 3),
-               "success": s["success"], "status": s["status"], "message": s["message"],
+               "success": self.success, "status": s["status"], "message": self.message,
+               "solver_success": s["success"], "flags": list(self.flags), "max_bond_strain": self.max_bond_strain,
                "iterations": s["iterations"], "energy": s["energy"], "max_residual": res.max_residual,
                "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
                "max_local_residual": res.max_local_residual,
@@ -156,11 +170,6 @@ def _network_and_energy(network, radius, fiber_length, seed, law, mu, timings):
     return net, energy
 
 
-def _check_contraction(contraction):
-    if not 0.0 <= contraction < 1.0:
-        raise DomainError(f"contraction is a fraction in [0, 1), got {contraction!r}")
-
-
 def _check_common(radius, mu, fiber_length, probes):
     if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
         raise DomainError(f"mu must be a positive number, got {mu!r}")
@@ -181,6 +190,8 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     ``exp(mu x) - 1``.
     """
     _check_common(radius, mu, fiber_length, probes)
+    check_prestrain(network.radius if network is not None and network.radius else radius, strain, margin=margin,
+                    probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -198,12 +209,18 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     params = {"radius": float(net.radius), "strain": strain, "mu": mu, "fiber_length": net.fiber_length,
               "seed": seed, "law": str(energy.law.f), "rtol": rtol}
     return SceneResult("homogeneous-prestrain", params, net, res, res.positions, nodes, dirs, k, sig,
-                       r[nodes], time.perf_counter() - t0, timings)
+                       r[nodes], time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       max_bond_strain(net, res.positions, bnd.fixed))
 
 
 def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> list[SceneResult]:
     """The prestrain series of SI Fig. 6: one network, increasing strains, each solve
-    starting from the previous equilibrium mapped affinely to the new boundary."""
+    starting from the previous equilibrium mapped affinely to the new boundary.
+
+    A strain whose solve fails is retried (:func:`lattice.paths.affine_step`: halved strain
+    increments from the last equilibrium, then from rest); its ``params`` then say ``path``
+    (``"substeps"``, ``"rest"`` or ``"failed"``) and ``path_attempts``. A strain that still
+    fails is returned unconverged and the next one starts from the last equilibrium."""
     strains = [float(s) for s in strains]
     if not strains:
         raise DomainError("give at least one strain")
@@ -215,13 +232,13 @@ def homogeneous_prestrain_series(strains, radius: float = 15.5, **kwargs) -> lis
         f = prestrain_111(s)
         x0 = None if prev_x is None else (prev_x @ np.linalg.inv(prev_f).T) @ f.T
         res = homogeneous_prestrain(radius, s, network=net, x0=x0, **kwargs)
-        if not res.success:     # retry: halved strain increments from the last equilibrium, then from rest
+        if not res.solve.success:     # retry: halved strain increments from the last equilibrium, then from rest
             step = affine_step(_scene_energy(net, kwargs), net.shell, prestrain_111, s, start=prev_x,
                                load_from=0.0 if prev_x is None else prev_s, rtol=kwargs.get("rtol", 1e-8),
                                paths=("substeps", "rest"))
             if step.success:
                 res = homogeneous_prestrain(radius, s, network=net, x0=step.positions, **kwargs)
-                res = replace(res, params={**res.params, "path": step.path, "path_attempts": list(step.attempts)})
+            res = replace(res, params={**res.params, "path": step.path, "path_attempts": list(step.attempts)})
         out.append(res)
         if res.success:
             prev_x, prev_f, prev_s = np.asarray(res.positions), f, s
@@ -251,7 +268,8 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
     if probe_spacing not in ("uniform", "log"):
         raise DomainError(f"probe_spacing must be 'uniform' or 'log', got {probe_spacing!r}")
     _check_common(radius, mu, fiber_length, probes)
-    _check_contraction(contraction)
+    check_pinned_sphere(network.radius if network is not None and network.radius else radius, contraction,
+                        cell_radius, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -272,7 +290,8 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
               "fiber_length": net.fiber_length, "seed": seed, "law": str(energy.law.f), "rtol": rtol,
               "initial_steps": steps, "probe_spacing": probe_spacing}
     return SceneResult("pinned-sphere", params, net, res, res.positions, nodes, dirs, k, sig, r[nodes],
-                       time.perf_counter() - t0, timings)
+                       time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       max_bond_strain(net, res.positions, bnd.fixed))
 
 
 @dataclass(frozen=True, repr=False)
@@ -323,19 +342,26 @@ def _plane_probes(net: Network, body, free: np.ndarray, count: int, margin: floa
                   normal: np.ndarray, cone_deg: float = 30.0, whole_plane: bool = False
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Free nodes in the plane through the body centre with ``normal`` (it contains the long
-    axis), outside the body and farther than ``margin`` from the shell, within ``cone_deg`` of
-    the long axis ("along") or of the perpendicular in that plane ("perpendicular"); ``count``
-    per class spread evenly in distance (all of them for ``count < 0``)."""
+    axis), outside the body and farther than ``margin`` from the shell: "along" the axis beyond
+    a tip (axial coordinate past the long semi-axis, within ``cone_deg`` of the axis as seen
+    from the tip, widened by the body's half-width), or "perpendicular" (within ``cone_deg`` of
+    the mid-plane as seen from the centre); ``count`` per class spread evenly in distance (all of
+    them for ``count < 0``). A cone from the *centre* would count the body's flanks as "along"
+    (at R = 15.5 its three nearest such probes read k_lin/k0 = 0.94, the probes past the tips
+    1e4-5e4)."""
     rel = net.positions - body.center
     dist = np.linalg.norm(rel, axis=1)
     loc = rel @ body.frame / body.semi_axes
     rho = np.sqrt(np.einsum("ij,ij->i", loc, loc))
     ok = free & (np.abs(rel @ normal) < 0.3) & (rho > 1.0) & (np.linalg.norm(net.positions, axis=1)
                                                                < net.radius - margin)
-    cos = np.abs(rel @ body.axis) / np.maximum(dist, 1e-300)
+    z = np.abs(rel @ body.axis)
+    lateral = np.sqrt(np.maximum(dist ** 2 - z ** 2, 0.0))
+    tan = math.tan(math.radians(cone_deg))
+    along = (z > body.semi_axes[0]) & (lateral <= float(np.max(body.semi_axes[1:])) + tan * (z - body.semi_axes[0]))
+    across = z <= math.sin(math.radians(cone_deg)) * dist
     nodes, classes = [], []
-    for name, sel in (("along", cos >= math.cos(math.radians(cone_deg))),
-                      ("perpendicular", cos <= math.sin(math.radians(cone_deg)))):
+    for name, sel in (("along", along), ("perpendicular", across)):
         cand = np.nonzero(ok & sel)[0]
         cand = cand[np.argsort(dist[cand], kind="stable")]
         if count >= 0 and len(cand) > count:
@@ -369,7 +395,8 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     every other node of that plane (class ``"oblique"``): Fig. 3a's full set.
     """
     _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
-    _check_contraction(contraction)
+    check_ellipsoid_cell(network.radius if network is not None and network.radius else radius, contraction,
+                         semi_axes, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     net, energy = _network_and_energy(network, radius, fiber_length, seed, law, mu, timings)
@@ -406,9 +433,12 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
               "axis": [float(a) for a in body.axis], "mu": mu, "fiber_length": net.fiber_length, "seed": seed,
               "law": str(energy.law.f), "rtol": rtol, "probe_plane_normal": [float(v) for v in normal]}
     dist = np.linalg.norm(net.positions[nodes] - body.center, axis=1)
+    held = net.shell.copy()
+    held[np.asarray(body.nodes)] = True
     return BodySceneResult("ellipsoid-cell", params, net, res.solve, res.positions, nodes, dirs, k, sig, dist,
-                           time.perf_counter() - t0, timings, body=res, probe_class=classes, k_lin_baseline=k_base,
-                           body_index=np.array(body.nodes))
+                           time.perf_counter() - t0, timings, physical_flags(net, res.positions, held, res.solve),
+                           max_bond_strain(net, res.positions, held), body=res, probe_class=classes,
+                           k_lin_baseline=k_base, body_index=np.array(body.nodes))
 
 
 #: scene name -> function
@@ -455,10 +485,11 @@ PRESETS: dict[str, dict[str, dict]] = {
         "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
                       probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
                       baseline=True, linear_control=True),
-        # not set by a study: at R = 12 the paper's 14.2-long cell drives bonds to 1.5e9 and the stress
-        # grows towards the shell (docs/nsim3d.md); 15.5 is the scene's earlier default
-        "default": dict(radius=15.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                        probes=-1, margin=3.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+        # measured (docs/nsim3d.md, "Ellipsoid default"): at R = 15.5 the probes nearest the tips
+        # leave the reference (bonds at 3e5) and NSIM's decay along the axis is -2.4 against the
+        # true 4.3; at R = 20.5 NSIM follows it (3.26 vs 3.15) and Fig. 3c holds (398 k0 vs 1.05)
+        "default": dict(radius=20.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
+                        probes=-1, margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30,
                         baseline=True, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
                       probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
@@ -661,7 +692,8 @@ def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_
     return {
         "nodes": s["nodes"], "bonds": s["bonds"], "iterations": s["iterations"], "energy": s["energy"],
         "max_residual": s["max_residual"], "status": s["status"],
-        "success_solver": scene_res.success, "max_local_residual": local_residual,
+        "success_solver": bool(scene_res.solve.success), "flags": list(scene_res.flags),
+        "max_bond_strain": scene_res.max_bond_strain, "max_local_residual": local_residual,
         "max_bond_force": res.max_bond_force, "relative_residual": res.relative_residual,
         "regression_exponent": reg["exponent"], "regression_exponent_err": reg["exponent_err"],
         "regression_prefactor": reg["prefactor"], "regression_prefactor_log_err": reg["prefactor_log_err"],
@@ -733,7 +765,9 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
     r = np.concatenate([s.distance for s in ok_runs]) if ok_runs else np.zeros(0)
     strain = np.concatenate([np.full(len(s.k_lin), s.params["strain"]) for s in ok_runs]) if ok_runs else np.zeros(0)
     if not ok_runs:
-        return False, "no prestrain converged", {"solver": [_solver_dict(s.solve) for s in series]}, {}, None
+        flags = sorted({f for s in series for f in s.flags})
+        return (False, "; ".join(["no prestrain converged to a physical equilibrium", *flags]),
+                {"solver": [_solver_dict(s.solve) for s in series], "flags": flags}, {}, None)
     probes = infer_probes(r, k, sig, ref, cal, law=law, theory_calibration=cal_t)
     metrics = nsim_metrics(probes, decay=False)
     ok = (probes.flag == "ok") & (sig > 0)
@@ -760,9 +794,11 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
         res[key] = None
     arrays = {f"probe_{k_}": v for k_, v in probes.arrays().items()}
     arrays["probe_strain"] = strain
-    success = len(ok_runs) == len(series) and cal.success
-    msg = (f"{len(ok_runs)}/{len(series)} prestrains converged; a = {cal.a_Pa_per_pN:.3g}; "
-           f"NSIM/true at large stress {pref:.3g}")
+    cover = _coverage_flag(probes.flag)
+    res["flags"] = sorted({f for s in series for f in s.flags}) + ([cover] if cover else [])
+    success = len(ok_runs) == len(series) and cal.success and not cover
+    msg = "; ".join([f"{len(ok_runs)}/{len(series)} prestrains converged", *res["flags"],
+                     f"a = {cal.a_Pa_per_pN:.3g}; NSIM/true at large stress {pref:.3g}"])
     return success, msg, res, arrays, ok_runs[-1]
 
 
@@ -777,20 +813,40 @@ def _linear_control(p: dict, law, timings: dict, run, decay_points, edges) -> tu
     t1 = time.perf_counter()
     lin = run(as_law(f"{law.k0!r}*x"))
     timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
-    out = {"success": lin.success, "message": lin.solve.message, "solver": _solver_dict(lin.solve)}
-    if lin.success:
+    out = {"success": lin.success, "message": lin.message, "flags": list(lin.flags), "max_bond_strain":
+           lin.max_bond_strain, "solver": _solver_dict(lin.solve)}
+    if lin.solve.success:       # a flagged control still gives its decay, with its flags beside it
         out["decay"] = binned_decay(*decay_points(lin), bins=edges).to_dict()
     return lin, out
 
 
+#: a scene whose probes lie beyond the stiffest reference point in a larger fraction than this
+#: cannot check NSIM (measured: the pinned sphere at cell strain 0.30 sent 45 % there, at 0.37
+#: 90 %; docs/nsim3d.md)
+MAX_BEYOND_REFERENCE = 0.5
+
+
+def _coverage_flag(flags: np.ndarray) -> str | None:
+    """Why the probes cannot check NSIM (most of them stiffer than the reference reaches), or None."""
+    flags = np.asarray(flags).astype(str)
+    beyond = int(np.sum(flags == "beyond_reference"))
+    if len(flags) and beyond > MAX_BEYOND_REFERENCE * len(flags):
+        return (f"NSIM has no answer at {beyond} of {len(flags)} probes (stiffer than the reference curve reaches): "
+                f"the cell strains the network beyond the reference; shrink the cell or the contraction, or raise R")
+    return None
+
+
 def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
     """A cell scene's (success, message, results, arrays, scene): the linear control's stress
-    joins the arrays; success needs the scene and the calibration."""
-    if lin is not None and lin.success:
+    joins the arrays; success needs the scene, the calibration and probes NSIM can answer."""
+    if lin is not None and lin.solve.success:
         arrays["linear_stress"] = lin.stress
         arrays["linear_r"] = lin.distance
-    msg = f"{sc.solve.message}; a = {cal.a_Pa_per_pN:.3g} ({cal.status})"
-    return sc.success and cal.success, msg, res, arrays, sc
+    cover = _coverage_flag(arrays.get("probe_flag", ()))
+    if cover:
+        res["flags"] = list(res.get("flags", [])) + [cover]
+    msg = "; ".join([sc.message, *([cover] if cover else []), f"a = {cal.a_Pa_per_pN:.3g} ({cal.status})"])
+    return sc.success and cal.success and not cover, msg, res, arrays, sc
 
 
 def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
@@ -817,6 +873,7 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["lame"] = lame
     res["linear_control"] = lin_dict
+    res["linear_control_flags"] = None if lin_dict is None else lin_dict["flags"]
     arrays = _probe_arrays(sc, probes, r_eq)
     return _cell_outcome(sc, cal, res, arrays, lin)
 
@@ -865,6 +922,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     res["decay_exponent_whole_plane"] = metrics["decay_whole_plane"]["p"]
     res["lame"] = lame
     res["linear_control"] = lin_dict
+    res["linear_control_flags"] = None if lin_dict is None else lin_dict["flags"]
     # Fig. 3c: stiffening k_lin / k0 at the probes nearest the cell, along and across its axis
     for name, key in (("along", "stiffening_parallel"), ("perpendicular", "stiffening_perpendicular")):
         sel = np.nonzero((sc.probe_class == name) & np.isfinite(sc.k_lin))[0]
@@ -934,14 +992,17 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
 
 
 def _validate(p: dict) -> None:
-    """Refuse bad parameters before the (long) reference and calibration run."""
-    if "contraction" in p:
-        _check_contraction(p["contraction"])
+    """Refuse bad parameters before the (long) reference and calibration run: the scene's own
+    geometry checks (:mod:`lattice.scene_checks`) on the preset's values."""
     for key in ("radius", "reference_radius"):
         if key in p and not p[key] >= 2:
             raise DomainError(f"{key} must be >= 2 lattice units, got {p[key]!r}")
-    if "cell_radius" in p and not 0 < p["cell_radius"] < p["radius"] - 1:
-        raise DomainError(f"cell_radius must lie in (0, radius - 1), got {p['cell_radius']!r}")
+    if "cell_radius" in p:
+        check_pinned_sphere(p["radius"], p["contraction"], p["cell_radius"], margin=p["margin"], probes=p["probes"])
+    elif "semi_axes" in p:
+        check_ellipsoid_cell(p["radius"], p["contraction"], p["semi_axes"], margin=p["margin"], probes=p["probes"])
+    for strain in p.get("prestrains", ()):
+        check_prestrain(p["radius"], strain, margin=p["margin"], probes=p["probes"])
     for key in ("box", "realisations", "strains"):
         if key in p and not (int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")

@@ -93,6 +93,23 @@ class NaturalDomain:
     why_lo: str = ""      # what happens at lo ("" for -inf)
     why_hi: str = ""
     breaks: tuple = (mpmath.ninf, mpmath.inf)   # the ends at 30 digits (lo, hi rounded inside)
+    zeros: tuple = (None, None)      # (guard, its zero at 30 digits) that ends the domain at lo, hi
+    params: tuple = ()
+    values: tuple = ()
+
+    @property
+    def exact(self) -> tuple:
+        """The ends as exact numbers where recognised (pi/2 for tan), else the float ends
+        (rounded inside the break, so f is finite there); +-oo where unbounded. Computed
+        when asked for: a Law with a given domain never needs it."""
+        ends = []
+        for end, zero in zip(self.interval, self.zeros):
+            if math.isinf(end):
+                ends.append(sp.oo if end > 0 else -sp.oo)
+                continue
+            got = _exact_zero(*zero, self.params, self.values) if zero is not None else None
+            ends.append(got if got is not None else sp.Rational(end))
+        return tuple(ends)
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -177,13 +194,14 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
                     if abs(c) >= best[0]:
                         break
                     if _breaks(f_mp, c):
-                        best = (abs(c), what)
+                        best = (abs(c), what, (g, c))
                         break
             ends.append(best)
-    (hi, why_hi), (lo, why_lo) = ends
+    (hi, why_hi, *at_hi), (lo, why_lo, *at_lo) = ends
     return NaturalDomain(-_inside(lo), _inside(hi), why_lo, why_hi,
                          (-mpmath.mpf(lo) if math.isfinite(lo) else mpmath.ninf,
-                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf))
+                          mpmath.mpf(hi) if math.isfinite(hi) else mpmath.inf),
+                         (at_lo[0] if at_lo else None, at_hi[0] if at_hi else None), params, values)
 
 
 @lru_cache(maxsize=512)
@@ -225,9 +243,28 @@ def _value(fn: Callable, x) -> mpmath.mpf | None:
     return v
 
 
+@lru_cache(maxsize=512)
+def _linear_root(g: sp.Expr) -> sp.Expr | None:
+    """The zero -c0/c1 of a guard linear in x (1 - x/L: L), the parameters as symbols; else None."""
+    if not g.is_polynomial(X):
+        return None
+    try:
+        coeffs = sp.Poly(g, X).all_coeffs()
+    except sp.PolynomialError:
+        return None
+    return -coeffs[1] / coeffs[0] if len(coeffs) == 2 else None
+
+
 def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple, values: tuple):
     """Zeros of the guard g on one side of 0 (x = side * t, t > 0), nearest first."""
     found: list[mpmath.mpf] = []
+    lin = _linear_root(g)       # solved once per shape: the values go into -c0/c1, not into nroots
+    if lin is not None:
+        from .forms import mp_value
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        if r.is_number and r.is_real and r.is_finite:
+            v = mp_value(r)         # exact, at the working precision (30 digits here)
+            return [v] if v * side > 0 else []
     gv = g.xreplace(dict(zip(params, values))) if params else g
     if gv.is_polynomial(X):
         try:
@@ -235,9 +272,9 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
         except (sp.PolynomialError, mpmath.libmp.NoConvergence, ValueError):
             roots = []
         for r in roots:
-            r = complex(r)
-            if abs(r.imag) <= 1e-25 * max(1.0, abs(r.real)) and r.real * side > 0:
-                found.append(mpmath.mpf(r.real))
+            re_, im_ = r.as_real_imag()
+            if abs(im_) <= 1e-25 * max(1, abs(re_)) and re_ * side > 0:
+                found.append(mpmath.mpf(str(re_)))     # all 30 digits (a float would put sqrt(2) above itself)
         return sorted(found, key=abs)
     xs = side * _SCAN
     with np.errstate(all="ignore"):
@@ -348,6 +385,44 @@ def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
     return bool(gap > noise and gap > 10 * sum(settle))      # a jump
 
 
+def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.Expr | None:
+    """The zero c (30 digits) of the guard g as an exact number (pi/2 for cos(x)), or None.
+
+    Candidates: the shortest decimal of c (an end typed as a parameter, 1 - x/L with L = 0.735),
+    then, for a guard with transcendental functions, :func:`sympy.nsimplify` against pi and e;
+    one is accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
+    """
+    from .forms import bounded, mp_value
+    lin = _linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition needed)
+    if lin is not None:
+        r = lin.xreplace(dict(zip(params, values))) if params else lin
+        if r.is_number and r.is_finite and r.is_real:
+            return r
+    gv = g.xreplace(dict(zip(params, values))) if params else g
+    with mpmath.workdps(30):
+        text = mpmath.nstr(c, 28)
+
+    def vanishes(cand) -> bool:
+        v = gv.subs(X, cand)
+        if v == 0:
+            return True
+        with mpmath.workdps(60):   # a candidate off by 1e-28 is told apart here, without simplify
+            near = _value(_mp_callable(g, params, values), mp_value(cand))
+        return near is not None and abs(near) < mpmath.mpf(10) ** -50 and bool(sp.simplify(v) == 0)
+
+    def recognise():
+        rational = sp.Rational(text)
+        if vanishes(rational):
+            return rational
+        transcendental = gv.has(sp.cos, sp.sin, sp.tan, sp.exp, sp.log)
+        cand = sp.nsimplify(text, [sp.pi, sp.E] if transcendental else [], tolerance=sp.Rational(1, 10**24))
+        if not cand.is_number or abs(float(cand) - float(c)) > 1e-20 * max(1.0, abs(float(c))):
+            return None
+        return cand if vanishes(cand) else None
+    got = bounded(recognise, seconds=0.5, what="exact domain end")
+    return got.value if got.ok else None
+
+
 def _inside(t: float) -> float:
     """|end| as a float just inside the open interval (rounded towards 0)."""
     if not math.isfinite(t):
@@ -389,11 +464,15 @@ def parse_domain(text: str) -> tuple[float, float]:
 
 
 def law_domain(expr: sp.Expr, params: tuple, values: tuple,
-               given: tuple[float, float] | None) -> tuple[float, float]:
-    """The domain a Law gets: ``given`` after checking it lies inside the natural domain,
-    else the natural domain itself."""
+               given: tuple[float, float] | None) -> tuple[tuple[float, float], "tuple | NaturalDomain"]:
+    """The domain a Law gets, as floats, and what its ends stand for exactly: for ``given``
+    (after checking it lies inside the natural domain) the ends as typed (0.3 is 3/10); else
+    the natural domain, whose :attr:`NaturalDomain.exact` says (on demand)."""
     natural = natural_domain(expr, params, values)
     if given is None:
-        return natural.interval
-    check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
-    return given
+        return natural.interval, natural
+    try:
+        check_domain(given, natural, expr)
+    except LawError:        # say it with the values put in (only then: a substitution costs ms)
+        check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
+    return given, tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)

@@ -24,7 +24,7 @@ import mpmath
 import numpy as np
 
 from .errors import DomainError, NotInvertibleError
-from .forms import mp_value
+from .forms import abstract_numbers, mp_value
 
 __all__ = ["FEFF_EXISTS", "Piece", "KnlProfile", "knl_profile"]
 
@@ -106,6 +106,46 @@ class KnlProfile:
         return np.where(hits > 1, -2, idx)
 
 
+def _sign_in_two_precisions(law, xs: np.ndarray, fast: np.ndarray) -> np.ndarray:
+    """The sign of f~'' at xs (0: undecided, left to mpmath) where float64 and long double
+    agree to 1e-6.
+
+    The long double evaluation gets every input to 64 bits too: the parameters and the
+    expression's own constants (1/3 as a long double, not the float64 that numpy code would
+    print), so an agreement means neither the rounding of the inputs nor that of the
+    arithmetic moved the float64 value by 1e-6 of itself, and its sign is the true one. What
+    rounding could flip (cancellation, f~'' = 0, NaN, overflow) disagrees and is left to
+    30-digit mpmath; so is everything where long double is no wider than float64.
+    """
+    out = np.zeros(xs.shape)
+    if np.finfo(np.longdouble).eps >= np.finfo(float).eps:
+        return out
+    form = law._form
+    shape, consts = _wide_form(form)
+    try:
+        fn = form.compiled(shape, "numpy", tuple(consts))
+        args = [_wide(v) for v in (*law._exact, *consts.values())]
+        wide = np.asarray(fn(xs.astype(np.longdouble), *args))
+    except Exception:
+        return out
+    if wide.dtype != np.longdouble or wide.shape != xs.shape:   # computed in float64 after all
+        return out
+    ok = np.isfinite(fast) & np.isfinite(wide) & (fast != 0) & (np.abs(fast - wide) <= 1e-6 * np.abs(wide))
+    return np.where(ok, np.sign(fast), 0.0)
+
+
+@lru_cache(maxsize=256)
+def _wide_form(form) -> tuple:
+    """f~'' of a form with its non-integer constants as symbols (and their values)."""
+    return abstract_numbers(form.d2odd)
+
+
+def _wide(v) -> np.longdouble:
+    """An exact sympy number as a long double (from 25 digits)."""
+    with mpmath.workdps(25):
+        return np.longdouble(mpmath.nstr(mp_value(v), 25, min_fixed=1, max_fixed=0))
+
+
 @lru_cache(maxsize=256)
 def knl_profile(law) -> KnlProfile:
     """The monotone pieces of k_nl = f~' of ``law`` on (0, m) (cached per law)."""
@@ -119,7 +159,9 @@ def knl_profile(law) -> KnlProfile:
             fast = np.asarray(law.np.d2odd(np.array(xs)), dtype=float) * np.ones(len(xs))
         except Exception:
             fast = np.full(len(xs), np.nan)
-    fast_sign = dict(zip(xs, np.where(np.isinf(fast), np.sign(fast), 0.0)))
+        decided = np.where(np.isinf(fast), np.sign(fast), 0.0)
+        decided = np.where(decided == 0, _sign_in_two_precisions(law, np.array(xs), fast), decided)
+    fast_sign = dict(zip(xs, decided))
     with mpmath.workdps(30):
         d2 = law.mp.d2odd
         dk = law.mp.dodd
@@ -156,7 +198,7 @@ def knl_profile(law) -> KnlProfile:
                 return mpmath.mpf(0)
             if mpmath.isinf(x) or (math.isfinite(m) and x >= m):
                 # the limit at the end: unbounded if it keeps growing between two far points
-                pts = ([mpmath.mpf(m) * (1 - mpmath.mpf(10) ** -e) for e in (20, 28)] if math.isfinite(m)
+                pts = ([mp_value(law._end_exact(m)) * (1 - mpmath.mpf(10) ** -e) for e in (20, 28)] if math.isfinite(m)
                        else [mpmath.mpf(10) ** 100, mpmath.mpf(10) ** 200])
                 with np.errstate(all="ignore"):
                     try:

@@ -60,6 +60,7 @@ def test_series_general_json(capsys):
     (["feff", "tan(x)", "--sigma", "1", "--domain", "abc"], "LO,HI"),
     (["series", "general", "--order", "2", "--domain", "-1,1"], "does not apply"),
     (["feff", "x +", "--sigma", "1", "--digits", "20"], "malformed"),
+    (["feff", "tan", "--sigma", "1"], "write it applied, e.g. 'tan\\(x\\)'"),
     (["feff", "__import__('os').system('true')", "--sigma", "1", "--digits", "20"], "not an allowed"),
     (["feff", "exponential", "--param", "mu", "--sigma", "1", "--digits", "5"], "NAME=VALUE"),
     (["series", "exponential", "--order", "abc"], "rational"),
@@ -93,6 +94,12 @@ def test_report_writes_the_derivation_documents(tmp_path, capsys):
     (["feff", "cubic", "--sigma", "1e-40", "--digits", "25", "--json"], {"feff": 1e-40}),
     (["feff", "x + x**3", "--sigma", "1e-60", "--digits", "25", "--json"], {"feff": 1e-60}),
     (["feff", "tan(x)", "--sigma", "1", "--domain", "-1,1.2", "--json"], {"feff": 1.0}),
+    # tan is odd, so F_eff = sigma, also beyond tan(1.5707963267948966) = 1.633e16 (x_eff -> pi/2)
+    (["feff", "tan(x)", "--sigma", "1e12", "1e17", "--json"], {"feff": 1e12}),
+    (["feff", "tan(x)", "--sigma", "1e17", "--json"], {"feff": 1e17}),
+    (["feff", "tan(x)", "--sigma", "1e17", "--digits", "20", "--json"], {"feff": 1e17}),
+    # the float64 edge kernels of this pole cancel (error estimate 6e-4): printed 707106579961.5239
+    (["feff", "x + tan(exp(x) - 1)", "--sigma", "1e12", "--json"], {"feff": 707106781187.13401}),
 ])
 def test_issue_examples_give_the_right_answer(capsys, argv, want):
     code, out, _ = run(capsys, *argv)
