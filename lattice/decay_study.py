@@ -101,7 +101,7 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
     rec = {"radius": float(net.radius), "law": law, "law_expression": LAWS[law], "contraction": contraction,
            "cell_radius": cell_radius, "fiber_length": fiber_length, "seed": seed, "margin": margin,
            "nodes": int(net.n_nodes), "free_nodes": int((~fixed).sum()), "bonds": int(len(net.bonds)),
-           "success": bool(sc.success), "message": sc.solve.message,
+           "success": bool(sc.success), "message": sc.message,
            "relative_residual": float(res.relative_residual), "max_local_residual":
            float(max_local_residual(energy, x, fixed)), "max_bond_force": float(res.max_bond_force),
            "solver": _plain({**sc.solve.summary(), "step_iterations": list(getattr(sc.solve, "step_iterations", ()))}), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),

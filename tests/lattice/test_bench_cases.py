@@ -9,12 +9,12 @@ from lattice.scenes import pinned_sphere
 
 
 def test_linear_case_runs_the_given_law_and_records_cost():
-    row = bench.run_case("pinned-sphere", 8.0, baseline=False, law="50*x")
+    row = bench.run_case("pinned-sphere", 12.0, contraction=0.1, baseline=False, law="50*x")
     assert row["params"]["law"] == "50*x" and row["newton"]["success"]
     assert row["newton"]["relative_residual"] <= 1e-8
     assert row["newton"]["cpu_s"] >= 0 and row["newton"]["peak_rss_mb"] > 0
     # the same scene solved directly with linear springs: same energy (a different route: the scene function)
-    direct = pinned_sphere(8.0, 0.55, probes=0, law="50*x")
+    direct = pinned_sphere(12.0, 0.1, probes=0, law="50*x")
     assert row["newton"]["max_bond_force"] == pytest.approx(direct.solve.result.max_bond_force, rel=1e-6)
 
 

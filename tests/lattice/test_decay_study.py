@@ -11,7 +11,7 @@ from lattice import decay_study as ds
 
 @pytest.fixture(scope="module")
 def records():
-    return [ds.decay_record(10.0, law, cell_radius=2.6, fiber_length=8, margin=2.0, n_boot=40)
+    return [ds.decay_record(12.0, law, contraction=0.3, cell_radius=2.4, fiber_length=10, margin=2.4, n_boot=40)
             for law in ("linear", "exponential")]
 
 
@@ -41,7 +41,7 @@ def test_table_figure_and_doc_from_stored_records(records, tmp_path):
     table = ds.decay_table(back)
     lin = records[0]
     assert f"{lin['decay']['p']:.2f} [{lin['decay']['p_ci'][0]:.2f}, {lin['decay']['p_ci'][1]:.2f}]" in table
-    assert f"{lin['lame']['p']:.2f}" in table and "| 10 |" in table
+    assert f"{lin['lame']['p']:.2f}" in table and "| 12 |" in table
     png = ds.decay_figure(back, tmp_path / "fig.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     doc = tmp_path / "doc.md"
