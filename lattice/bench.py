@@ -90,6 +90,12 @@ def lbfgs_baseline(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray, *, m
             "stopped_by_time": wall > max_seconds}
 
 
+def _cell_radius(radius: float) -> float:
+    """The paper's cell (5.1) where it fits the sphere (R >= 12); below, the paper's ratio a/R = 0.2
+    (a 5.1 cell in R = 8 or 10 stretches bonds past half their length: lattice.scene_checks refuses it)."""
+    return 5.1 if radius >= 12 else round(0.2 * radius, 2)
+
+
 def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: float = 0.1, mu: float = 50.0,
              fiber_length: int | None = None, seed: int = 0, baseline: bool = True,
              baseline_max_seconds: float = 300.0, law: str | None = None,
@@ -113,13 +119,15 @@ def run_case(scene: str, radius: float, *, contraction: float = 0.55, strain: fl
     elif scene == "pinned-sphere":
         lf = 22 if fiber_length is None else fiber_length
         net = fcc_sphere(radius, fiber_length=lf, seed=seed)
-        ours = pinned_sphere(radius, contraction, mu=mu, fiber_length=lf, seed=seed, probes=0, network=net, law=law)
         energy = SpringEnergy(net, law) if law is not None else SpringEnergy(net, "exponential", mu=mu)
-        bnd = contracted_ball(net, 5.1, contraction)
-        x0, fixed = radial_guess(net, 5.1, contraction), bnd.fixed
-        params = {"contraction": contraction, "mu": mu, "fiber_length": lf, "cell_radius": 5.1}
+        cell = _cell_radius(radius)
+        ours = pinned_sphere(radius, contraction, mu=mu, fiber_length=lf, seed=seed, probes=0, network=net,
+                             law=law, cell_radius=cell)
+        bnd = contracted_ball(net, cell, contraction)
+        x0, fixed = radial_guess(net, cell, contraction), bnd.fixed
+        params = {"contraction": contraction, "mu": mu, "fiber_length": lf, "cell_radius": cell}
         if law is not None:
-            params = {"contraction": contraction, "law": law, "fiber_length": lf, "cell_radius": 5.1}
+            params = {"contraction": contraction, "law": law, "fiber_length": lf, "cell_radius": cell}
     else:
         raise ValueError(f"unknown scene {scene!r}")
     cpu = _cpu_s() - cpu0
