@@ -9,23 +9,15 @@ import json
 import os
 import shlex
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from nsim_theory.atomic import write_atomic
 from nsim_theory.cli import DOMAIN_HELP, domain_from_args
 from nsim_theory.errors import NsimError
 
 __all__ = ["register_scene"]
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
 
 
 def _positive(kind):
@@ -285,10 +277,10 @@ def _scene_run(args) -> int:
     summary["peak_memory_mb"] = full["peak_memory_mb"] = peak_memory_mb()     # issue 14: time and memory
     if args.out is not None:
         import io
-        _atomic_write(args.out / f"{run.scene}.json", json.dumps(full, indent=1, default=str).encode())
+        write_atomic(args.out / f"{run.scene}.json", json.dumps(full, indent=1, default=str).encode())
         buf = io.BytesIO()
         np.savez_compressed(buf, **run.arrays)
-        _atomic_write(args.out / f"{run.scene}.npz", buf.getvalue())
+        write_atomic(args.out / f"{run.scene}.npz", buf.getvalue())
         if run.scene_result is not None:
             from .vtk import write_scene_vtk
             summary["vtk"] = str(write_scene_vtk(args.out / f"{run.scene}.vtu", run.scene_result))

@@ -1,4 +1,5 @@
 import json
+import os
 
 import numpy as np
 import pytest
@@ -68,6 +69,10 @@ def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
     assert "ci" in full["metrics"]["within_factor_2"] and full["calibration"]["a_err"] > 0
     saved = np.load(tmp_path / "pinned-sphere.npz")
     assert saved["probe_k_lin"].shape == (20,)
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("pinned-sphere.json", "pinned-sphere.npz"):     # results are for others to read too
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o666 & ~umask
     assert any((tmp_path / "cache").iterdir())          # reference and calibration cached
     assert (tmp_path / "pinned-sphere.vtu").exists() and obj["vtk"].endswith("pinned-sphere.vtu")
     t = obj["timings"]                                  # issue 9: probes beside the minimisation
