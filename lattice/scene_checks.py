@@ -163,17 +163,29 @@ def max_bond_strain(network, positions: np.ndarray, fixed: np.ndarray | None = N
     return float(np.max(lengths) - 1.0)
 
 
-def physical_flags(network, positions: np.ndarray, fixed: np.ndarray, solve) -> tuple[str, ...]:
+def _is_linear(law) -> bool:
+    """Whether the spring law is linear (f'' = 0 identically): a Hookean spring keeps its force
+    k0 * strain at any strain, so a long bond is that model's answer, not a failure."""
+    if law is None:
+        return False
+    import sympy as sp
+    from nsim_theory.parsing import X
+    return sp.simplify(sp.diff(law.f, X, 2)) == 0
+
+
+def physical_flags(network, positions: np.ndarray, fixed: np.ndarray, solve, law=None) -> tuple[str, ...]:
     """Why a relaxed scene is not physical (empty when it is): bonds stretched beyond
-    :data:`MAX_BOND_STRAIN`, non-finite forces, or success met only by the absolute tolerance
-    in a network that carries no stress (relative residual > 1e-2)."""
+    :data:`MAX_BOND_STRAIN` (by a stiffening ``law``: a linear one, the paper's control, keeps
+    the force k0 * strain there, e.g. 0.95 * k0 next to the 55 % cell at R = 55, and is not
+    flagged), non-finite forces, or success met only by the absolute tolerance in a network
+    that carries no stress (relative residual > 1e-2)."""
     res = getattr(solve, "result", solve)
     flags = []
     if not np.all(np.isfinite(np.asarray(positions))) or not math.isfinite(float(res.max_bond_force)):
         flags.append("non-finite positions or bond forces")
         return tuple(flags)
     eps = max_bond_strain(network, positions, fixed)
-    if eps > MAX_BOND_STRAIN:
+    if eps > MAX_BOND_STRAIN and not _is_linear(law):
         flags.append(f"non-physical: a bond is stretched by {eps:.3g} > {MAX_BOND_STRAIN:g} of its length "
                      f"(bond force {float(res.max_bond_force):.3g}); the cell does not fit the sphere")
     rel = getattr(res, "relative_residual", math.nan)

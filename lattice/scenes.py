@@ -209,7 +209,8 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     params = {"radius": float(net.radius), "strain": strain, "mu": mu, "fiber_length": net.fiber_length,
               "seed": seed, "law": str(energy.law.f), "rtol": rtol}
     return SceneResult("homogeneous-prestrain", params, net, res, res.positions, nodes, dirs, k, sig,
-                       r[nodes], time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       r[nodes], time.perf_counter() - t0, timings,
+                       physical_flags(net, res.positions, bnd.fixed, res, energy.law),
                        max_bond_strain(net, res.positions, bnd.fixed))
 
 
@@ -290,7 +291,8 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
               "fiber_length": net.fiber_length, "seed": seed, "law": str(energy.law.f), "rtol": rtol,
               "initial_steps": steps, "probe_spacing": probe_spacing}
     return SceneResult("pinned-sphere", params, net, res, res.positions, nodes, dirs, k, sig, r[nodes],
-                       time.perf_counter() - t0, timings, physical_flags(net, res.positions, bnd.fixed, res),
+                       time.perf_counter() - t0, timings,
+                       physical_flags(net, res.positions, bnd.fixed, res, energy.law),
                        max_bond_strain(net, res.positions, bnd.fixed))
 
 
@@ -436,7 +438,8 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     held = net.shell.copy()
     held[np.asarray(body.nodes)] = True
     return BodySceneResult("ellipsoid-cell", params, net, res.solve, res.positions, nodes, dirs, k, sig, dist,
-                           time.perf_counter() - t0, timings, physical_flags(net, res.positions, held, res.solve),
+                           time.perf_counter() - t0, timings,
+                           physical_flags(net, res.positions, held, res.solve, energy.law),
                            max_bond_strain(net, res.positions, held), body=res, probe_class=classes,
                            k_lin_baseline=k_base, body_index=np.array(body.nodes))
 

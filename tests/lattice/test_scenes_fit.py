@@ -123,6 +123,22 @@ def test_physical_flags_by_hand():
     assert physical_flags(net, net.positions, fixed, Solve())[0].startswith("non-finite")
 
 
+def test_linear_springs_stretched_past_the_limit_are_the_controls_answer_not_a_flag():
+    """The paper's linear control keeps the force k0 * strain at any strain: bonds next to a 55 %
+    cell reach 0.65 at R = 10 (0.95 at R = 55) with forces of k0 * strain, a valid minimum. The
+    strain flag is for stiffening laws (7e10 at strain 0.5 for mu = 50)."""
+    from nsim_theory import Law
+    res = pinned_sphere(10.0, 0.55, cell_radius=2.0, fiber_length=22, seed=0, probes=0, law=Law("50*x"))
+    assert res.max_bond_strain > 0.5 and res.success and res.flags == ()
+    net = fcc_sphere(5.0, fiber_length=4, seed=0)
+
+    class Solve:
+        success, max_bond_force, relative_residual = True, 30.0, 1e-10
+    stretched = net.positions * 1.6
+    assert physical_flags(net, stretched, net.shell, Solve(), Law("50*x")) == ()
+    assert physical_flags(net, stretched, net.shell, Solve(), Law("exp(50*x) - 1"))
+
+
 def test_a_fitting_scene_reports_its_bond_strain_and_succeeds():
     res = pinned_sphere(8.0, 0.3, cell_radius=2.6, fiber_length=6, seed=0, probes=0)
     assert res.success and res.flags == ()
