@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import resource
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from nsim_theory.atomic import write_atomic
+from nsim_theory.jsonable import jsonable
 from nsim_theory.errors import DomainError, NsimError
 
 __all__ = ["LAWS", "field_decay", "decay_record", "save_record", "load_records", "decay_table",
@@ -104,7 +104,7 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
            "success": bool(sc.success), "message": sc.message,
            "relative_residual": float(res.relative_residual), "max_local_residual":
            float(max_local_residual(energy, x, fixed)), "max_bond_force": float(res.max_bond_force),
-           "solver": _plain({**sc.solve.summary(), "step_iterations": list(getattr(sc.solve, "step_iterations", ()))}), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
+           "solver": jsonable({**sc.solve.summary(), "step_iterations": list(getattr(sc.solve, "step_iterations", ()))}), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
            "peak_rss_mb": peak_memory_mb(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
            "machine": _machine(),
            "load_average_start_end": None}
@@ -117,27 +117,11 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
     return rec
 
 
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(float(obj)) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def save_record(record: dict, out: str | Path) -> Path:
     """Write ``record`` atomically as ``OUT/R{radius}-{law}.json``."""
     path = Path(out) / f"R{record['radius']:g}-{record['law']}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, json.dumps(_plain(record), indent=1, sort_keys=True) + "\n")
+    write_atomic(path, json.dumps(jsonable(record), indent=1, sort_keys=True) + "\n")
     return path
 
 

@@ -11,15 +11,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from nsim_theory.errors import DomainError
-
-from pathlib import Path
-
-from nsim_theory.errors import NsimError
+from nsim_theory.errors import DomainError, NsimError
+from nsim_theory.jsonable import jsonable
 
 from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
@@ -522,9 +520,9 @@ class SceneRun:
 
     def to_dict(self) -> dict:
         import nsim_theory
-        return {"scene": self.scene, "preset": self.preset, "seed": self.seed, "params": _jsonable(self.params),
+        return {"scene": self.scene, "preset": self.preset, "seed": self.seed, "params": jsonable(self.params),
                 "library_version": nsim_theory.__version__, "success": self.success, "message": self.message,
-                **_jsonable(self.results), "wall_s": round(self.wall_s, 3), "timings": dict(self.timings)}
+                **jsonable(self.results), "wall_s": round(self.wall_s, 3), "timings": dict(self.timings)}
 
     def scalars(self) -> dict:
         """The top-level numbers and flags of :meth:`to_dict` (no lists or nested objects)."""
@@ -532,23 +530,6 @@ class SceneRun:
 
     def __repr__(self) -> str:
         return f"SceneRun(scene={self.scene!r}, preset={self.preset!r}, success={self.success}, wall_s={self.wall_s:.1f})"
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
 
 
 def preset_params(scene: str, preset: str = "default", overrides: dict | None = None) -> tuple[dict, dict]:
@@ -599,7 +580,7 @@ def _scene_law(law, mu: float, law_params: dict, domain: tuple[float, float] | N
 def _cache_key(kind: str, payload: dict) -> str:
     import hashlib
     import json
-    text = json.dumps(_jsonable(payload), sort_keys=True)
+    text = json.dumps(jsonable(payload), sort_keys=True)
     return f"{kind}-{hashlib.sha1(text.encode()).hexdigest()[:16]}"
 
 
@@ -640,7 +621,7 @@ def _cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timi
     if base is not None:
         _save_npz(base.with_suffix(".npz"), mac.arrays())
         from nsim_theory.atomic import write_atomic
-        write_atomic(base.with_suffix(".json"), json.dumps(_jsonable(mac.to_dict())))
+        write_atomic(base.with_suffix(".json"), json.dumps(jsonable(mac.to_dict())))
     timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
     timings[f"{key}_cached"] = False
     return mac
@@ -678,7 +659,7 @@ def _solver_dict(solve) -> dict:
     out.pop("timings", None)
     out.update({"max_residual": res.max_residual, "max_bond_force": res.max_bond_force,
                 "relative_residual": res.relative_residual})
-    return _jsonable(out)
+    return jsonable(out)
 
 
 def _scene_timings(sc: SceneResult) -> dict:
@@ -710,7 +691,7 @@ def _common_results(scene_res: SceneResult, probes, metrics, ref, mac, cal, cal_
         "probes": metrics["probes"], "k0": ref.k0, "k0_err": ref.k0_err,
         "metrics": metrics, "calibration": _calibration_dict(cal), "calibration_theory": _calibration_dict(cal_t),
         "reference": ref.to_dict(), "macro": mac.to_dict(), "solver": _solver_dict(scene_res.solve),
-        "scene_summary": _jsonable(scene_res.summary()),
+        "scene_summary": jsonable(scene_res.summary()),
     }
 
 
@@ -787,7 +768,7 @@ def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tu
         loc.append(max_local_residual(e, s.positions, bnd_fixed))
     res = _common_results(ok_runs[-1], probes, metrics, ref, mac, cal, cal_t, float(max(loc)))
     res["solver"] = [_solver_dict(s.solve) for s in series]
-    res["scene_summary"] = [_jsonable(s.summary()) for s in series]
+    res["scene_summary"] = [jsonable(s.summary()) for s in series]
     res["max_bond_force"] = float(max(s.solve.max_bond_force for s in ok_runs))
     res.update({"proportionality_prefactor": pref, "proportionality_prefactor_log_err": pref_err,
                 "regression_large_stress": reg_big, "within_factor_2_large_stress":

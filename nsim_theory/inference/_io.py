@@ -20,6 +20,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..atomic import write_atomic
+from ..jsonable import jsonable
 from ..errors import DataError
 
 __all__ = ["Column", "Table", "read_table", "atomic_write_text", "atomic_directory", "write_csv"]
@@ -206,21 +207,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 def json_text(obj: Any) -> str:
     """JSON with NaN/inf turned into null (valid JSON for every reader)."""
-    def clean(o: Any) -> Any:
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        if isinstance(o, np.ndarray):
-            return clean(o.tolist())
-        if isinstance(o, (np.floating, float)):
-            return float(o) if math.isfinite(float(o)) else None
-        if isinstance(o, (np.integer,)):
-            return int(o)
-        if isinstance(o, np.bool_):
-            return bool(o)
-        return o
-    return json.dumps(clean(obj), indent=2) + "\n"
+    return json.dumps(jsonable(obj), indent=2) + "\n"
 
 
 class atomic_directory:
