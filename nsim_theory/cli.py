@@ -117,6 +117,18 @@ def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
     return out
 
 
+def parse_order(text: str, flag: str):
+    """A weak-series order such as ``"5/2"`` as a sympy Rational in (0, 12], or an NsimError naming ``flag``."""
+    import sympy as sp
+    try:
+        order = sp.Rational(text)
+    except (TypeError, ValueError, SyntaxError):
+        raise NsimError(f"{flag} expects a rational number such as 5/2, got {text!r}") from None
+    if not 0 < order <= 12:
+        raise NsimError(f"{flag} must lie in (0, 12], got {text}")
+    return order
+
+
 # ============================================================================ subcommands
 def _law_from_args(args: argparse.Namespace):
     from .laws import Law
@@ -250,14 +262,8 @@ def register_series(sub) -> None:
 
 
 def _series(args: argparse.Namespace) -> int:
-    import sympy as sp
     from .symbolic import weak_series
-    try:
-        order = sp.Rational(args.order)
-    except (TypeError, ValueError, SyntaxError):
-        raise NsimError(f"--order expects a rational number such as 5/2, got {args.order!r}") from None
-    if order <= 0 or order > 12:
-        raise NsimError(f"--order must lie in (0, 12], got {args.order}")
+    order = parse_order(args.order, "--order")
     if args.law == "general":
         if args.param:
             raise NsimError("the general law has symbolic coefficients; --param does not apply")

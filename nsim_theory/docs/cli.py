@@ -28,14 +28,9 @@ def register(sub) -> None:
 
 
 def _docs(args: argparse.Namespace) -> int:
-    import sympy as sp
+    from ..cli import parse_order
     from .pages import generated_pages, stale_pages, write_pages
-    try:
-        order = sp.Rational(args.series_order)
-    except (TypeError, ValueError, SyntaxError):
-        raise NsimError(f"--series-order expects a rational number such as 5/2, got {args.series_order!r}") from None
-    if not 0 < order <= 12:
-        raise NsimError(f"--series-order must lie in (0, 12], got {args.series_order}")
+    order = parse_order(args.series_order, "--series-order")
     if args.no_figures and not args.out:
         raise NsimError("--no-figures applies to --out only")
     if not args.source.is_dir():
