@@ -321,10 +321,13 @@ def _strong(args: argparse.Namespace) -> int:
         import numpy as np
         from .numeric import OK, STATUS_MESSAGES, evaluate
         res = evaluate(law, np.array([float(s) for s in sigmas]), errors="flag")
-        out["ratio"] = [{"sigma": float(res.sigma[i]),
-                         "feff_over_sigma": float(res.feff[i] / res.sigma[i]) if res.status[i] == OK else None,
-                         "flag": None if res.status[i] == OK else STATUS_MESSAGES[int(res.status[i])]}
-                        for i in range(len(sigmas))]
+        out["ratio"] = []
+        for s, ratio, status in zip(res.sigma, res.ratio, res.status):
+            flag = None if status == OK else STATUS_MESSAGES[int(status)]
+            if flag is None and not np.isfinite(ratio):     # sigma = 0 where F_eff ~ sqrt(sigma)
+                flag = "F_eff/sigma diverges as sigma -> 0 (F_eff ~ sqrt(sigma))"
+            out["ratio"].append({"sigma": float(s), "feff_over_sigma": float(ratio) if flag is None else None,
+                                 "flag": flag})
     if args.json:
         dump_json(out)
         return 0

@@ -44,6 +44,15 @@ def test_strong_text_names_every_constant_and_flags_bad_points(capsys):
     assert "NSIM infers tensile stress only" in out
 
 
+def test_sigma_zero_gives_the_limit_of_the_ratio_or_says_it_diverges(capsys):
+    code, out, _ = run(capsys, "strong", "x + x**3", "--sigma", "0", "--json")
+    assert code == 0 and json.loads(out)["ratio"][0]["feff_over_sigma"] == 1.0    # odd law: F_eff = sigma
+    code, out, _ = run(capsys, "strong", "exponential", "--sigma", "0", "nan", "--json")
+    zero, nan = json.loads(out)["ratio"]                  # valid JSON: no Infinity, no NaN
+    assert zero["feff_over_sigma"] is None and "diverges" in zero["flag"]
+    assert nan["feff_over_sigma"] is None and "NaN" in nan["flag"]
+
+
 def test_bounded_stiffness_has_no_strong_regime(capsys):
     code, out, _ = run(capsys, "strong", "x + tanh(x)", "--json")
     assert code == 0
