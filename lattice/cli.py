@@ -35,28 +35,48 @@ def _register_sweep(sub) -> None:
     sw = sub.add_parser(
         "sweep", help="run a scene over seeds and parameter sets (process pool or Dask), resumable",
         usage="nsim scene sweep NAME [scene options] --seeds S [S ...] [--set KEY=V1,V2 ...] [--workers N] "
-              "[--scheduler processes|dask|ADDRESS] --out DIR [--json]",
+              "[--scheduler processes|dask|ADDRESS] [--no-keep-freed-memory] --out DIR [--json]",
         description="One task per (seed, parameter set), each written to DIR as one JSON file named by its "
                     "parameters and the library version; a rerun reuses finished tasks and recomputes the "
-                    "rest. NAME is a scene of `nsim scene list`; `nsim scene sweep NAME --help` lists its "
-                    "options.")
+                    "rest. NAME is a scene of `nsim scene list` or MODULE:FUNCTION (a function taking seed= and "
+                    "returning a dict or an object with summary(), e.g. lattice.decay_study:decay_record); "
+                    "`nsim scene sweep NAME --help` lists its options.")
     sw.add_argument("scene", nargs="?", metavar="NAME")
     sw.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     sw.set_defaults(handler=_scene_sweep)
 
 
-def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"nsim scene sweep {scene}",
-                                description=f"Sweep {scene}: one task per seed and --set combination.")
-    g = p.add_argument_group("scene options (the same for every task; default: the scene's own)")
+class _OneLineParser(argparse.ArgumentParser):
+    """The per-scene parser of ``sweep``/``run``: a usage error is one line (an NsimError, exit 2)."""
+
+    def error(self, message: str):
+        raise NsimError(f"{self.prog}: {message}")
+
+
+def _parse_rest(parser: argparse.ArgumentParser, rest: list) -> argparse.Namespace | None:
+    """``parser.parse_args(rest)``; None after ``--help`` (printed)."""
+    try:
+        return parser.parse_args(rest)
+    except SystemExit as exc:
+        if exc.code:
+            raise
+        return None
+
+
+def add_scene_options(parser: argparse.ArgumentParser, specs: dict, title: str) -> None:
+    """One flag per scene option (``--cell-radius 5.1``, ``--no-linear-control``, ``--semi-axes A B C``),
+    defaults suppressed so only the options given appear: the one builder behind ``nsim scene sweep``
+    and ``nsim scene run``."""
+    g = parser.add_argument_group(title)
     for spec in specs.values():
         flag = "--" + spec.name.replace("_", "-")
+        shown = spec.default if not isinstance(spec.default, tuple) else " ".join(map(str, spec.default))
         if spec.kind is bool:
             g.add_argument(flag, dest=spec.name, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                           help=f"default {spec.default}")
-        elif spec.length:
-            g.add_argument(flag, dest=spec.name, type=float, nargs=spec.length, default=argparse.SUPPRESS,
-                           metavar="V", help=f"default {' '.join(map(str, spec.default))}")
+                           help=f"default {shown}")
+        elif isinstance(spec.default, tuple) or spec.length:
+            g.add_argument(flag, dest=spec.name, type=float, nargs=spec.length or "+", default=argparse.SUPPRESS,
+                           metavar="V", help=f"default {shown}")
         else:
             def conv(text, spec=spec):
                 try:
@@ -64,7 +84,20 @@ def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
                 except NsimError as exc:
                     raise argparse.ArgumentTypeError(str(exc)) from None
             g.add_argument(flag, dest=spec.name, type=conv, default=argparse.SUPPRESS, metavar=spec.kind.__name__.upper(),
-                           help=f"default {spec.default}")
+                           help=f"default {shown}")
+
+
+def _add_malloc_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--keep-freed-memory", action=argparse.BooleanOptionalAction, default=True,
+                        help="serve allocations from the heap and keep freed pages for reuse "
+                             "(lattice.linalg.keep_freed_memory; default on: most of the system time of large "
+                             "runs is the kernel mapping fresh temporaries)")
+
+
+def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
+    p = _OneLineParser(prog=f"nsim scene sweep {scene}",
+                                description=f"Sweep {scene}: one task per seed and --set combination.")
+    add_scene_options(p, specs, "scene options (the same for every task; default: the scene's own)")
     s = p.add_argument_group("sweep")
     s.add_argument("--seeds", type=int, nargs="+", required=True, metavar="S", help="one task per seed (and set)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
@@ -77,6 +110,7 @@ def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
                    help="BLAS/OpenMP threads per task (default: CPU count / workers, at least 1)")
     s.add_argument("--out", type=Path, required=True, help="folder of the per-task result files")
     s.add_argument("--json", action="store_true", help="print one JSON object (tasks and aggregate)")
+    _add_malloc_option(s)
     return p
 
 
@@ -103,11 +137,13 @@ def _scene_sweep(args) -> int:
     from .scenes import SCENES
     from .sweep import expand_tasks, run_sweep, scene_parameters
     if args.scene is None:
-        raise NsimError(f"name a scene: {', '.join(SCENES)}")
-    if args.scene not in SCENES:
-        raise NsimError(f"unknown scene {args.scene!r}; known: {', '.join(SCENES)}")
+        raise NsimError(f"name a scene: {', '.join(SCENES)} (or MODULE:FUNCTION)")
+    if args.scene not in SCENES and ":" not in args.scene:
+        raise NsimError(f"unknown scene {args.scene!r}; known: {', '.join(SCENES)} (or MODULE:FUNCTION)")
     specs = scene_parameters(args.scene)
-    ns = _sweep_parser(args.scene, specs).parse_args(args.rest)
+    ns = _parse_rest(_sweep_parser(args.scene, specs), args.rest)
+    if ns is None:
+        return 0
     params = {k: (list(v) if isinstance(v, list) else v) for k, v in vars(ns).items() if k in specs}
     grid = _parse_sets(ns.set, specs)
     for k in grid:
@@ -130,7 +166,8 @@ def _scene_sweep(args) -> int:
 
     try:
         result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
-                           threads_per_worker=ns.threads_per_worker, callback=progress)
+                           threads_per_worker=ns.threads_per_worker, callback=progress,
+                           keep_freed_memory=ns.keep_freed_memory)
     finally:
         bar.close()
     summary = result.summary()
@@ -179,9 +216,22 @@ def register_scene(subparsers) -> None:
     lst.add_argument("--json", action="store_true", help="print one JSON object")
     lst.set_defaults(handler=_scene_list)
     run = sub.add_parser("run", help="run one scene at a preset",
+                         usage="nsim scene run NAME [--preset P] [scene options] [--param K=V ...] [--law L] "
+                               "[--seed S] [--out DIR] [--json] ...",
                          description="Scenes: " + ", ".join(PRESETS) + ". Reference curves and calibrations "
-                                     "are computed once per (law, parameters, seeds) and reused from the cache.")
+                                     "are computed once per (law, parameters, seeds) and reused from the cache. "
+                                     "`nsim scene run NAME --help` lists the scene's options (--radius, "
+                                     "--contraction, --probes, ...: the preset's keys).")
     run.add_argument("scene", nargs="?", metavar="NAME", help="the scene (see `nsim scene list`)")
+    _add_run_options(run)
+    run.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    for q in (p,):
+        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
+    run.set_defaults(handler=_scene_run)
+
+
+def _add_run_options(run: argparse.ArgumentParser) -> None:
+    """The options of ``nsim scene run`` that every scene has (the scene's own come from its preset)."""
     run.add_argument("--preset", default="default", choices=["paper", "default", "quick"],
                      help="paper = the SI's parameters; default = the smallest that resolves the claims "
                           "(docs/nsim3d.md); quick = for tests")
@@ -190,7 +240,7 @@ def register_scene(subparsers) -> None:
     run.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     run.add_argument("--param", action="append", metavar="K=V",
                      help="override a preset parameter (radius=20.5, probes=100; lists as 0.01,0.05) or set a "
-                          "law parameter; repeatable")
+                          "law parameter; repeatable (a preset key can also be given as its own flag, not both)")
     run.add_argument("--seed", type=int, default=0, help="network seed of the scene (reference seeds are fixed)")
     run.add_argument("--out", type=Path, default=None,
                      help="directory for NAME.json (every number with its uncertainty), NAME.npz, NAME.vtu "
@@ -201,9 +251,34 @@ def register_scene(subparsers) -> None:
     run.add_argument("--no-cache", action="store_true", help="compute the reference and calibration afresh, store nothing")
     run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
     run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
-    for q in (p,):
-        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
-    run.set_defaults(handler=_scene_run)
+    _add_malloc_option(run)
+
+
+def preset_options(scene: str) -> dict:
+    """The preset keys of ``scene`` as settable options (:class:`lattice.sweep.ParamSpec`; the
+    type of each from its presets' values, the ``default`` preset's value shown)."""
+    from .scenes import PRESETS
+    from .sweep import ParamSpec
+    presets = PRESETS[scene]
+    out = {}
+    for key in dict.fromkeys(k for values in presets.values() for k in values):
+        value = presets.get("default", {}).get(key, next(v[key] for v in presets.values() if key in v))
+        if isinstance(value, tuple):
+            lengths = {len(v[key]) for v in presets.values() if key in v}
+            out[key] = ParamSpec(key, float, value, lengths.pop() if len(lengths) == 1 else None)
+        else:
+            kind = bool if isinstance(value, bool) else int if isinstance(value, int) else float
+            out[key] = ParamSpec(key, kind, value)
+    return out
+
+
+def _run_parser(scene: str, specs: dict, defaults: dict) -> argparse.ArgumentParser:
+    p = _OneLineParser(prog=f"nsim scene run {scene}",
+                                description=f"Run {scene} at a preset; the scene options override its keys.")
+    _add_run_options(p)
+    p.set_defaults(**defaults)
+    add_scene_options(p, specs, "scene options (override the preset's keys; shown: the default preset's)")
+    return p
 
 
 def _scene_list(args) -> int:
@@ -263,9 +338,24 @@ def _scene_run(args) -> int:
         raise NsimError("name a scene: " + ", ".join(PRESETS))
     if args.scene not in PRESETS:
         raise NsimError(f"unknown scene {args.scene!r}; scenes: {', '.join(PRESETS)}")
+    specs = preset_options(args.scene)
+    outer = {k: v for k, v in vars(args).items() if k not in ("rest", "handler", "scene")}
+    ns = _parse_rest(_run_parser(args.scene, specs, outer), args.rest)
+    if ns is None:
+        return 0
+    ns.scene, ns.handler = args.scene, args.handler
+    args = ns
     if args.figures and args.out is None:
         raise NsimError("--figures needs --out DIR")
     params = _scene_params(args.param)
+    flags = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items() if k in specs}
+    for k in flags:
+        if k in params:
+            raise NsimError(f"{k} is given both as --{k.replace('_', '-')} and as --param {k}=...; give it once")
+    params.update(flags)
+    if args.keep_freed_memory:
+        from .linalg import keep_freed_memory
+        keep_freed_memory()
     run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
                     domain=domain_from_args(args))
     full = run.to_dict()

@@ -84,9 +84,11 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
     ``callback(load, result)`` after each converged load step (progress of long runs)."""
     from .nsim3d import max_local_residual
     from .scenes import pinned_sphere
+    from .linalg import freed_memory_kept
     from .solver import peak_memory_mb
     if law not in LAWS:
         raise DomainError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     t0, c0 = time.perf_counter(), _cpu_s()
     sc = pinned_sphere(radius, contraction, cell_radius=cell_radius, fiber_length=fiber_length, seed=seed,
                        probes=0, margin=margin, law=LAWS[law], callback=callback)
@@ -107,7 +109,8 @@ def decay_record(radius: float, law: str = "exponential", *, contraction: float 
            "solver": jsonable({**sc.solve.summary(), "step_iterations": list(getattr(sc.solve, "step_iterations", ()))}), "minimize_wall_s": round(wall, 1), "minimize_cpu_s": round(cpu, 1),
            "peak_rss_mb": peak_memory_mb(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
            "machine": _machine(),
-           "load_average_start_end": None}
+           "malloc": "heap, freed memory kept" if freed_memory_kept() else "default",
+           "load_average_start_end": None if load0 is None else [round(load0, 2), round(os.getloadavg()[0], 2)]}
     if sc.success:
         try:
             rec.update(field_decay(energy, x, fixed, cell_radius, float(net.radius), contraction=contraction,
@@ -311,10 +314,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cmd == "run":
             load0 = os.getloadavg()
-            kept = False
             if args.keep_freed_memory:
                 from .linalg import keep_freed_memory
-                kept = keep_freed_memory()
+                keep_freed_memory()
             t0 = time.perf_counter()
 
             def progress(load, res):
@@ -323,7 +325,6 @@ def main(argv: list[str] | None = None) -> int:
                       flush=True)
             rec = decay_record(args.radius, args.law, n_boot=args.boot, callback=progress)
             rec["load_average_start_end"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
-            rec["malloc"] = "heap, freed memory kept" if kept else "default"
             path = save_record(rec, args.out)
             print(f"{path}: success={rec['success']} rel={rec['relative_residual']:.2e} "
                   f"p={rec.get('decay', {}).get('p')} cpu={rec['minimize_cpu_s']} s wall={rec['minimize_wall_s']} s")

@@ -19,7 +19,9 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 __all__ = ["AMGPreconditioner", "CGInfo", "pcg", "TrustRegionStep", "steihaug", "rigid_body_modes",
-           "cholmod_available", "keep_freed_memory"]
+           "cholmod_available", "keep_freed_memory", "freed_memory_kept"]
+
+_KEPT = False
 
 
 def keep_freed_memory() -> bool:
@@ -39,9 +41,16 @@ def keep_freed_memory() -> bool:
         mallopt = libc.mallopt
     except (OSError, AttributeError):
         return False
+    global _KEPT
     m_trim_threshold, m_top_pad, m_mmap_max = -1, -2, -4
-    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2 ** 31 - 1)) \
+    _KEPT = bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2 ** 31 - 1)) \
         and bool(mallopt(m_top_pad, 64 << 20))
+    return _KEPT
+
+
+def freed_memory_kept() -> bool:
+    """Whether :func:`keep_freed_memory` took effect in this process (for records of a run)."""
+    return _KEPT
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:

@@ -621,6 +621,8 @@ class ContinuationResult:
     wall_s: float
     cg_iterations: int = 0          # CG iterations over all attempts
     amg_setups: int = 0             # AMG setups over all attempts
+    #: wall seconds by part (evaluate, hessian assembly, AMG setup/refresh, CG) over all attempts
+    timings: dict = field(default_factory=dict)
 
     @property
     def positions(self) -> np.ndarray:
@@ -636,7 +638,8 @@ class ContinuationResult:
                     "iterations": self.iterations, "wall_s": self.wall_s,
                     "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                     "load_steps": len(self.loads), "loads": list(self.loads),
-                    "failed_loads": list(self.failed_loads)})
+                    "failed_loads": list(self.failed_loads),
+                    "timings_all_steps": {k: round(v, 3) for k, v in self.timings.items()}})
         return out
 
     def __repr__(self) -> str:
@@ -687,6 +690,7 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
     last = None
     prec = None
     cg_total = amg_total = 0
+    parts: dict[str, float] = {}
     while s_done < 1.0:
         s_new = min(1.0, s_done + ds)
         if 1.0 - s_new < 0.25 * ds:
@@ -708,6 +712,8 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
         prec = res.preconditioner
         cg_total += res.cg_iterations
         amg_total += res.amg_setups
+        for k, v in res.timings.items():
+            parts[k] = parts.get(k, 0.0) + v
         if res.success:
             x_prev, s_prev = x_done, s_done
             x_done, s_done = np.array(res.positions), s_new
@@ -723,6 +729,6 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
             if ds < min_step:
                 return ContinuationResult(
                     STATUS_MESSAGES[5] + f" at load {s_new:.4g}: {res.message}", False, 5, res,
-                    tuple(loads), tuple(iters), tuple(failed), time.perf_counter() - t0, cg_total, amg_total)
+                    tuple(loads), tuple(iters), tuple(failed), time.perf_counter() - t0, cg_total, amg_total, parts)
     return ContinuationResult(last.message, last.success, last.status, last, tuple(loads), tuple(iters),
-                              tuple(failed), time.perf_counter() - t0, cg_total, amg_total)
+                              tuple(failed), time.perf_counter() - t0, cg_total, amg_total, parts)

@@ -58,7 +58,9 @@ __all__ = ["SweepError", "Task", "TaskReport", "SweepResult", "ParamSpec", "reso
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
                   "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 #: scene arguments a sweep never sets (objects, not options)
-_NOT_OPTIONS = {"seed", "callback", "network", "x0", "law"}
+#: never sweep options (a scene's ``law=None`` takes a Law object and has no type: not an option
+#: either; a ``law: str`` key such as :func:`lattice.decay_study.decay_record`'s is)
+_NOT_OPTIONS = {"seed", "callback", "network", "x0"}
 _DIED = "the worker process died while running this task (killed or crashed)"
 
 
@@ -353,12 +355,16 @@ def _summary_of(result: Any) -> tuple[dict, bool | None]:
     return summary, (None if success is None else bool(success))
 
 
-def _execute(scene: str, seed: int, params: dict, threads: int | None, marker: str | None) -> dict:
-    """Run one task (in a worker): mark it started, pin threads, call the scene."""
+def _execute(scene: str, seed: int, params: dict, threads: int | None, marker: str | None,
+             keep_freed: bool = False) -> dict:
+    """Run one task (in a worker): mark it started, pin threads, set the malloc policy, call the scene."""
     if marker:
         Path(marker).write_text(str(os.getpid()))
     if threads:
         _pin_threads(threads)
+    if keep_freed:
+        from .linalg import keep_freed_memory
+        keep_freed_memory()
     fn = resolve_scene(scene)
     t0 = time.perf_counter()
     result = fn(seed=seed, **params)
@@ -415,8 +421,9 @@ class _Runner:
     """The bookkeeping of one sweep: which tasks are done, their files and markers, the reports."""
 
     def __init__(self, scene: str, tasks: list[Task], out: Path, version: str, threads: int | None,
-                 markers: bool, callback) -> None:
+                 markers: bool, callback, keep_freed: bool = False) -> None:
         self.scene, self.tasks, self.out, self.version = scene, tasks, out, version
+        self.keep_freed = keep_freed
         self.names = [t.filename(version) for t in tasks]
         self.threads, self.markers, self.callback = threads, markers, callback
         self.reports: dict[int, TaskReport] = {}
@@ -478,7 +485,8 @@ class _Runner:
                 t = self.tasks[i]
                 marker = str(self.marker(i)) if self.markers else None
                 try:
-                    futures[ex.submit(_execute, self.scene, t.seed, t.params, self.threads, marker)] = i
+                    futures[ex.submit(_execute, self.scene, t.seed, t.params, self.threads, marker,
+                                      self.keep_freed)] = i
                 except cf.BrokenExecutor:
                     lost.append(i)
             for fut in cf.as_completed(futures):
@@ -528,7 +536,7 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
               scheduler: str = "processes", executor: cf.Executor | None = None,
               threads_per_worker: int | None = None,
               callback: Callable[[TaskReport, int, int], None] | None = None,
-              version: str = __version__) -> SweepResult:
+              version: str = __version__, keep_freed_memory: bool = False) -> SweepResult:
     """Run every task of a sweep (given, or :func:`expand_tasks` of ``seeds``, ``params``,
     ``grid``) and write each result to ``out``; finished tasks found there are reused.
 
@@ -537,6 +545,8 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     Dask scheduler address; or pass any ``executor`` (used as is, not shut down).
     ``callback(report, done, total)`` is called in this process as each task ends.
     A task that raises is reported failed with its message; the others go on.
+    ``keep_freed_memory``: each worker calls :func:`lattice.linalg.keep_freed_memory` before
+    its task (process-wide: not for an executor that runs tasks in this process).
     """
     t_start = time.perf_counter()
     if tasks is None:
@@ -566,7 +576,8 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     threads = threads_per_worker or (None if executor is not None else max(1, cores // n_workers) if n_workers else 1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run = _Runner(scene, tasks, out, version, threads, executor is None and scheduler == "processes", callback)
+    run = _Runner(scene, tasks, out, version, threads, executor is None and scheduler == "processes", callback,
+                  keep_freed_memory)
     todo = run.reuse()
     if executor is not None:
         label = type(executor).__name__
