@@ -30,7 +30,7 @@ from nsim_theory.atomic import write_atomic
 from nsim_theory.jsonable import jsonable
 from nsim_theory.errors import DomainError, NsimError
 
-__all__ = ["LAWS", "field_decay", "decay_record", "save_record", "load_records", "decay_table",
+__all__ = ["LAWS", "field_decay", "decay_record", "save_record", "load_records", "realisations", "decay_table",
            "decay_figure", "update_doc", "cost_scaling", "benchmark_page"]
 
 #: the two spring laws compared, both with k0 = 50 (so one Lamé solution serves both)
@@ -129,16 +129,51 @@ def save_record(record: dict, out: str | Path) -> Path:
 
 
 def load_records(folder: str | Path) -> list[dict]:
-    """Every ``R*-*.json`` record in ``folder``, sorted by radius then law."""
-    recs = [json.loads(p.read_text()) for p in sorted(Path(folder).glob("R*-*.json"))]
-    return sorted(recs, key=lambda d: (d["radius"], d["law"]))
+    """Every ``R*-*.json`` record in ``folder``, then the records of sweeps stored in its
+    subfolders (``nsim scene sweep lattice.decay_study:decay_record ... --out FOLDER/NAME``: one
+    task file per seed, the record under ``result``, tagged with its ``source``); sorted by radius,
+    law, seed, the folder's own records first."""
+    folder = Path(folder)
+    recs = [json.loads(p.read_text()) for p in sorted(folder.glob("R*-*.json"))]
+    for path in sorted(folder.glob("*/*.json")):
+        try:
+            doc = json.loads(path.read_text())
+        except ValueError:
+            continue
+        rec = doc.get("result") if isinstance(doc, dict) and "task" in doc else None
+        if isinstance(rec, dict) and {"radius", "law", "seed"} <= rec.keys():
+            recs.append({**rec, "source": str(path.relative_to(folder))})
+    return sorted(recs, key=lambda d: (d["radius"], d["law"], d.get("seed", 0), "source" in d))
 
 
 def _by_radius(records: list[dict]) -> dict[float, dict[str, dict]]:
+    """radius -> law -> the record shown (the folder's own run before a sweep's, lowest seed first)."""
     out: dict[float, dict[str, dict]] = {}
     for d in records:
-        out.setdefault(float(d["radius"]), {})[d["law"]] = d
+        out.setdefault(float(d["radius"]), {}).setdefault(d["law"], d)
     return out
+
+
+def realisations(records: list[dict]) -> dict[tuple[float, str], dict]:
+    """(radius, law) -> the decay exponent over network seeds (one record per seed, the folder's own
+    first): ``seeds``, ``p`` per seed, their mean, min and max (converged, fitted runs only)."""
+    out: dict[tuple[float, str], dict] = {}
+    for d in records:
+        if not (d.get("success") and "decay" in d):
+            continue
+        g = out.setdefault((float(d["radius"]), d["law"]), {"seeds": [], "p": []})
+        if d.get("seed", 0) not in g["seeds"]:
+            g["seeds"].append(d.get("seed", 0))
+            g["p"].append(float(d["decay"]["p"]))
+    for g in out.values():
+        g.update(n=len(g["p"]), mean=float(np.mean(g["p"])), min=min(g["p"]), max=max(g["p"]))
+    return out
+
+
+def _spread(g: dict | None) -> str:
+    if g is None or g["n"] < 2:
+        return "1 seed" if g else "–"
+    return f"{g['mean']:.2f} ({g['min']:.2f}–{g['max']:.2f}, {g['n']} seeds)"
 
 
 def _p(d: dict | None) -> str:
@@ -167,10 +202,12 @@ def _cost(d: dict | None) -> str:
 def decay_table(records: list[dict]) -> str:
     """Markdown table: per radius, the exponent p (σ ∝ r⁻ᵖ) with its 95 % interval for each law,
     the power + constant exponents, the Lamé values over the same bins, and the solver's cost."""
-    rows = ["| R | nodes | exponential: p [95 %] | exp. power + constant | linear `50*x`: p [95 %] | "
-            "lin. power + constant | Lamé (pure power, same bins) | Lamé power + constant | "
+    rows = ["| R | nodes | exponential: p [95 %] | exp. power + constant | exp. p over seeds (range) | "
+            "linear `50*x`: p [95 %] | lin. power + constant | lin. p over seeds (range) | "
+            "Lamé (pure power, same bins) | Lamé power + constant | "
             "rel. residual exp / lin | CPU / wall, peak RSS (exp; lin) |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    spread = realisations(records)
     for radius, laws in sorted(_by_radius(records).items()):
         e, lin = laws.get("exponential"), laws.get("linear")
         some = e or lin
@@ -178,7 +215,9 @@ def decay_table(records: list[dict]) -> str:
         lp = f"{lame['lame']['p']:.2f}" if lame else "–"
         lpc = f"{lame['lame']['p_power_plus_constant']:.2f}" if lame else "–"
         rr = " / ".join(f"{d['relative_residual']:.1e}" if d else "–" for d in (e, lin))
-        rows.append(f"| {radius:g} | {some['nodes']:,} | {_p(e)} | {_ppc(e)} | {_p(lin)} | {_ppc(lin)} | {lp} | "
+        rows.append(f"| {radius:g} | {some['nodes']:,} | {_p(e)} | {_ppc(e)} | "
+                    f"{_spread(spread.get((radius, 'exponential')))} | {_p(lin)} | {_ppc(lin)} | "
+                    f"{_spread(spread.get((radius, 'linear')))} | {lp} | "
                     f"{lpc} | {rr} | {_cost(e)}; {_cost(lin)} |")
     return "\n".join(rows) + "\n"
 
@@ -199,6 +238,10 @@ def decay_figure(records: list[dict], path: str | Path) -> Path:
             p = np.array([d["p"] for _, d in pts])
             err = np.array([[d["p"] - d["p_ci"][0], d["p_ci"][1] - d["p"]] for _, d in pts]).T
             ax.errorbar(rr, p, yerr=err, fmt="o-", color=colour, capsize=3, label=f"{law} springs ({LAWS[law]})")
+        seeds = [(r, g["p"]) for (r, lw), g in sorted(realisations(records).items()) if lw == law and g["n"] > 1]
+        if seeds:
+            ax.plot([r + shift for r, ps in seeds for _ in ps], [v for _, ps in seeds for v in ps], "x",
+                    color=colour, ms=5, label=f"{law}: each network seed")
     lame = [(r, next(d for d in laws.values() if "lame" in d)["lame"]["p"]) for r, laws in sorted(by.items())
             if any("lame" in d for d in laws.values())]
     if lame:
@@ -211,7 +254,7 @@ def decay_figure(records: list[dict], path: str | Path) -> Path:
     if records:
         d0 = records[0]
         ax.set_title(f"Pinned sphere, {100 * d0['contraction']:g} % contraction, cell {d0['cell_radius']:g}, "
-                     f"L_f = {d0['fiber_length']}, seed {d0['seed']}; 95 % intervals", fontsize=9)
+                     f"L_f = {d0['fiber_length']}, seed {d0['seed']} (x: other seeds); 95 % intervals", fontsize=9)
     ax.legend(fontsize=8, loc="center right")
     fig.tight_layout()
     buf = io.BytesIO()
@@ -260,15 +303,23 @@ def _load_steps(d: dict) -> str:
     return str(s.get("iterations", "–"))
 
 
+def _split(d: dict) -> str:
+    s = d.get("solver", {})
+    parts, label = (s["timings_all_steps"], "all steps") if s.get("timings_all_steps") else (s.get("timings", {}), "final step")
+    return (f"R = {d['radius']:g} {d['law']} seed {d.get('seed', 0)} ({label}): "
+            + ", ".join(f"{k} {v:.0f}" for k, v in parts.items() if k != "peak_memory_mb" and v))
+
+
 def benchmark_page(records: list[dict]) -> str:
     """The benchmark page of the large pinned spheres (issue 14), from the stored records: per
     run the size, outcome, load path, CPU, wall, peak RSS, load average and the command."""
-    rows = ["| R | law | nodes (free) | success | rel. residual | max local residual | load steps (Newton its) "
+    rows = ["| R | law | seed | nodes (free) | success | rel. residual | max local residual | load steps (Newton its) "
             "| CPU s | wall s | peak RSS GB | load avg start → end | BLAS threads | malloc |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for d in records:
         la = d.get("load_average_start_end") or ["?", "?"]
-        rows.append(f"| {d['radius']:g} | {d['law_expression']} | {d['nodes']:,} ({d['free_nodes']:,}) | "
+        seed = f"{d.get('seed', 0)}" + (" (sweep)" if "source" in d else "")
+        rows.append(f"| {d['radius']:g} | {d['law_expression']} | {seed} | {d['nodes']:,} ({d['free_nodes']:,}) | "
                     f"{'yes' if d['success'] else 'NO: ' + d['message'][:80]} | {d['relative_residual']:.1e} | "
                     f"{d['max_local_residual']:.1e} | {_load_steps(d)} | {d['minimize_cpu_s']:.0f} | "
                     f"{d['minimize_wall_s']:.0f} | {(d.get('peak_rss_mb') or float('nan')) / 1024:.1f} | "
@@ -281,10 +332,12 @@ def benchmark_page(records: list[dict]) -> str:
              "minimisation (`resource.getrusage`), wall = the same span; peak RSS of the process. "
              "malloc `heap, freed memory kept`: the run was started with `--keep-freed-memory` "
              "(`lattice.linalg.keep_freed_memory`).", "",
-             "Split of the final load step (wall seconds, from the solver's timings): "
-             + "; ".join(f"R = {d['radius']:g} {d['law']}: " + ", ".join(
-                 f"{k} {v:.0f}" for k, v in d["solver"].get("timings", {}).items()
-                 if k != "peak_memory_mb" and v) for d in records) + ".", "",
+             "Split of the minimisation by part (wall seconds, from the solver's timings; over all load "
+             "steps where the record has them, else the final step): "
+             + "; ".join(_split(d) for d in records) + ".", "",
+             "Records `(sweep)`: one task of `nsim scene sweep lattice.decay_study:decay_record --seeds 0 1 "
+             "--radius R --set law=exponential,linear --workers 2 --out docs/decay/sweep-RR` (two tasks at a "
+             "time, one per core, each worker with freed memory kept).", "",
              f"Machine: {records[0].get('machine', '?') if records else '?'}, shared with other jobs "
              "(load averages per row).", "", *rows, ""]
     for key, name in (("minimize_cpu_s", "CPU"), ("minimize_wall_s", "wall")):

@@ -411,6 +411,11 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             if cg_after_refresh is None or want_true != last_true or refreshed:
                 cg_after_refresh = max(cg_its, 1)
             refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
+        elif kind == "psd" and _PSD_REFRESH_GROWTH > 0:
+            # the same rule on the PSD path: keep the hierarchy while CG stays cheap
+            if cg_after_refresh is None or want_true != last_true or refreshed:
+                cg_after_refresh = max(cg_its, 1)
+            refresh_due = cg_its > _PSD_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
         else:
             refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
             cg_after_refresh = None
@@ -526,6 +531,9 @@ _REFRESH_AFTER_CG = -1
 #: in the trust-region phase, refresh once a solve needs more than this factor (+4) times the
 #: CG iterations of the first solve after the last refresh (0: refresh every step)
 _TRUST_REFRESH_GROWTH = 2.0
+
+#: the same rule on the PSD path (0: refresh before every PSD solve, :data:`_REFRESH_AFTER_CG`)
+_PSD_REFRESH_GROWTH = 0.0
 
 
 def _dot_flat(a: np.ndarray, b: np.ndarray) -> float:

@@ -67,3 +67,25 @@ def test_bad_input():
     with pytest.raises(DomainError):
         ds.decay_record(10.0, "cubic")
     assert ds.main(["render", "/nonexistent-folder"]) == 2
+
+
+def test_sweep_records_give_the_spread_over_seeds(records, tmp_path):
+    """Records of a sweep through the executor (one task file per seed, in a subfolder) are read
+    beside the folder's own, and the table gives the exponent over seeds."""
+    from lattice.sweep import run_sweep
+    res = run_sweep("lattice.decay_study:decay_record", seeds=[0, 1], workers=1, out=tmp_path / "sweep",
+                    params={"radius": 12.0, "law": "linear", "contraction": 0.3, "cell_radius": 2.4,
+                            "fiber_length": 10, "margin": 2.4, "n_boot": 20}, keep_freed_memory=True)
+    assert res.success and res.counts["computed"] == 2
+    ds.save_record(records[0], tmp_path)            # the folder's own seed-0 run
+    back = ds.load_records(tmp_path)
+    assert [(r["seed"], "source" in r) for r in back] == [(0, False), (0, True), (1, True)]
+    assert all(r["malloc"] == "heap, freed memory kept" for r in back if "source" in r)   # set in each worker
+    # seed 0 through the pool is the same run as the folder's own (same network, same solver)
+    assert back[1]["decay"]["p"] == pytest.approx(back[0]["decay"]["p"], rel=1e-6)
+    g = ds.realisations(back)[(12.0, "linear")]
+    p1 = back[2]["decay"]["p"]
+    assert g["n"] == 2 and g["seeds"] == [0, 1] and g["p"][1] == p1 and p1 != g["p"][0]
+    table = ds.decay_table(back)
+    assert f"{g['mean']:.2f} ({g['min']:.2f}–{g['max']:.2f}, 2 seeds)" in table
+    assert "(sweep)" in ds.benchmark_page(back)

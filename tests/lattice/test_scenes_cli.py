@@ -99,3 +99,37 @@ def test_domain_reaches_the_scene_law_and_a_bad_one_is_refused(capsys):
     assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--domain", "0.5,1", "--no-cache"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "domain" in err
+
+
+def test_cli_scene_options_as_flags_issue_command_at_small_radius(capsys, tmp_path):
+    # the issue's `nsim scene run pinned-sphere --radius 40 --contraction 0.55 --probes 0 --json`, at R = 8
+    rc = main(["scene", "run", "pinned-sphere", "--preset", "quick", "--radius", "8.5", "--contraction", "0.25",
+               "--probes", "0", "--no-linear-control", "--json", "--out", str(tmp_path)])
+    obj = json.loads(capsys.readouterr().out)
+    assert rc == 0 and obj["success"] is True and obj["relative_residual"] <= 1e-8
+    assert obj["max_local_residual"] <= 1e-6 and obj["wall_s"] > 0 and obj["peak_memory_mb"] > 0
+    full = json.loads((tmp_path / "pinned-sphere.json").read_text())
+    p = full["params"]
+    assert p["radius"] == 8.5 and p["contraction"] == 0.25 and p["probes"] == 0 and p["linear_control"] is False
+
+
+def test_cli_flags_and_param_are_one_route(capsys):
+    from lattice.cli import preset_options
+    from lattice.scenes import PRESETS
+    for scene, presets in PRESETS.items():      # every preset key of every scene is a flag
+        assert set(preset_options(scene)) == {k for v in presets.values() for k in v}
+    assert preset_options("pinned-sphere")["probes"].kind is int
+    assert preset_options("pinned-sphere")["linear_control"].kind is bool
+    for extra, words in ((["--radius", "9", "--param", "radius=9"], "both"),
+                         (["--radius", "abc"], "expects float"),
+                         (["--probes", "1.5"], "expects int"),
+                         (["--semi-axes", "1"], "unrecognized"),
+                         (["--bogus"], "unrecognized")):
+        assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--no-cache", *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and words in err and "Traceback" not in err, (extra, err)
+    assert main(["scene", "run", "ellipsoid-cell", "--semi-axes", "1", "2", "--no-cache"]) == 2   # needs three
+    assert "expected 3" in capsys.readouterr().err
+    assert main(["scene", "run", "pinned-sphere", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "--radius" in out and "--no-linear-control" in out and "--no-keep-freed-memory" in out
