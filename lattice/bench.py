@@ -170,10 +170,22 @@ def _suite_tools():
     return Suite, speed_accuracy_chart, table
 
 
+def malloc_policy() -> str:
+    """Keep freed memory for reuse in this process (:func:`lattice.linalg.keep_freed_memory`, the
+    default of ``nsim scene run``/``sweep``) unless ``NSIM_KEEP_FREED_MEMORY=0``; returns the
+    setting, for the record (``nsim bench`` has no per-suite flags)."""
+    if os.environ.get("NSIM_KEEP_FREED_MEMORY", "1").strip().lower() in ("0", "no", "false", "off"):
+        return "default (NSIM_KEEP_FREED_MEMORY=0)"
+    from .linalg import freed_memory_kept, keep_freed_memory
+    return "heap, freed memory kept" if (freed_memory_kept() or keep_freed_memory()) else "default (no glibc)"
+
+
 def run_lattice(quick: bool = False) -> dict:
     """Both scenes over radii, Newton and L-BFGS-B (quick: R = 6, 8 / 8, 10, L-BFGS-B capped at 60 s);
     the full run adds the pinned sphere at :data:`LARGE_RADII` (Newton only, exponential and linear
-    springs; R = 55 is about 10^6 nodes, 8 GB and tens of minutes on 2 cores)."""
+    springs; R = 55 is about 10^6 nodes, 8 GB and tens of minutes on 2 cores). Freed memory is
+    kept for reuse (:func:`malloc_policy`)."""
+    malloc = malloc_policy()
     radii = {"homogeneous-prestrain": [6.0, 8.0], "pinned-sphere": [8.0, 10.0]} if quick else \
         {s: [8.0, 12.0, 16.0, 25.5] for s in ("homogeneous-prestrain", "pinned-sphere")}
     cases = [run_case(scene, r, baseline=True, baseline_max_seconds=60.0 if quick else 300.0)
@@ -188,7 +200,7 @@ def run_lattice(quick: bool = False) -> dict:
             n = np.log([c["free_nodes"] for c in rows])
             t = np.log([c["newton"]["minimize_s"] for c in rows])
             scaling[scene] = round(float(np.polyfit(n, t, 1)[0]), 2)
-    return {"radii": radii, "cases": cases, "scaling": scaling}
+    return {"radii": radii, "cases": cases, "scaling": scaling, "malloc": malloc}
 
 
 def render_lattice(res: dict, out) -> str:
@@ -221,7 +233,8 @@ def render_lattice(res: dict, out) -> str:
                      if lb else "-", c.get("ratio_lbfgs_over_newton", "-"), tgt])
     lines = ["Residual = largest force norm on a free node, relative = residual / largest bond force. Newton time "
              "is the minimisation alone (network built once, shared by both methods); L-BFGS-B runs with "
-             "ftol = gtol = 0 until it stalls or hits its time cap.", "",
+             "ftol = gtol = 0 until it stalls or hits its time cap. malloc: "
+             f"{res.get('malloc', 'default')} (`NSIM_KEEP_FREED_MEMORY=0` for glibc's default).", "",
              table(rows, ["scene", "R", "free nodes", "Newton s", "CPU s", "peak RSS GB", "its (CG)", "rel. residual",
                           "L-BFGS-B s", "its",
                           "rel. residual", "ratio", "target"])]

@@ -363,8 +363,12 @@ def _scene_run(args) -> int:
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}
     summary.update({k: full[k] for k in _SUMMARY_KEYS if k in full})
     summary.update({"wall_s": full["wall_s"], "timings": full["timings"]})
+    import resource
     from .solver import peak_memory_mb
     summary["peak_memory_mb"] = full["peak_memory_mb"] = peak_memory_mb()     # issue 14: time and memory
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    summary["cpu_s"] = full["cpu_s"] = round(u.ru_utime + u.ru_stime, 2)       # of the whole process
+    summary["keep_freed_memory"] = full["keep_freed_memory"] = bool(args.keep_freed_memory)
     if args.out is not None:
         import io
         write_atomic(args.out / f"{run.scene}.json", json.dumps(full, indent=1, default=str).encode())

@@ -36,4 +36,16 @@ def test_scene_run_json_reports_residual_and_memory(capsys, tmp_path):
                  "--cache", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["success"] and 0 < out["relative_residual"] <= 1e-8
-    assert out["peak_memory_mb"] > 0 and out["wall_s"] > 0
+    assert out["peak_memory_mb"] > 0 and out["wall_s"] > 0 and out["cpu_s"] > 0 and out["keep_freed_memory"] is True
+
+
+@pytest.mark.parametrize("env, expect, kept", [("1", "heap, freed memory kept", "True"),
+                                               ("0", "default (NSIM_KEEP_FREED_MEMORY=0)", "False")])
+def test_bench_keeps_freed_memory_unless_told_not_to(env, expect, kept):
+    import os
+    import subprocess
+    import sys
+    code = "from lattice import bench, linalg; print(bench.malloc_policy()); print(linalg.freed_memory_kept())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "NSIM_KEEP_FREED_MEMORY": env}).stdout.splitlines()
+    assert out == [expect, kept]
