@@ -411,11 +411,6 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             if cg_after_refresh is None or want_true != last_true or refreshed:
                 cg_after_refresh = max(cg_its, 1)
             refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
-        elif kind == "psd" and _PSD_REFRESH_GROWTH > 0:
-            # the same rule on the PSD path: keep the hierarchy while CG stays cheap
-            if cg_after_refresh is None or want_true != last_true or refreshed:
-                cg_after_refresh = max(cg_its, 1)
-            refresh_due = cg_its > _PSD_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
         else:
             refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
             cg_after_refresh = None
@@ -526,14 +521,14 @@ def _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta
 #: a kept AMG hierarchy is refreshed before the next solve once a solve needs more CG iterations
 #: than this (-1: before every solve). Measured at R = 25.5 (homogeneous prestrain, loaded VM):
 #: refreshing every step 30.3 s / 69 CG, only after solves of > 4 iterations 37.7 s / 111 CG.
+#: Pinned sphere R = 25.5, exponential (issue 14, CPU time at load 5): refreshing every PSD step
+#: 46.6 s / 247 CG against 53.8 s / 367 CG with the trust phase's rule (refresh once CG needs
+#: more than 2x + 4 the iterations after the last refresh) on the PSD path too.
 _REFRESH_AFTER_CG = -1
 
 #: in the trust-region phase, refresh once a solve needs more than this factor (+4) times the
 #: CG iterations of the first solve after the last refresh (0: refresh every step)
 _TRUST_REFRESH_GROWTH = 2.0
-
-#: the same rule on the PSD path (0: refresh before every PSD solve, :data:`_REFRESH_AFTER_CG`)
-_PSD_REFRESH_GROWTH = 0.0
 
 
 def _dot_flat(a: np.ndarray, b: np.ndarray) -> float:
