@@ -244,9 +244,7 @@ class AMGPreconditioner:
         levels[0].A = a
         for i in range(len(levels) - 1):
             lv = levels[i]
-            # (R A) P: the intermediate has the coarse level's rows, not the fine level's; measured
-            # at R = 25.5 (first level, 258,672 -> 16,218 unknowns): 0.73 s against 1.16 s for R (A P)
-            coarse = (lv.R @ lv.A) @ lv.P
+            coarse = lv.R @ (lv.A @ lv.P)
             if sps.isspmatrix_bsr(levels[i + 1].A) or sps.issparse(levels[i + 1].A) and levels[i + 1].A.format == "bsr":
                 coarse = sps.bsr_matrix(coarse, blocksize=levels[i + 1].A.blocksize)
             else:
