@@ -158,6 +158,16 @@ def _stress_strings(values: Sequence[str]) -> list[str]:
     return list(values)
 
 
+def _float64_stresses(values: Sequence[str], exact_hint: str):
+    """The stresses as float64, refusing those float64 cannot hold (1e400 would silently become inf)."""
+    import numpy as np
+    out = np.array([float(v) for v in values])
+    for v, x in zip(values, out):
+        if np.isinf(x):
+            raise NsimError(f"--sigma {v} is beyond float64 (largest 1.8e308); {exact_hint}")
+    return out
+
+
 def register_verify(sub) -> None:
     p = sub.add_parser("verify", help="check every numbered equation and claim of SI §4 and Eq. 1",
                        description="Derive each equation of SI §4 (Eqs. 3-38), its prose claims and "
@@ -233,7 +243,8 @@ def _feff(args: argparse.Namespace) -> int:
         import numpy as np
         from .exact import feff_exact
         from .numeric import LOW_ACCURACY, evaluate
-        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="raise", estimate_error=True)
+        res = evaluate(law, _float64_stresses(sigmas, "--digits N evaluates it exactly"), errors="raise",
+                       estimate_error=True)
         rows = [{"sigma": float(res.sigma[i]), "feff": float(res.feff[i]), "k_lin": float(res.k_lin[i]),
                  "x_eff": float(res.x_eff[i])} for i in range(len(sigmas))]
         for i in np.flatnonzero(res.status == LOW_ACCURACY):    # 16 digits printed must be 16 digits had
@@ -320,7 +331,7 @@ def _strong(args: argparse.Namespace) -> int:
     if sigmas:
         import numpy as np
         from .numeric import OK, STATUS_MESSAGES, evaluate
-        res = evaluate(law, np.array([float(s) for s in sigmas]), errors="flag")
+        res = evaluate(law, _float64_stresses(sigmas, "the ratio's limit there is b above"), errors="flag")
         out["ratio"] = []
         for s, ratio, status in zip(res.sigma, res.ratio, res.status):
             flag = None if status == OK else STATUS_MESSAGES[int(status)]
