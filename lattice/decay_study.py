@@ -173,7 +173,7 @@ def realisations(records: list[dict]) -> dict[tuple[float, str], dict]:
 def _spread(g: dict | None) -> str:
     if g is None or g["n"] < 2:
         return "1 seed" if g else "–"
-    return f"{g['mean']:.2f} ({g['min']:.2f}–{g['max']:.2f}, {g['n']} seeds)"
+    return f"{g['mean']:.3f} ({g['min']:.3f}–{g['max']:.3f}, {g['n']} seeds)"
 
 
 def _p(d: dict | None) -> str:
@@ -253,8 +253,8 @@ def decay_figure(records: list[dict], path: str | Path) -> Path:
     ax.set_ylabel("decay exponent p  (σ_rr ∝ r⁻ᵖ)")
     if records:
         d0 = records[0]
-        ax.set_title(f"Pinned sphere, {100 * d0['contraction']:g} % contraction, cell {d0['cell_radius']:g}, "
-                     f"L_f = {d0['fiber_length']}, seed {d0['seed']} (x: other seeds); 95 % intervals", fontsize=9)
+        ax.set_title(f"Pinned sphere, {100 * d0['contraction']:g} %, cell {d0['cell_radius']:g}, "
+                     f"L_f = {d0['fiber_length']}: seed {d0['seed']} with 95 % interval, x each seed", fontsize=8)
     ax.legend(fontsize=8, loc="center right")
     fig.tight_layout()
     buf = io.BytesIO()
@@ -283,11 +283,12 @@ def update_doc(records: list[dict], doc: str | Path) -> bool:
 def cost_scaling(records: list[dict], key: str = "minimize_cpu_s") -> dict[str, float]:
     """Per law and malloc setting, the exponent a of ``key`` (CPU or wall seconds) ∝ N^a over the
     converged runs (N = free nodes; least squares in log-log; needs two radii with the same
-    setting: the system time differs between them)."""
+    setting: the system time differs between them); the folder's own runs only, not a sweep's."""
     out = {}
     for law in LAWS:
         for malloc in sorted({d.get("malloc", "default") for d in records}):
-            rows = [d for d in records if d["law"] == law and d["success"] and d.get("malloc", "default") == malloc]
+            rows = [d for d in records if d["law"] == law and d["success"] and d.get("malloc", "default") == malloc
+                    and "source" not in d]      # sweep tasks ran two at a time: not comparable
             if len({d["radius"] for d in rows}) >= 2:
                 n = np.log([d["free_nodes"] for d in rows])
                 t = np.log([d[key] for d in rows])
@@ -344,7 +345,9 @@ def benchmark_page(records: list[dict]) -> str:
         sc = cost_scaling(records, key)
         if sc:
             lines.append(f"{name} time against free nodes over the converged radii: "
-                         + ", ".join(f"{k} N^{v}" for k, v in sc.items()) + " (target N^1.3).")
+                         + ", ".join(f"{k} N^{v}" for k, v in sc.items()) + " (target N^1.3)"
+                         + ("." if key != "minimize_wall_s" else
+                            ": the runs had different loads (column above), so only the CPU line compares sizes."))
     return "\n".join(lines) + "\n"
 
 

@@ -87,5 +87,5 @@ def test_sweep_records_give_the_spread_over_seeds(records, tmp_path):
     p1 = back[2]["decay"]["p"]
     assert g["n"] == 2 and g["seeds"] == [0, 1] and g["p"][1] == p1 and p1 != g["p"][0]
     table = ds.decay_table(back)
-    assert f"{g['mean']:.2f} ({g['min']:.2f}–{g['max']:.2f}, 2 seeds)" in table
+    assert f"{g['mean']:.3f} ({g['min']:.3f}–{g['max']:.3f}, 2 seeds)" in table
     assert "(sweep)" in ds.benchmark_page(back)
