@@ -96,7 +96,7 @@ def _add_malloc_option(parser: argparse.ArgumentParser) -> None:
 
 def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
     p = _OneLineParser(prog=f"nsim scene sweep {scene}",
-                                description=f"Sweep {scene}: one task per seed and --set combination.")
+                       description=f"Sweep {scene}: one task per seed and --set combination.")
     add_scene_options(p, specs, "scene options (the same for every task; default: the scene's own)")
     s = p.add_argument_group("sweep")
     s.add_argument("--seeds", type=int, nargs="+", required=True, metavar="S", help="one task per seed (and set)")
@@ -274,7 +274,7 @@ def preset_options(scene: str) -> dict:
 
 def _run_parser(scene: str, specs: dict, defaults: dict) -> argparse.ArgumentParser:
     p = _OneLineParser(prog=f"nsim scene run {scene}",
-                                description=f"Run {scene} at a preset; the scene options override its keys.")
+                       description=f"Run {scene} at a preset; the scene options override its keys.")
     _add_run_options(p)
     p.set_defaults(**defaults)
     add_scene_options(p, specs, "scene options (override the preset's keys; shown: the default preset's)")
