@@ -17,6 +17,7 @@ from ..domain import NUMPY_MODULES, classical_diff
 from ..forms import abstract_numbers, bounded
 from ..laws import Law, X
 from ..shape_cache import cached_step
+from .edge import stable_near_zero
 from .series import _horner
 
 
@@ -175,6 +176,20 @@ class _KernelForms:
 def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
     forms, notes = _candidates(expr)
     return _KernelForms(expr, params, list(forms), notes)
+
+
+@lru_cache(maxsize=512)
+def _edge_kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+    """The forms of an edge kernel (in y = end - x): those of its rewrite without cancellation
+    at y = 0 (:func:`.edge.stable_near_zero`) first, then those of expr as written; the mpmath
+    reference is expr as written (90 digits absorb its cancellation on the grid)."""
+    stable = stable_near_zero(expr)
+    if stable == expr:
+        return _kernel_forms(expr, params)
+    forms, notes = _candidates(stable)
+    plain, more = _candidates(expr)
+    forms = list(forms) + [f for f in plain if all(f != g for g in forms)]
+    return _KernelForms(expr, params, forms, list(notes) + [n for n in more if n not in notes])
 
 
 @lru_cache(maxsize=256)

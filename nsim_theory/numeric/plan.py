@@ -16,7 +16,7 @@ from ..existence import knl_profile
 from ..laws import Law, X, as_law
 from .calibration import _calibrate
 from .closed import _build_closed, _closed_error_vs_mpmath
-from .kernels import _edge_exprs, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
+from .kernels import _edge_exprs, _edge_kernel_forms, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
 from .series import WeakSeries, _leading_ratio, _ratio_at_zero, _series_bound, _taylor_of, _weak_series
 from .tables import _build_tables, _Lazy, _Table
 
@@ -172,7 +172,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         eexprs, eparams, efloats, eexact = _edge_exprs(law, exprs, names, end)
         ygrid = np.logspace(-12, np.log10(end / 2), 60)
         for k, ee in eexprs.items():
-            kf = _kernel_forms(ee, eparams)
+            kf = _edge_kernel_forms(ee, eparams)
             plan.notes.extend(kf.notes)
             plan.k[k] = _calibrate(k, kf, efloats, eexact, None, ygrid)
     _build_tables(plan)
