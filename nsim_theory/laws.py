@@ -305,6 +305,26 @@ class Law:
         """The exact numbers the domain's ends stand for (pi/2 for tan, whose hi is the float below)."""
         return self._ends if isinstance(self._ends, tuple) else self._ends.exact
 
+    def exact_end(self, which: str = "hi") -> sp.Expr:
+        """The exact number an end of the domain stands for: ``"hi"`` (``domain[1]``), ``"lo"``
+        (``domain[0]``) or ``"odd"`` (``odd_domain[1]``); pi/2 for tan(x), whose float end
+        1.5707963267948966 lies just below it; +-oo where unbounded. The one place every route
+        takes a finite end from (the float end is the exact one only where it is rational)."""
+        ends = {"hi": self.domain[1], "lo": self.domain[0], "odd": self.odd_domain[1]}
+        if which not in ends:
+            raise ValueError(f"which must be 'hi', 'lo' or 'odd', got {which!r}")
+        if which == "lo":
+            return self._domain_exact[0] if math.isfinite(self.domain[0]) else -sp.oo
+        return self._end_exact(ends[which])
+
+    def mp_end(self, which: str = "hi") -> mpmath.mpf:
+        """:meth:`exact_end` as an mpmath number at the working precision (+-inf where unbounded)."""
+        from .forms import mp_value
+        v = self.exact_end(which)
+        if v.is_infinite:
+            return mpmath.inf if v.is_positive else mpmath.ninf
+        return mp_value(v)
+
     def _end_exact(self, end: float) -> sp.Expr:
         """The exact number that a float end of the domain or of the odd domain stands for
         (pi/2 for tan's 1.5707963267948966; the float itself where no other is known)."""

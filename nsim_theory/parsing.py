@@ -83,10 +83,20 @@ def _check_tree(text: str) -> set[str]:
     return names
 
 
+def _typed_number(literal, *precision) -> sp.Rational:
+    """A decimal literal of a law string as the exact number it spells (sympy's parser hands
+    it over as text): ``0.7123456`` is 7123456/10**7, ``2.0`` is 2, ``1e-3`` is 1/1000."""
+    return sp.Rational(str(literal))
+
+
 def parse_law_expression(text: str) -> sp.Expr:
     """Parse ``text`` (a formula in ``x`` and parameters) into a sympy expression.
 
     Unknown names become real symbols (the law's parameters); ``^`` means power.
+    A decimal number means the number it spells, exactly, as a parameter value does
+    (``0.1`` is 1/10): not its 53-bit float, whose 15–17 digits would put a pole at
+    ``x = 1/0.7123456`` off its exact place and leave sup f finite, nor a Float that
+    sympy would carry at 15 digits. ``x/sqrt(2.0 - x**2)`` is ``x/sqrt(2 - x**2)``.
     Raises :class:`ParseError` on anything that is not a plain formula.
     """
     if not isinstance(text, str) or not text.strip():
@@ -96,7 +106,7 @@ def parse_law_expression(text: str) -> sp.Expr:
              if n not in ALLOWED_FUNCTIONS and n not in _CONSTANTS}
     local["x"] = X
     glob = {"__builtins__": {}, **ALLOWED_FUNCTIONS, **_CONSTANTS,
-            "Integer": sp.Integer, "Float": sp.Float, "Symbol": sp.Symbol}
+            "Integer": sp.Integer, "Float": _typed_number, "Symbol": sp.Symbol}
     try:
         expr = parse_expr(text, local_dict=local, global_dict=glob,
                           transformations=standard_transformations + (convert_xor,),

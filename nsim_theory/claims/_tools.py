@@ -83,12 +83,15 @@ def root(fn: Callable, target, lo, hi) -> mpmath.mpf:
     lt = mpmath.log(target)
     if lo != 0:
         raise ValueError("root() solves on (0, hi)")
-    if math.isinf(hi):
+    if mpmath.isinf(hi):
         x_of = mpmath.exp
     else:
         top = mpmath.mpf(hi)
         x_of = lambda u: top / (1 + mpmath.exp(-u))        # noqa: E731
-    g = lambda u: mpmath.log(fn(x_of(u))) - lt              # noqa: E731
+    def g(u):
+        v = fn(x_of(u))
+        # x_of(u) rounded onto a pole at the end (tan at pi/2): past every target
+        return mpmath.log(v) - lt if isinstance(v, mpmath.mpf) and v > 0 else mpmath.inf
     a = b = mpmath.mpf(0)
     step = mpmath.mpf(1)
     while g(a) > 0:
@@ -127,17 +130,16 @@ def chain(lw: Law, sigma, dps: int = DPS) -> Chain:
         extra += int(mpmath.log10(s))        # the distance to a finite end shrinks like a power of 1/sigma
     with mpmath.workdps(dps + 10 + extra):
         s = mpmath.mpf(sigma)
-        gamma = root(lw.mp.f, s, 0, lw.domain[1])
+        gamma = root(lw.mp.f, s, 0, lw.mp_end("hi"))     # the exact end (pi/2 for tan), at this precision
         k = diff(lw.mp.f)(gamma)
-        x = root(diff(lw.mp.odd), k, 0, lw.odd_domain[1])
+        x = root(diff(lw.mp.odd), k, 0, lw.mp_end("odd"))
         return Chain(s, gamma, k, x, lw.mp.odd(x))
 
 
 def S(lw: Law, k, odd: bool = False) -> tuple[mpmath.mpf, mpmath.mpf]:
     """(S(k), f'^-1(k)) or (S~(k), f~'^-1(k)) by the independent route (SI Eqs. 27-28)."""
     fn = lw.mp.odd if odd else lw.mp.f
-    hi = lw.odd_domain[1] if odd else lw.domain[1]
-    x = root(diff(fn), k, 0, hi)
+    x = root(diff(fn), k, 0, lw.mp_end("odd" if odd else "hi"))
     return fn(x), x
 
 

@@ -32,7 +32,7 @@ def _eq36() -> Outcome:
             alpha = mp(strong(name).alpha)
             A = _fitted_A(lw, alpha)
             k = large_ks(lw, (11,))[0]
-            rows[name] = S(lw, k)[1] / root(lw.mp.f, A * k**alpha, 0, lw.domain[1])
+            rows[name] = S(lw, k)[1] / root(lw.mp.f, A * k**alpha, 0, lw.mp_end("hi"))
     return Outcome("S(f'(x)) = f(x) with S = A k^alpha gives x = f^-1(A f'(x)^alpha)", (
         symbolic("sympy limit of f'^-1(k) / f^-1(k/mu) for exp(mu x) - 1 (A = 1/mu, alpha = 1)", lim, lim == 1),
         numeric("f'^-1(k) / f^-1(A k^alpha) at k = 1e11 k0 (A fitted at 1e12 k0), mpmath.findroot for both",

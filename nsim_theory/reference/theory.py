@@ -109,7 +109,7 @@ def independent_chain(law: Law, sigma: str, digits: int = DIGITS) -> dict[str, m
     with mpmath.workdps(digits + 25 + 3 * small):
         s = mpmath.mpf(sigma)
         f = law.mp.f
-        hi = mpmath.inf if math.isinf(law.domain[1]) else mpmath.mpf(law.domain[1])
+        hi = law.mp_end("hi")           # the exact end (pi/2 for tan, not its float), at this precision
         k0 = mpmath.diff(f, 0, direction=1)
         a, b = _bracket(f, s, hi, s / k0)
         gamma = mpmath.findroot(lambda g: f(g) / s - 1, (a, b), solver="illinois", maxsteps=1000)
@@ -121,8 +121,7 @@ def independent_chain(law: Law, sigma: str, digits: int = DIGITS) -> dict[str, m
         def k_nl(x):
             return mpmath.diff(odd, x)
 
-        m = min(-law.domain[0], law.domain[1])
-        top = mpmath.inf if math.isinf(m) else mpmath.mpf(m)
+        top = law.mp_end("odd")
         if not k_nl(top / 2 if top < mpmath.inf else mpmath.mpf(10) ** 6) > k0 * (1 + mpmath.mpf(10) ** -40):
             raise ArithmeticError("k_nl does not rise above k0: (f~')^-1 has no root")
         a, b = _bracket(k_nl, k_lin, top, mpmath.mpf(10) ** -(small + 3))
