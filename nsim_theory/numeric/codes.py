@@ -20,10 +20,12 @@ STATUS_MESSAGES: dict[int, str] = {
     SOFTENED: "k_lin <= k0: the spring softens (or stays linear) under this stress, so no probe "
               "force reproduces its stiffness and NSIM has no answer",
     BEYOND_KNL: "k_lin beyond sup f~': no probe displacement reaches this stiffness",
-    NOT_INVERTIBLE: "the odd part of f is linear: k_nl is constant and F_eff does not exist",
-    NOT_CONVERGED: "an inversion did not converge",
+    NOT_INVERTIBLE: "k_lin is reached by k_nl = f~' at more than one displacement (or k_nl is constant: "
+                    "the odd part of f is linear), so (f~')^-1 is not unique and F_eff does not exist",
+    NOT_CONVERGED: "an inversion did not converge (nsim_theory.exact.feff_exact may reach this point)",
     NOT_A_NUMBER: "sigma is NaN",
-    OVERFLOW: "the result is beyond the float64 range even in extended precision",
+    OVERFLOW: "sigma, k_lin, x_eff or the distance to the domain end is beyond the float64 range, "
+              "even in extended precision (nsim_theory.exact.feff_exact, nsim feff --digits, reaches it)",
     LOW_ACCURACY: "value returned, but its estimated relative error exceeds TARGET_RTOL "
                   "(use nsim_theory.exact.feff_exact for this point)",
 }

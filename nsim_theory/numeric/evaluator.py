@@ -120,6 +120,8 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
     status[np.isnan(s)] = NOT_A_NUMBER
     status[s < 0] = NEGATIVE
     status[s >= plan.sigma_max] = BEYOND_RANGE
+    if plan.sigma_max == np.inf:     # sigma = inf (1e400 read as a float) is not beyond sup f = inf
+        status[s == np.inf] = OVERFLOW
     zero = s == 0
     if zero.any():
         feff[zero] = 0.0

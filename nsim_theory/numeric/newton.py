@@ -48,6 +48,8 @@ def _safeguarded(fun, dfun, target, x0, lo_end, hi_end, eps, max_iter: int = 400
     hi = np.full(n, hi_end, dtype=dt)
     converged = np.zeros(n, bool)
     est = np.full(n, np.inf)
+    floor = np.finfo(dt).smallest_subnormal
+    last = np.full(n, np.inf, dtype=dt)     # the size of the last step taken
     with np.errstate(all="ignore"):
         # grow a bracket above x0 on an infinite side: double until fun >= target
         if math.isinf(hi_end):
@@ -73,13 +75,19 @@ def _safeguarded(fun, dfun, target, x0, lo_end, hi_end, eps, max_iter: int = 400
             usable = np.isfinite(slope) & (slope > 0) & np.isfinite(r)
             step = np.where(usable, r / np.where(usable, slope, 1), np.inf)
             xn = xa - step
-            bad = ~((xn > lo_a) & (xn < hi_a)) | ~np.isfinite(xn)
-            wide = (lo_a > 0) & (hi_a > 4 * lo_a) & np.isfinite(hi_a)
-            mid = np.where(wide, np.sqrt(lo_a * hi_a), lo_a + (hi_a - lo_a) / 2)
+            # bisect where Newton leaves the bracket, or crawls (a step not half the last one:
+            # Newton from below on -log(y) gains ~3 decades a step, 1e-608 is 200 steps away)
+            bad = ~((xn > lo_a) & (xn < hi_a)) | ~np.isfinite(xn) | (np.abs(step) > 0.5 * last[act])
+            # bisect in log scale across decades, from a bracket end at 0 too (the distance to a
+            # pole is 1e-260 for atanh(x/2) at sigma = 300: halving from 1 takes ~860 steps)
+            low = np.maximum(lo_a, floor) if lo_end == 0 else lo_a
+            wide = (low > 0) & (hi_a > 4 * low) & np.isfinite(hi_a)
+            mid = np.where(wide, np.sqrt(low) * np.sqrt(hi_a), lo_a + (hi_a - lo_a) / 2)   # no underflow
             xn = np.where(bad, mid, xn)
             tiny = ((~bad & (np.abs(xn - xa) <= 2 * eps * np.abs(xn)))
                     | (hi_a - lo_a <= 4 * eps * np.abs(hi_a)) | (r == 0))
             x[act] = xn
+            last[act] = np.abs(xn - xa)
             fin = tiny
             est[act[fin]] = np.maximum(2 * eps, np.abs(step[fin] / xn[fin]) ** 2)
             converged[act[fin]] = True

@@ -126,6 +126,10 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         plan.invertible = False
         return plan
     plan.profile = None if profile.monotonic else profile
+    # sup (k_nl - k0) from the profile's limit at the end, not from float64 samples of the edge
+    # kernel: those stay finite down to y = 1e-160 for x/sqrt(2 - x**2) (k_nl ~ y**-1.5), and
+    # sigma = 1e100 was flagged BEYOND_KNL ("k_lin beyond sup f~'") although sup f~' = inf
+    plan.dk_max = max(max(p.d_a, p.d_b) for p in profile.pieces)
     kR, kL, reach_r, reach_l = _side_exprs(law)
     branches = math.isinf(reach_r)      # the kernels are the branches at 0 (else the whole Piecewise)
     if not branches:

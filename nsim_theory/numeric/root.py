@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .codes import BEYOND_KNL, EDGE, EXTENDED, NONE, NOT_CONVERGED, NOT_INVERTIBLE, OK, ROOT, SOFTENED
+from .codes import BEYOND_KNL, EDGE, EXTENDED, NONE, NOT_CONVERGED, NOT_INVERTIBLE, OK, OVERFLOW, ROOT, SOFTENED
 from .newton import _newton
 
 if TYPE_CHECKING:
@@ -24,7 +24,7 @@ def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
     f_, k_, x_, st, r_, e_ = out[:6]
     # float64 range trouble (a value or a derivative overflowing) or a stall: retry wider
     over = (((st == OK) & ~(np.isfinite(f_) & np.isfinite(k_) & np.isfinite(x_) & (out[6] <= 1e-13)))
-            | (st == NOT_CONVERGED))
+            | (st == NOT_CONVERGED) | (st == OVERFLOW))
     if over.any() and dtype is float and np.finfo(np.longdouble).max > np.finfo(float).max:
         i = np.flatnonzero(over)
         g = _root_typed(plan, s[i].astype(np.longdouble), want_est)
@@ -44,6 +44,7 @@ def _start(table, lt: np.ndarray, fallback: np.ndarray, end: float, edge: bool, 
     """Newton's starting points from a log-log table (``fallback`` where there is none), kept
     inside the bracket: below end/2 in the distance to the end, below 3/4 of a finite end."""
     v0 = (np.exp(table(lt)) if table is not None else fallback).astype(dtype)
+    v0 = np.where(np.isfinite(v0), v0, fallback.astype(dtype))     # a lazy table that has no samples
     if edge:
         return np.minimum(v0, end / 2)
     return np.minimum(v0, 0.75 * end) if math.isfinite(end) else v0
@@ -101,6 +102,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         plan, everywhere, edge, s, np.log(s), (plan.gamma_table, plan.gamma_edge_table), s / plan.k0, plan.hi,
         "f", lambda e_: lambda v, D=plan.k["D" + e_]: plan.k0 + D(v), "D", "d2f", want_est)
     status[~conv] = NOT_CONVERGED
+    status[_below_range(~conv, edge, gvar)] = OVERFLOW
     k_lin = plan.k0 + dk
     # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
     # not a softened spring, an unresolved one; _root retries it in long double
@@ -114,6 +116,10 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     # --- x_eff = (f~')^-1(k_lin): f~'(x) - k0 = Delta k, in x_eff or in z = m - x_eff; then F_eff = f~(x_eff)
     good = status == OK
     ok_edge = good & (dk > plan.dk_edge)
+    if plan.profile is not None:    # k_nl not monotonic: the edge route only on a last piece rising to the end
+        last = plan.profile.pieces[-1]
+        at_last = plan.profile.index(dk) == len(plan.profile.pieces) - 1
+        ok_edge &= at_last if (last.rising and last.b >= plan.m) else False
     pieces = None if plan.profile is None else (lambda t, x0: _solve_on_pieces(plan, t, x0, plan.k0 + t))
     # no table where f~' - k0 is never positive on the sampled range (k_nl flat, then falling): start at 1
     x_eff, xvar, err_x, conv, feff, dG = _inverse_map(
@@ -122,6 +128,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     status[good & (x_eff < -1.5)] = NOT_INVERTIBLE     # _solve_on_pieces: no unique preimage, or none
     status[good & (x_eff < 0) & (x_eff > -1.5)] = BEYOND_KNL
     status[good & ~conv] = NOT_CONVERGED
+    status[_below_range(good & ~conv, ok_edge, xvar)] = OVERFLOW
     route[(edge | ok_edge) & (status == OK)] = EDGE
     bad = status != OK
     feff[bad] = np.nan
@@ -133,6 +140,13 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
         est = _propagate(plan, s, gvar, dk, d2, xvar, feff, dG, err_g, err_x, edge, ok_edge, eps)
         est[bad] = np.inf
     return feff, k_lin, x_eff, status, route, est, np.where(bad, 0.0, err_g + err_x)
+
+
+def _below_range(failed: np.ndarray, edge: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """Failed edge inversions whose bracket closed on the smallest number of the dtype: the
+    distance to the end is below its range (atanh(x/2) at sigma = 1e10: y = 4 exp(-2e10)),
+    an overflow of the chain, not a solver that failed."""
+    return failed & edge & (var <= 16 * np.finfo(var.dtype).smallest_subnormal)
 
 
 def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarray):

@@ -87,10 +87,6 @@ def _build_tables(plan: Plan) -> None:
         if math.isfinite(plan.m):
             plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
             plan.x_edge_table = _Lazy(lambda: _edge_table(k["G_e"], plan.m))
-            gz = k["G_e"](np.logspace(-160, np.log10(plan.m / 2), 3000))   # bounded k_nl?
-            top_g = gz[np.isfinite(gz)]
-            if top_g.size and not np.any(np.isinf(gz)):
-                plan.dk_max = float(np.max(top_g))
 
 
 def _edge_table(kernel: _Kernel, end: float) -> _Table | None:
@@ -109,4 +105,4 @@ class _Lazy:
         if self._build is not None:
             with np.errstate(all="ignore"):
                 self._table, self._build = self._build(), None
-        return self._table(lt)
+        return self._table(lt) if self._table is not None else np.full(np.shape(lt), np.nan)
