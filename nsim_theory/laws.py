@@ -322,7 +322,7 @@ class Law:
         from .forms import mp_value
         v = self.exact_end(which)
         if v.is_infinite:
-            return mpmath.inf if v.is_positive else mpmath.ninf
+            return mpmath.inf if v.is_extended_positive else mpmath.ninf
         return mp_value(v)
 
     def _end_exact(self, end: float) -> sp.Expr:
