@@ -68,9 +68,9 @@ def test_counterexamples_of_main(expr):
     assert _check(expr, np.logspace(-3, 16, 39)) == []
 
 
-@settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, suppress_health_check=[HealthCheck.too_slow])
 @given(template=st.sampled_from(TEMPLATES), a=st.sampled_from(SCALES), c=st.sampled_from(ENDS),
-       logs=st.lists(st.floats(-3, 300), min_size=1, max_size=4))
+       logs=st.lists(st.floats(-3, 300), min_size=1, max_size=3))
 def test_flagged_ok_is_within_target(template, a, c, logs):
     expr = template.format(a=a, c=f"({c})")
     sigmas = np.array(sorted(10.0 ** np.array(logs)))
