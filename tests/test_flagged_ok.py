@@ -33,6 +33,7 @@ TEMPLATES = (
     "x + {a}*tan(exp(x/{c}) - 1)",             # a pole at c*log(1 + pi/2)
     "{a}*atanh(x/{c})",                        # a logarithmic end at c
     "{a}*(x + x**3)/sqrt(1 - (x/{c})**2)",     # a square-root end, odd
+    "{a}*tan(x + x**3/{c})",                   # a pole sympy does not recognise: the float end
 )
 SCALES = ("1", "3", "1/7", "5/2")
 ENDS = ("1", "2", "sqrt(2)", "3/7", "pi/3", "sqrt(3)/2")
@@ -62,9 +63,10 @@ def _check(expr: str, sigmas: np.ndarray) -> list[tuple[float, float]]:
     return bad
 
 
-@pytest.mark.parametrize("expr", ["x/sqrt(2 - x**2)", "x + tan(exp(x) - 1)"])
+@pytest.mark.parametrize("expr", ["x/sqrt(2 - x**2)", "x + tan(exp(x) - 1)", "tan(x + x**3)"])
 def test_counterexamples_of_main(expr):
-    """The two laws of issue 10 over the whole stress range (on main: 12 and 24 points ok but wrong)."""
+    """The two laws of issue 10 over the whole stress range (on main: 12 and 24 points ok but wrong,
+    up to 8.8e-5 and 1.3e-4), and a pole whose end is a float (on main: 10 of 18, up to 1.4e-3)."""
     assert _check(expr, np.logspace(-3, 16, 39)) == []
 
 

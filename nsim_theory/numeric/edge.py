@@ -68,26 +68,50 @@ def _is_zero(v: sp.Expr) -> bool:
     return near and sp.simplify(v) == 0
 
 
+def _near(v: sp.Expr) -> sp.Float | None:
+    """v (a number without x) as a 17-digit Float where it is tiny but not zero (|v| < 1e-6: an end
+    not recognised exactly, whose float lies within rounding of the break), else None. The
+    float64 kernel then gets v correctly rounded instead of the difference that makes it."""
+    if v.free_symbols or _is_zero(v):
+        return None
+    try:
+        with mpmath.workdps(60):
+            c = complex(sp.N(v, 60))
+    except (TypeError, ValueError):
+        return None
+    return sp.Float(sp.N(v, 30), 17) if c.imag == 0 and 0 < abs(c.real) < 1e-6 else None
+
+
 def _stabilize(e: sp.Expr) -> sp.Expr:
     if not e.has(X) or e.is_Atom:
         return e
     args = [_stabilize(a) for a in e.args]
     if isinstance(e, sp.Pow):
         base, p = args
-        if base.has(X) and not p.has(X) and _is_zero(_at0(base)):
-            base = _small(base)
+        if base.has(X) and not p.has(X):
+            b0 = _at0(base)
+            if _is_zero(b0):
+                base = _small(base)
+            elif (c := _near(b0)) is not None:
+                base = c + _small(base - b0)
         return sp.Pow(base, p)
     if isinstance(e, sp.tan):
         (u,) = args
         u0 = _at0(u)
         if _is_zero(sp.cos(u0)):
             return -1 / sp.tan(_small(u - u0))
+        if not u0.free_symbols:       # near a pole (pi/2 + k pi) it does not land on exactly
+            pole = (sp.floor(sp.N(u0 / sp.pi, 30)) + sp.Rational(1, 2)) * sp.pi
+            if (c := _near(u0 - pole)) is not None:
+                return -1 / sp.tan(c + _small(u - u0))
         return sp.tan(u)
     if isinstance(e, sp.log):
         (u,) = args
         u0 = _at0(u)
         if _is_zero(u0):
             return sp.log(_small(u))
+        if (c := _near(u0)) is not None:
+            return sp.log(c + _small(u - u0))
         if _is_zero(u0 - 1):
             return log1p(_small(u - 1))
         return sp.log(u)
