@@ -49,6 +49,7 @@ def log_periodic_law(period: float):
     odd = lambda x: (f(x) - f(-x)) / 2           # noqa: E731
     inf = math.inf
     return SimpleNamespace(mp=SimpleNamespace(f=f, odd=odd), domain=(-inf, inf), odd_domain=(-inf, inf),
+                           mp_end=lambda which="hi": mpmath.ninf if which == "lo" else mpmath.inf,
                            name=f"log-periodic (period {period:.4g} in log k)")
 
 
