@@ -64,6 +64,7 @@ def clear_shape_caches() -> None:
     from .. import domain, existence, forms, laws, numeric
     for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
                numeric._tree_closed_form, numeric._taylor_program, numeric.kernels._in_distance_to,
+               numeric.kernels._edge_kernel_forms, numeric.edge.stable_near_zero,
                domain._linear_root, existence._wide_form):
         fn.cache_clear()
     clear_law_caches()

@@ -25,7 +25,7 @@ measuring it against mpmath when the law is prepared (once, cached per law).
 The package is split along the routes of the evaluator (each module one job):
 :mod:`.evaluator` (the entry point, the choice of route per point), :mod:`.plan` (what is
 prepared once per law), :mod:`.kernels` and :mod:`.calibration` (the float64 kernels and their
-measurement against mpmath), :mod:`.series` (the weak regime near sigma = 0), :mod:`.closed`
+measurement against mpmath), :mod:`.edge` (edge kernels rewritten without cancellation at the end), :mod:`.series` (the weak regime near sigma = 0), :mod:`.closed`
 (closed forms), :mod:`.root` (map by map, near a domain end, in long double) with
 :mod:`.newton` (the vectorised inversion), :mod:`.tables` (Newton's starting points),
 :mod:`.codes` and :mod:`.result` (what a point's status and route mean, the result type).
