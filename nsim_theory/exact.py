@@ -88,7 +88,11 @@ def invert_increasing(g: Callable, dg: Callable, target, lo, hi, *, what: str, p
         if mpmath.isinf(hi) and mpmath.mag(b) > _MAX_MAG:
             raise ConvergenceError(f"{what}: no bracket for the target {mpmath.nstr(target, 8)} up to "
                                    f"x = {mpmath.nstr(a, 3)} (the function stays below it: bounded?)")
-        if g(b) >= target:
+        try:
+            above = g(b) >= target
+        except ZeroDivisionError:   # b rounds onto the pole at this precision (x/(1 - x/sqrt(2)) at 1e65)
+            raise EdgeUnresolved(f"{what}: x = {mpmath.nstr(b, 8)} rounds onto the end at {mpmath.mp.dps} digits") from None
+        if above:
             break
         a, b = b, grow(b)
     else:

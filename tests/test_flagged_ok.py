@@ -70,6 +70,18 @@ def test_counterexamples_of_main(expr):
     assert _check(expr, np.logspace(-3, 16, 39)) == []
 
 
+@pytest.mark.parametrize("expr, sigma", [
+    ("(5/2)*(x + x**3)/sqrt(1 - (x/(sqrt(3)/2))**2)", 9.48128048518401e146),   # main: 2.9e8, ok
+    ("x/(1 - x/sqrt(2))", 1e65),     # main's feff_exact: ZeroDivisionError (the bracket rounded onto the pole)
+])
+def test_found_by_the_fuzz(expr, sigma):
+    """Found by the property test below (random runs): on main the first was flagged ok at
+    2.894e8 (the truth is 9.48e146; now OVERFLOW: k_lin ~ sigma**3 is beyond float64), the
+    second raised an untyped ZeroDivisionError in the exact route."""
+    assert _check(expr, np.array([sigma])) == []
+    assert _exact(expr, sigma) == pytest.approx(sigma * (1 if "sqrt(3)" in expr else 2 ** -0.5), rel=1e-12)
+
+
 @settings(max_examples=20, suppress_health_check=[HealthCheck.too_slow])
 @given(template=st.sampled_from(TEMPLATES), a=st.sampled_from(SCALES), c=st.sampled_from(ENDS),
        logs=st.lists(st.floats(-3, 300), min_size=1, max_size=3))
