@@ -20,6 +20,7 @@ from .errors import ConvergenceError, DomainError, NotInvertibleError
 from .domain import classical_diff
 from .existence import knl_profile
 from .forms import mp_value
+from .kinks import refine
 from .laws import Law, X, as_law
 
 __all__ = ["EdgeUnresolved", "ExactPoint", "feff_exact", "feff_exact_many", "feff_fixed_precision", "invert_increasing"]
@@ -270,15 +271,29 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
     if k_lin == k0:   # k_lin - k0 below this precision: provisional, feff_exact raises the precision
         return ExactPoint(sigma, gamma, k_lin, zero, zero, digits, dps), edge
     piece = knl_profile(law).piece_for(k_lin - k0, k_lin)    # the one monotone piece of k_nl holding k_lin
-    end = (mpmath.inf if math.isinf(piece.b) else
-           mp_value(law._end_exact(piece.b)) if piece.b == law.odd_domain[1] else mpmath.mpf(piece.b))
+    start, end = _piece_ends(law, piece)
     what = f"(f~')^-1({mpmath.nstr(k_lin, 8)})"
     if piece.rising:
-        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, piece.a, end, what=what, pole=math.isinf(piece.k_b))
+        x_eff = invert_increasing(mp.dodd, mp.d2odd, k_lin, start, end, what=what, pole=math.isinf(piece.k_b))
     else:   # a unique preimage on a falling piece: solve -k_nl(x) = -k_lin
-        x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, piece.a, end, what=what)
+        x_eff = invert_increasing(lambda x: -mp.dodd(x), lambda x: -mp.d2odd(x), -k_lin, start, end, what=what)
     edge = max(edge, _edge_digits(x_eff, end))
     return ExactPoint(sigma, gamma, k_lin, x_eff, mp.odd(x_eff), digits, dps), edge
+
+
+def _piece_ends(law: Law, piece) -> tuple:
+    """A piece's ends at the working precision: a kink of f~ located to it (k_nl jumps there, so
+    a float end off by one ulp would put a sliver of the next piece inside the bracket), the
+    exact end of the odd domain (pi/2 for tan), an extremum of k_nl at its 40 digits."""
+    def at(x: float, x_mp, kink: bool):
+        if math.isinf(x):
+            return mpmath.inf
+        if kink:
+            return refine(law, x_mp)
+        if x == law.odd_domain[1]:
+            return mp_value(law._end_exact(x))
+        return +x_mp if x_mp is not None else mpmath.mpf(x)
+    return at(piece.a, piece.a_mp, piece.kink_a), at(piece.b, piece.b_mp, piece.kink_b)
 
 
 def feff_exact_many(law: Law | str, sigmas: Iterable, digits: int = 50) -> list[ExactPoint]:

@@ -37,7 +37,7 @@ from __future__ import annotations
 from .calibration import _KERNEL_SAFETY, _calibrate, _overflows, _reference, _rel_error, _score, _taylor_switch
 from .closed import (_CLOSED_MATCH, SIGMA, _build_closed, _closed, _closed_error_vs_mpmath, _invert_tree,
                      _stable_rewrite, _tree_closed_form)
-from .codes import (BEYOND_KNL, BEYOND_RANGE, CLOSED, EDGE, EPS, EXTENDED, LOW_ACCURACY, METHODS, NEGATIVE, NONE,
+from .codes import (IN_JUMP, BEYOND_KNL, BEYOND_RANGE, CLOSED, EDGE, EPS, EXTENDED, LOW_ACCURACY, METHODS, NEGATIVE, NONE,
                     NOT_A_NUMBER, NOT_CONVERGED, NOT_INVERTIBLE, OK, OVERFLOW, ROOT, ROUTE_NAMES, SERIES, SOFTENED,
                     STATUS_MESSAGES, TARGET_RTOL, ZERO, _STATUS_ERROR)
 from .evaluator import _CHUNK, _STRING_LAWS, _as_law_cached, _evaluate_block, _raise_first, _scatter, evaluate
@@ -75,6 +75,6 @@ from ..shape_cache import cached_step
 __all__ = [
     "evaluate", "FeffArrays", "prepare", "Plan",
     "STATUS_MESSAGES", "ROUTE_NAMES", "OK", "NEGATIVE", "BEYOND_RANGE", "SOFTENED", "BEYOND_KNL",
-    "NOT_INVERTIBLE", "NOT_CONVERGED", "NOT_A_NUMBER", "OVERFLOW", "LOW_ACCURACY",
+    "NOT_INVERTIBLE", "NOT_CONVERGED", "NOT_A_NUMBER", "OVERFLOW", "LOW_ACCURACY", "IN_JUMP",
     "ZERO", "SERIES", "CLOSED", "ROOT", "EDGE", "EXTENDED", "NONE", "TARGET_RTOL", "METHODS",
 ]

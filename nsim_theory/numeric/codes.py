@@ -12,6 +12,7 @@ TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW
 # ---------------------------------------------------------------------------- status
 OK, NEGATIVE, BEYOND_RANGE, SOFTENED, BEYOND_KNL = 0, 1, 2, 3, 4
 NOT_INVERTIBLE, NOT_CONVERGED, NOT_A_NUMBER, OVERFLOW, LOW_ACCURACY = 5, 6, 7, 8, 9
+IN_JUMP = 10
 
 STATUS_MESSAGES: dict[int, str] = {
     OK: "ok",
@@ -20,17 +21,20 @@ STATUS_MESSAGES: dict[int, str] = {
     SOFTENED: "k_lin <= k0: the spring softens (or stays linear) under this stress, so no probe "
               "force reproduces its stiffness and NSIM has no answer",
     BEYOND_KNL: "k_lin beyond sup f~': no probe displacement reaches this stiffness",
-    NOT_INVERTIBLE: "the odd part of f is linear: k_nl is constant and F_eff does not exist",
+    NOT_INVERTIBLE: "k_nl = f~' does not take k_lin at exactly one displacement (the odd part of f is linear, "
+                    "or k_lin is reached at two or more displacements): F_eff does not exist",
     NOT_CONVERGED: "an inversion did not converge",
     NOT_A_NUMBER: "sigma is NaN",
     OVERFLOW: "the result is beyond the float64 range even in extended precision",
     LOW_ACCURACY: "value returned, but its estimated relative error exceeds TARGET_RTOL "
                   "(use nsim_theory.exact.feff_exact for this point)",
+    IN_JUMP: "k_lin is inside a jump of k_nl = f~' at a kink of f and reached nowhere else: no probe "
+             "displacement has this stiffness, so F_eff does not exist",
 }
 _STATUS_ERROR: dict[int, type[NsimError]] = {
     NEGATIVE: DomainError, BEYOND_RANGE: DomainError, SOFTENED: DomainError, BEYOND_KNL: DomainError,
     NOT_INVERTIBLE: NotInvertibleError, NOT_CONVERGED: ConvergenceError, NOT_A_NUMBER: DomainError,
-    OVERFLOW: DomainError,
+    OVERFLOW: DomainError, IN_JUMP: DomainError,
 }
 
 # ---------------------------------------------------------------------------- route

@@ -10,7 +10,7 @@ import sympy as sp
 from ..errors import NotInvertibleError
 from ..laws import Law, as_law
 from .closed import _closed
-from .codes import (_STATUS_ERROR, BEYOND_KNL, BEYOND_RANGE, LOW_ACCURACY, METHODS, NEGATIVE, NONE, NOT_A_NUMBER,
+from .codes import (_STATUS_ERROR, IN_JUMP, BEYOND_KNL, BEYOND_RANGE, LOW_ACCURACY, METHODS, NEGATIVE, NONE, NOT_A_NUMBER,
                     NOT_INVERTIBLE, OK, OVERFLOW, STATUS_MESSAGES, TARGET_RTOL, ZERO)
 from .plan import Plan, prepare
 from .result import FeffArrays
@@ -159,6 +159,7 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         amb = (status == OK) & ~zero & (which < 0)
         status[amb & (which == -2)] = NOT_INVERTIBLE
         status[amb & (which == -1)] = BEYOND_KNL
+        status[amb & (which == -3)] = IN_JUMP
         feff[amb] = k_lin[amb] = x_eff[amb] = np.nan
         route[amb] = NONE
         if est is not None:

@@ -15,6 +15,7 @@ from sympy.codegen.rewriting import optimize, optims_c99
 
 from ..domain import NUMPY_MODULES, classical_diff
 from ..forms import abstract_numbers, bounded
+from ..kinks import first_kinks
 from ..laws import Law, X
 from ..shape_cache import cached_step
 from .series import _horner
@@ -203,10 +204,11 @@ def _side_exprs(law: Law) -> tuple[sp.Expr, sp.Expr, float, float]:
     branches, are used only below where they stop (the caller caps them), the weak series not.
     """
     fR, fL = law._branch_symbolic(+1), law._branch_symbolic(-1)
-    if not law.symbolic.has(sp.Piecewise) or _switches_at_0_only(law.symbolic):
-        return fR, fL, math.inf, math.inf
     lo, hi = law.domain
-    right, left = _branch_extent(law.f, +1), _branch_extent(law.f, -1)
+    # Min, Max, Abs, sign, Heaviside (and Piecewise) switching away from 0 (nsim_theory.kinks)
+    right, left = first_kinks(law)
+    if law.symbolic.has(sp.Piecewise) and not _switches_at_0_only(law.symbolic):
+        right, left = min(right, _branch_extent(law.f, +1)), min(left, _branch_extent(law.f, -1))
     if right >= hi and left >= min(-lo, hi):
         return fR, fL, math.inf, math.inf
     return law.symbolic, law.symbolic, right, left

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .codes import BEYOND_KNL, EDGE, EXTENDED, NONE, NOT_CONVERGED, NOT_INVERTIBLE, OK, ROOT, SOFTENED
+from .codes import IN_JUMP, BEYOND_KNL, EDGE, EXTENDED, NONE, NOT_CONVERGED, NOT_INVERTIBLE, OK, ROOT, SOFTENED
 from .newton import _newton
 
 if TYPE_CHECKING:
@@ -119,8 +119,10 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     x_eff, xvar, err_x, conv, feff, dG = _inverse_map(
         plan, good, ok_edge, dk, np.log(np.where(good, dk, 1.0)), (plan.x_table, plan.x_edge_table), np.ones(n),
         plan.m, "G", lambda e_: plan.k["d2odd" + e_], "odd", "d2odd", want_est, pieces)
-    status[good & (x_eff < -1.5)] = NOT_INVERTIBLE     # _solve_on_pieces: no unique preimage, or none
-    status[good & (x_eff < 0) & (x_eff > -1.5)] = BEYOND_KNL
+    status[good & (x_eff == -2)] = NOT_INVERTIBLE     # _solve_on_pieces: no unique preimage, or none
+    status[good & (x_eff == -1)] = BEYOND_KNL
+    status[good & (x_eff == -3)] = IN_JUMP
+    status[good & (x_eff < 0) & (status == OK)] = NOT_CONVERGED
     status[good & ~conv] = NOT_CONVERGED
     route[(edge | ok_edge) & (status == OK)] = EDGE
     bad = status != OK
@@ -139,10 +141,10 @@ def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarr
     """(f~')^-1 where k_nl is not monotonic: each stiffness on the one piece holding it.
 
     Returns (x, converged, error) with x = -2 where the preimage is not unique, -1 where
-    there is none (the caller flags them)."""
+    there is none, -3 where there is none because k_lin is inside a jump (the caller flags them)."""
     G, dG = plan.k["G"], plan.k["d2odd"]
     which = plan.profile.index(dk)
-    x = np.where(which == -2, -2.0, -1.0).astype(dk.dtype)
+    x = np.where(which < 0, which, -1).astype(dk.dtype)
     conv = np.zeros(dk.size, bool)
     err = np.full(dk.size, np.inf)
     for j, piece in enumerate(plan.profile.pieces):
