@@ -62,8 +62,9 @@ NUMPY_MODULES = [{"LambertW": _lambertw_real}, "numpy"]
 def one_sided(expr: sp.Expr, side: int) -> sp.Expr:
     """expr as it is just right (side=+1) or left (-1) of x = 0: each Abs(u), sign(u),
     Heaviside(u) whose argument vanishes at 0 replaced by its smooth form on that side
-    (x*Abs(x) -> x**2 on the right, -x**2 on the left), so Taylor coefficients at 0 are
-    those of the branch, not of sympy's average at the kink."""
+    (x*Abs(x) -> x**2 on the right, -x**2 on the left), and each Min/Max whose arguments
+    meet at 0 by the one it selects on that side (Min(exp(x), 1) -> 1 on the right), so Taylor
+    coefficients and slopes at 0 are those of the branch, not of sympy's average at the kink."""
     probe = sp.Rational(side, 10**30)
 
     def side_sign(u):
@@ -81,6 +82,18 @@ def one_sided(expr: sp.Expr, side: int) -> sp.Expr:
         if isinstance(e, sp.sign):
             return sp.Integer(s)
         return sp.Integer(1 if s > 0 else 0)
+
+    def pick(e):
+        args = e.args
+        if len({a.subs(X, 0) for a in args}) != 1:
+            return e
+        vals = [a.subs(X, probe) for a in args]
+        for a, v in zip(args, vals):
+            ds = [(w - v) if isinstance(e, sp.Min) else (v - w) for w in vals]
+            if all(d.is_nonnegative for d in ds):
+                return a
+        return e
+    expr = expr.replace(lambda e: isinstance(e, (sp.Min, sp.Max)) and e.has(X), pick)
     return expr.replace(lambda e: isinstance(e, (sp.Abs, sp.sign, sp.Heaviside)) and e.args[0].has(X), fix)
 
 

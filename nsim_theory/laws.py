@@ -18,7 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
-from .domain import law_domain
+from .domain import law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
@@ -396,7 +396,8 @@ class Law:
             if f0 != 0 and not _is_zero(self._num(f0)):
                 raise LawError(f"f(0) = {self._num(f0)} for f(x) = {self.f}: a force-extension law has "
                                "f(0) = 0 (subtract the constant)")
-        slopes_sym = [form_of(self._branch_symbolic(s), self._symbols).df0 for s in (+1, -1)]
+        # one-sided: a Min, Max or Abs that switches at 0 hides a jump of f' from the branch itself
+        slopes_sym = [form_of(one_sided(self._branch_symbolic(s), s), self._symbols).df0 for s in (+1, -1)]
         slopes = [self._num(s) for s in slopes_sym]
         with mpmath.workdps(30):
             vals = [_mp_number(s) for s in slopes]

@@ -36,7 +36,8 @@ from hypothesis.strategies import SearchStrategy
 from .errors import DomainError, LawError, NotInvertibleError, NotMonotonicError, NsimError, ParseError
 from .laws import Law
 
-__all__ = ["FAMILIES", "laws", "stresses", "invalid_laws", "InvalidLaw", "law_from_family", "buckling_knl_rises"]
+__all__ = ["FAMILIES", "laws", "stresses", "invalid_laws", "InvalidLaw", "law_from_family", "buckling_knl_rises",
+           "KINK_KINDS", "kink_laws"]
 
 FAMILIES: dict[str, str] = {
     "polynomial": "k0 (x + a2/2 x^2 + a3/3 x^3 + a5/5 x^5), a2 >= 0, a3 > 0, a5 >= 0 (SI Eq. 17)",
@@ -278,3 +279,76 @@ def invalid_laws() -> SearchStrategy[InvalidLaw]:
                                        DomainError, "evaluate", -c)),
     ]
     return st.one_of(cases)
+
+
+# ---------------------------------------------------------------------------- kink laws
+KINK_KINDS: dict[str, str] = {
+    "minmax": "Min or Max of two smooth laws with the same k0 (a polynomial, an exponential): they touch at 0 "
+              "(no kink there) and cross away from it, where f' jumps",
+    "piecewise_d2": "Piecewise switching at x0 != 0 (either side) to a quadratic continuing f and f': f'' jumps",
+    "piecewise_d1": "Piecewise switching at x0 != 0 (either side) to a quadratic continuing f only: f' jumps",
+    "abs": "a smooth law plus w (|x - c| - |c|), 0 < w < k0, c != 0: f' jumps by 2 w at c",
+}
+
+
+def _exact_number(v: float) -> "sympy.Rational":
+    import sympy as sp
+    return sp.Rational(repr(float(v)))
+
+
+def _smooth(kind: str, k0, a2, a3, mu):
+    import sympy as sp
+    from .parsing import X
+    if kind == "exponential":
+        return k0 * (sp.exp(mu * X) - 1) / mu
+    return k0 * (X + a2 / 2 * X ** 2 + a3 / 3 * X ** 3)
+
+
+def kink_laws(*, kinds: Iterable[str] | None = None) -> SearchStrategy[Law]:
+    """Laws with kinks away from 0 (see :data:`KINK_KINDS`), where k_nl = f~' jumps.
+
+    Every draw is a valid law (f(0) = 0, f' continuous at 0 and positive in tension); F_eff
+    exists at some stresses, not at others (k_lin inside a jump of k_nl, or reached twice):
+    for testing that every route answers, or flags, the same points. Parameters are exact
+    (rationals of the drawn floats), so f is continuous at its kinks exactly.
+    """
+    import sympy as sp
+    from .parsing import X
+    names = list(KINK_KINDS) if kinds is None else list(kinds)
+    unknown = [k for k in names if k not in KINK_KINDS]
+    if unknown or not names:
+        raise InvalidArgument(f"kinds={names!r}: choose one or more of {', '.join(KINK_KINDS)}")
+    q = lambda lo, hi: st.floats(lo, hi, allow_nan=False).map(lambda v: _exact_number(round(v, 6)))  # noqa: E731
+    k0s = st.sampled_from([sp.Integer(1), sp.Integer(2), sp.Rational(1, 2)])
+    smooth = st.tuples(st.sampled_from(["polynomial", "exponential"]), q(0, 2), q(0.1, 2), q(0.5, 5))
+
+    def minmax(t) -> Law:
+        op, k0, (ka, a2, a3, mu), (kb, b2, b3, nu) = t
+        ga, gb = _smooth(ka, k0, a2, a3, mu), _smooth(kb, k0, b2, b3, nu)
+        return Law(op(ga, gb), name=f"{op.__name__}({ga}, {gb})")
+
+    def piecewise(t, jump_slope: bool) -> Law:
+        k0, (kg, a2, a3, mu), x0, s2, J = t
+        g = _smooth(kg, k0, a2, a3, mu)
+        g0, g1 = g.subs(X, x0), sp.diff(g, X).subs(X, x0)
+        s1 = g1 * J if jump_slope else g1
+        cont = g0 + s1 * (X - x0) + (s2 if x0 > 0 else -s2) * (X - x0) ** 2
+        expr = sp.Piecewise((g, X < x0), (cont, True)) if x0 > 0 else sp.Piecewise((cont, X < x0), (g, True))
+        return Law(expr, name=str(expr))
+
+    def with_abs(t) -> Law:
+        k0, (kg, a2, a3, mu), c, w = t
+        g = _smooth(kg, k0, a2, a3, mu)
+        expr = g + w * k0 * (sp.Abs(X - c) - abs(c))
+        return Law(expr, name=str(expr))
+
+    x0s = st.one_of(q(0.2, 3), q(-3, -0.2))
+    cases = {
+        "minmax": st.tuples(st.sampled_from([sp.Min, sp.Max]), k0s, smooth, smooth).filter(
+            lambda t: t[2] != t[3]).map(minmax),
+        "piecewise_d2": st.tuples(k0s, smooth, x0s, q(0, 3), st.just(1)).map(lambda t: piecewise(t, False)),
+        "piecewise_d1": st.tuples(k0s, smooth, x0s, q(0, 3), q(0.3, 3).filter(lambda v: abs(v - 1) > 0.05)).map(
+            lambda t: piecewise(t, True)),
+        "abs": st.tuples(k0s, smooth, x0s, q(0.05, 0.95)).map(with_abs),
+    }
+    return st.one_of([cases[k] for k in names])
