@@ -18,7 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
-from .domain import law_domain, one_sided
+from .domain import classical_diff, law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
@@ -396,8 +396,7 @@ class Law:
             if f0 != 0 and not _is_zero(self._num(f0)):
                 raise LawError(f"f(0) = {self._num(f0)} for f(x) = {self.f}: a force-extension law has "
                                "f(0) = 0 (subtract the constant)")
-        # one-sided: a Min, Max or Abs that switches at 0 hides a jump of f' from the branch itself
-        slopes_sym = [form_of(one_sided(self._branch_symbolic(s), s), self._symbols).df0 for s in (+1, -1)]
+        slopes_sym = [form_of(self._branch_symbolic(s), self._symbols).df0 for s in (+1, -1)]
         slopes = [self._num(s) for s in slopes_sym]
         with mpmath.workdps(30):
             vals = [_mp_number(s) for s in slopes]
@@ -407,6 +406,12 @@ class Law:
         if slopes_sym[0] != slopes_sym[1] and not _is_zero(slopes[0] - slopes[1]):
             raise LawError(f"f' jumps at x = 0 (f'(0+) = {slopes[0]}, f'(0-) = {slopes[1]}): "
                            "k_lin and k0 would start from different k0")
+        if self.f.has(sp.Abs, sp.Min, sp.Max, sp.sign, sp.Heaviside):
+            # a Min, Max or Abs switching at 0 hides a jump of f' inside one branch (sympy's f'(0) is the mean)
+            sides = [classical_diff(one_sided(self.branch(s), s)).subs(X, 0) for s in (+1, -1)]
+            if sides[0] != sides[1] and not _is_zero(sides[0] - sides[1]):
+                raise LawError(f"f' jumps at x = 0 (f'(0+) = {sides[0]}, f'(0-) = {sides[1]}): "
+                               "k_lin and k0 would start from different k0")
         if all(map(math.isinf, self.domain)) and not self.symbolic.has(sp.Piecewise):
             proved, note = self._form.proved_increasing(self._signs)
             if note:

@@ -291,17 +291,7 @@ KINK_KINDS: dict[str, str] = {
 }
 
 
-def _exact_number(v: float) -> "sympy.Rational":
-    import sympy as sp
-    return sp.Rational(repr(float(v)))
-
-
-def _smooth(kind: str, k0, a2, a3, mu):
-    import sympy as sp
-    from .parsing import X
-    if kind == "exponential":
-        return k0 * (sp.exp(mu * X) - 1) / mu
-    return k0 * (X + a2 / 2 * X ** 2 + a3 / 3 * X ** 3)
+_SMOOTH = {"polynomial": "k0*(x + {p}2/2*x**2 + {p}3/3*x**3)", "exponential": "k0*(exp({p}mu*x) - 1)/{p}mu"}
 
 
 def kink_laws(*, kinds: Iterable[str] | None = None) -> SearchStrategy[Law]:
@@ -309,46 +299,53 @@ def kink_laws(*, kinds: Iterable[str] | None = None) -> SearchStrategy[Law]:
 
     Every draw is a valid law (f(0) = 0, f' continuous at 0 and positive in tension); F_eff
     exists at some stresses, not at others (k_lin inside a jump of k_nl, or reached twice):
-    for testing that every route answers, or flags, the same points. Parameters are exact
-    (rationals of the drawn floats), so f is continuous at its kinks exactly.
+    for testing that every route answers, or flags, the same points. The kink position and
+    the jumps are parameters (a few shapes, so the symbolic work is shared; values exact as
+    typed, so f is continuous at its kink exactly).
     """
-    import sympy as sp
-    from .parsing import X
     names = list(KINK_KINDS) if kinds is None else list(kinds)
+    if isinstance(kinds, str):
+        raise InvalidArgument(f"kinds={kinds!r}: pass a list of names, e.g. kinds=[{kinds!r}]")
     unknown = [k for k in names if k not in KINK_KINDS]
     if unknown or not names:
         raise InvalidArgument(f"kinds={names!r}: choose one or more of {', '.join(KINK_KINDS)}")
-    q = lambda lo, hi: st.floats(lo, hi, allow_nan=False).map(lambda v: _exact_number(round(v, 6)))  # noqa: E731
-    k0s = st.sampled_from([sp.Integer(1), sp.Integer(2), sp.Rational(1, 2)])
-    smooth = st.tuples(st.sampled_from(["polynomial", "exponential"]), q(0, 2), q(0.1, 2), q(0.5, 5))
+    q = lambda lo, hi: st.floats(lo, hi, allow_nan=False).map(lambda v: round(v, 6))  # noqa: E731
+    k0s = st.sampled_from([1.0, 2.0, 0.5])
+
+    def smooth(prefix: str):
+        """(expression, parameters) of a smooth law with k0: a polynomial or an exponential."""
+        return st.one_of(
+            st.tuples(q(0, 2), q(0.1, 2)).map(lambda t: (_SMOOTH["polynomial"].format(p=prefix),
+                                                          {prefix + "2": t[0], prefix + "3": t[1]})),
+            q(0.5, 5).map(lambda v: (_SMOOTH["exponential"].format(p=prefix), {prefix + "mu": v})))
 
     def minmax(t) -> Law:
-        op, k0, (ka, a2, a3, mu), (kb, b2, b3, nu) = t
-        ga, gb = _smooth(ka, k0, a2, a3, mu), _smooth(kb, k0, b2, b3, nu)
-        return Law(op(ga, gb), name=f"{op.__name__}({ga}, {gb})")
+        op, k0, (ga, pa), (gb, pb) = t
+        return Law(f"{op}({ga}, {gb})", k0=k0, **pa, **pb)
 
     def piecewise(t, jump_slope: bool) -> Law:
-        k0, (kg, a2, a3, mu), x0, s2, J = t
-        g = _smooth(kg, k0, a2, a3, mu)
-        g0, g1 = g.subs(X, x0), sp.diff(g, X).subs(X, x0)
-        s1 = g1 * J if jump_slope else g1
-        cont = g0 + s1 * (X - x0) + (s2 if x0 > 0 else -s2) * (X - x0) ** 2
-        expr = sp.Piecewise((g, X < x0), (cont, True)) if x0 > 0 else sp.Piecewise((cont, X < x0), (g, True))
-        return Law(expr, name=str(expr))
+        k0, (g, pg), x0, s2, J = t
+        gx0 = g.replace("x", "x0").replace("ex0p", "exp")
+        slope = f"k0*(1 + a2*x0 + a3*x0**2)" if "a2" in pg else "k0*exp(amu*x0)"
+        s1 = f"J*{slope}" if jump_slope else slope
+        sign = "+" if x0 > 0 else "-"
+        cont = f"{gx0} + {s1}*(x - x0) {sign} s2*(x - x0)**2"
+        text = (f"Piecewise(({g}, x < x0), ({cont}, True))" if x0 > 0
+                else f"Piecewise(({cont}, x < x0), ({g}, True))")
+        return Law(text, k0=k0, x0=x0, s2=s2, **pg, **({"J": J} if jump_slope else {}))
 
     def with_abs(t) -> Law:
-        k0, (kg, a2, a3, mu), c, w = t
-        g = _smooth(kg, k0, a2, a3, mu)
-        expr = g + w * k0 * (sp.Abs(X - c) - abs(c))
-        return Law(expr, name=str(expr))
+        k0, (g, pg), c, w = t
+        return Law(f"{g} + w*k0*(Abs(x - c) - Abs(c))", k0=k0, c=c, w=w, **pg)
 
     x0s = st.one_of(q(0.2, 3), q(-3, -0.2))
     cases = {
-        "minmax": st.tuples(st.sampled_from([sp.Min, sp.Max]), k0s, smooth, smooth).filter(
-            lambda t: t[2] != t[3]).map(minmax),
-        "piecewise_d2": st.tuples(k0s, smooth, x0s, q(0, 3), st.just(1)).map(lambda t: piecewise(t, False)),
-        "piecewise_d1": st.tuples(k0s, smooth, x0s, q(0, 3), q(0.3, 3).filter(lambda v: abs(v - 1) > 0.05)).map(
+        "minmax": st.tuples(st.sampled_from(["Min", "Max"]), k0s, smooth("a"), smooth("b")).filter(
+            lambda t: t[2][1].get("a2", -1) != t[3][1].get("b2", -1)
+            and t[2][1].get("amu", -1) != t[3][1].get("bmu", -1)).map(minmax),
+        "piecewise_d2": st.tuples(k0s, smooth("a"), x0s, q(0, 3), st.just(1.0)).map(lambda t: piecewise(t, False)),
+        "piecewise_d1": st.tuples(k0s, smooth("a"), x0s, q(0, 3), q(0.3, 3).filter(lambda v: abs(v - 1) > 0.05)).map(
             lambda t: piecewise(t, True)),
-        "abs": st.tuples(k0s, smooth, x0s, q(0.05, 0.95)).map(with_abs),
+        "abs": st.tuples(k0s, smooth("a"), x0s, q(0.05, 0.95)).map(with_abs),
     }
     return st.one_of([cases[k] for k in names])

@@ -12,6 +12,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
+from ..domain import classical_diff
 from ..forms import bind_mpmath, bounded, mp_value
 from ..laws import Law, X
 from ..shape_cache import cached_step
@@ -48,7 +49,9 @@ def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | No
         coeffs, d = [], expr
         for k in range(n):
             coeffs.append(d.subs(X, 0) / sp.factorial(k))
-            d = sp.factor_terms(sp.diff(d, X))   # keeps (1 + x)^(n - k) n (n - 1)... from swelling
+            # factor_terms keeps (1 + x)^(n - k) n (n - 1)... from swelling; classical_diff drops the
+            # DiracDelta(c) of Abs(x - c) with c a parameter (0 at x = 0: the kink is elsewhere)
+            d = sp.factor_terms(classical_diff(d))
         if any(c.has(sp.nan, sp.zoo, sp.oo, -sp.oo) for c in coeffs):
             raise ValueError("not analytic at 0")
         return coeffs
