@@ -59,15 +59,19 @@ def _lambertw_real(z, k=0):
 NUMPY_MODULES = [{"LambertW": _lambertw_real}, "numpy"]
 
 
-def one_sided(expr: sp.Expr, side: int) -> sp.Expr:
+def one_sided(expr: sp.Expr, side: int, values: dict | None = None) -> sp.Expr:
     """expr as it is just right (side=+1) or left (-1) of x = 0: each Abs(u), sign(u),
     Heaviside(u) whose argument vanishes at 0 replaced by its smooth form on that side
     (x*Abs(x) -> x**2 on the right, -x**2 on the left), and each Min/Max whose arguments
     meet at 0 by the one it selects on that side (Min(exp(x), 1) -> 1 on the right), so Taylor
-    coefficients and slopes at 0 are those of the branch, not of sympy's average at the kink."""
+    coefficients and slopes at 0 are those of the branch, not of sympy's average at the kink.
+    ``values`` (parameter symbol -> value) decide where the parameters leave it open; the
+    result keeps the symbols."""
     probe = sp.Rational(side, 10**30)
+    values = values or {}
 
     def side_sign(u):
+        u = u.xreplace(values)
         if u.subs(X, 0) != 0:
             return None
         v = u.subs(X, probe)
@@ -85,9 +89,9 @@ def one_sided(expr: sp.Expr, side: int) -> sp.Expr:
 
     def pick(e):
         args = e.args
-        if len({a.subs(X, 0) for a in args}) != 1:
+        if len({a.xreplace(values).subs(X, 0) for a in args}) != 1:
             return e
-        vals = [a.subs(X, probe) for a in args]
+        vals = [a.xreplace(values).subs(X, probe) for a in args]
         for a, v in zip(args, vals):
             ds = [(w - v) if isinstance(e, sp.Min) else (v - w) for w in vals]
             if all(d.is_nonnegative for d in ds):

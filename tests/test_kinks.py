@@ -228,7 +228,7 @@ def test_float64_and_exact_agree_on_kink_laws(law, exps):
     for i, s in enumerate(sig):
         got = _exact_kind(law, float(s))
         code = int(res.status[i])
-        where = (law.name, float(s), got, code, STATUS_MESSAGES[code])
+        where = (law.name, law.params, float(s), got, code, STATUS_MESSAGES[code])
         if got[0] == "ok":
             assert code in (OK, LOW_ACCURACY), where
             if code == OK:
@@ -244,7 +244,7 @@ def test_float64_and_exact_agree_on_kink_laws(law, exps):
 def test_exact_route_agrees_with_the_independent_route_on_kink_laws(law, e):
     s = min(10.0 ** e, law.sigma_max * 0.999)
     ref, got = _reference(law, s), _exact_kind(law, s)
-    assert ref[0] == got[0], (law.name, s, ref, got)
+    assert ref[0] == got[0], (law.name, law.params, s, ref, got)
     if ref[0] == "ok":
         assert math.isclose(ref[1], got[1], rel_tol=1e-12), (law.name, s, ref, got)
 

@@ -136,7 +136,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
     # Taylor coefficients at 0: of the branches there (x*Abs(x): x**2 right, -x**2 left)
-    fR_t, fL_t = one_sided(law._branch_symbolic(+1), +1), one_sided(law._branch_symbolic(-1), -1)
+    fR_t, fL_t = (one_sided(law._branch_symbolic(s), s, law._values) for s in (+1, -1))
     aR = _taylor_of(fR_t, law, NT + 3)
     aL = _taylor_of(fL_t, law, NT + 3) if fL_t != fR_t else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
