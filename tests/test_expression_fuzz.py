@@ -22,10 +22,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nsim_theory.errors import NsimError
+from nsim_theory.errors import DomainError, LawError, NsimError
 from nsim_theory.exact import feff_exact
 from nsim_theory.laws import Law
-from nsim_theory.numeric import OK, evaluate
+from nsim_theory.numeric import BEYOND_KNL, OK, evaluate
 from nsim_theory.parsing import ALLOWED_FUNCTIONS
 
 EXAMPLE_SECONDS = 25
@@ -128,12 +128,16 @@ def test_known_hard_expressions_answer(text):
 
 
 def test_a_stiffness_beyond_a_bounded_knl_is_an_error_not_a_hang():
-    """Found by the fuzz: k_nl of this law jumps at x = 1 and stays below 1.68, so k_lin = 2
-    (sigma = 3) has no preimage; the exact route hunted a bracket up to x = 2^(2^40), where one
-    mpmath exp(-x) takes minutes."""
-    law = Law("x + Min(exp(x), Piecewise((x, x >= 1), (1, True))) - 1")
+    """Found by the fuzz: the exact route hunted a bracket up to x = 2^(2^40) (one mpmath exp(-x)
+    there takes minutes) for ``x + Min(exp(x), Piecewise((x, x >= 1), (1, True))) - 1``, whose k_nl
+    jumps at x = 1 and stays below 1.68. That law switches at x = 0 itself (f'(0+) = 1, f'(0-) = 2)
+    and is now refused when built; the same shape with a valid k0 (k_nl = 1 + 3x^2 up to 4, then
+    4.5 for ever) is refused per point as beyond sup f~', by both routes, in no time."""
+    with pytest.raises(LawError, match="f' jumps at x = 0"):
+        Law("x + Min(exp(x), Piecewise((x, x >= 1), (1, True))) - 1")
+    law = Law("Piecewise((-2 + 4*(x + 1), x < -1), (x + x**3, x < 1), (2 + 5*(x - 1), True))")
     with _alarm(EXAMPLE_SECONDS):
-        with pytest.raises(NsimError):
+        with pytest.raises(DomainError, match="beyond the range of k_nl"):
             feff_exact(law, 3, 16)
         res = evaluate(law, np.array([3.0]), errors="flag")
-        assert res.status[0] != OK
+        assert res.status[0] == BEYOND_KNL

@@ -72,7 +72,9 @@ def _eq9() -> Outcome:
         lw = law(name)
         odd = (lw.branch(+1) - lw.branch(-1).subs(X, -X)) / 2
         signs[name] = sp.simplify(sp.diff(odd, X, 2).subs(X, pos)).is_positive
-    return Outcome("k_nl is increasing on x > 0, so its inverse exists there and is what x_eff is", (
+    return Outcome("k_nl is increasing on x > 0, so its inverse exists there and is what x_eff is (for any law: "
+                   "the one solution of k_nl = k_lin where there is exactly one; k_nl may dip, wiggle or jump "
+                   "at a kink, nsim_theory.existence.FEFF_EXISTS)", (
         symbolic("sympy: d k_nl/dx = f~'' is positive for every x > 0 (assumption-based sign) for the analytic "
                  "laws exponential, polynomial, quintic", signs, all(signs.values())),
         numeric("k_nl by mpmath.diff increasing on 99 points of (0, min(x_max, 10)) for " + ", ".join(STRONG),
