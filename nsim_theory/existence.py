@@ -306,22 +306,22 @@ def _fd(d) -> float:
 
 
 def _limit_at_end(law, m: float, last, dk, k0) -> mpmath.mpf:
-    """lim k_nl - k0 at the end of the odd domain (inf where k_nl is unbounded there), from two
+    """lim k_nl - k0 at the end of the odd domain (inf where k_nl is unbounded there), from three
     points near it beyond the last cut. float64 first (an overflow upwards is an unbounded k_nl);
     where float64 gives NaN (0 * inf: Heaviside(x - exp(x)) * exp(x) at 1e100) the values are
     taken in mpmath, and where mpmath has none either the profile cannot be completed
     (ConvergenceError): a NaN is never read as a value."""
     if math.isfinite(m):
         end = mp_value(law._end_exact(m))
-        pts = [end * (1 - mpmath.mpf(10) ** -e) for e in (20, 28)]
+        pts = [end * (1 - mpmath.mpf(10) ** -e) for e in (20, 28, 36)]
     else:
         p1 = max(mpmath.mpf(10) ** 100, abs(last) * mpmath.mpf(10) ** 10)
-        pts = [p1, p1 * mpmath.mpf(10) ** 100]
+        pts = [p1, p1 * mpmath.mpf(10) ** 50, p1 * mpmath.mpf(10) ** 100]
     with np.errstate(all="ignore"):
         try:
-            probe = np.asarray(law.np.dodd(np.array([float(t) for t in pts])), dtype=float) * np.ones(2)
+            probe = np.asarray(law.np.dodd(np.array([float(t) for t in pts])), dtype=float) * np.ones(3)
         except Exception:
-            probe = np.array([np.nan, np.nan])
+            probe = np.full(3, np.nan)
     if probe[-1] == np.inf:
         return mpmath.inf          # beyond float64 there: unbounded for NSIM's purposes
     vals = []
@@ -338,7 +338,9 @@ def _limit_at_end(law, m: float, last, dk, k0) -> mpmath.mpf:
                                    f"cannot be evaluated (float64 gives {probe[-1]}, mpmath {v}): where F_eff "
                                    "exists above the stiffnesses sampled is unknown")
         vals.append(v)
-    k1, k2 = vals
-    if k2 > 1e300 or k2 > 2 * abs(k1) + 1e-6:
+    k1, k2, k3 = vals
+    # unbounded: still growing by steps that do not shrink (a power or a logarithm: k ~ log x
+    # steps by the same amount each time); a limit L - c x^-p steps by 10^-50p less each time
+    if k3 == mpmath.inf or k3 > 1e300 or (k3 - k2 > 1e-9 * abs(k3) and k3 - k2 >= (k2 - k1) / 2):
         return mpmath.inf
-    return k2 - k0
+    return k3 - k0
