@@ -49,8 +49,12 @@ def _reference(law: Law, sigma: float, dps: int = 30):
             return ("softened",)
         resid = lambda x: (df(x) + df(-x)) / 2 - k_lin  # noqa: E731
         top = 10 * max(gamma, 1)
-        xs = sorted(set([top * mpmath.mpf(i) / 3000 for i in range(1, 3001)]
-                        + [mpmath.mpf(10) ** (e / 20) for e in range(-120, 0)]))
+        while resid(top) < 0 and top < 1e6:     # out to where k_nl passes k_lin (or far)
+            top *= 4
+        decades = int(mpmath.ceil(mpmath.log10(top))) + 6      # 60 points a decade from 1e-6 to top
+        xs = sorted(set([top * mpmath.mpf(i) / 2000 for i in range(1, 2001)]
+                        + [mpmath.mpf(10) ** (-6 + mpmath.mpf(e) / 60) for e in range(60 * decades)
+                           if mpmath.mpf(10) ** (-6 + mpmath.mpf(e) / 60) < top]))
         rs = [resid(x) for x in xs]
         roots, crossings = [], 0
         for (a, ra), (b, rb) in zip(zip(xs, rs), zip(xs[1:], rs[1:])):
