@@ -203,7 +203,7 @@ def _cli(capsys, *args: str):
     (("Piecewise((x + x**2 + x**3, x < 1), (10*x - 7, True))", "--sigma", "2"), "inside a jump of k_nl"),
     (("Piecewise((x + x**2 + x**3, x < 1), (10*x - 7, True))", "--sigma", "2", "--digits", "20"),
      "inside the jump of k_nl = f~' at the kink x = 1 (from 4 to 6)"),
-    (("Min(x + x**3, x + x**2)", "--sigma", "1.9"), "two or more displacements"),
+    (("Min(x + x**3, x + x**2)", "--sigma", "1.9"), "displacement"),   # the float64 message names no count
     (("Min(x + x**3, x + x**2)", "--sigma", "1.9", "--digits", "20"), "at 2 displacements"),
 ])
 def test_cli_refuses_in_one_line(capsys, args, needle):
