@@ -12,6 +12,7 @@ TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW
 # ---------------------------------------------------------------------------- status
 OK, NEGATIVE, BEYOND_RANGE, SOFTENED, BEYOND_KNL = 0, 1, 2, 3, 4
 NOT_INVERTIBLE, NOT_CONVERGED, NOT_A_NUMBER, OVERFLOW, LOW_ACCURACY = 5, 6, 7, 8, 9
+IN_JUMP = 10
 
 STATUS_MESSAGES: dict[int, str] = {
     OK: "ok",
@@ -28,11 +29,13 @@ STATUS_MESSAGES: dict[int, str] = {
               "even in extended precision (nsim_theory.exact.feff_exact, nsim feff --digits, reaches it)",
     LOW_ACCURACY: "value returned, but its estimated relative error exceeds TARGET_RTOL "
                   "(use nsim_theory.exact.feff_exact for this point)",
+    IN_JUMP: "k_lin is inside a jump of k_nl = f~' at a kink of f and reached nowhere else: no probe "
+             "displacement has this stiffness, so F_eff does not exist",
 }
 _STATUS_ERROR: dict[int, type[NsimError]] = {
     NEGATIVE: DomainError, BEYOND_RANGE: DomainError, SOFTENED: DomainError, BEYOND_KNL: DomainError,
     NOT_INVERTIBLE: NotInvertibleError, NOT_CONVERGED: ConvergenceError, NOT_A_NUMBER: DomainError,
-    OVERFLOW: DomainError,
+    OVERFLOW: DomainError, IN_JUMP: DomainError,
 }
 
 # ---------------------------------------------------------------------------- route
