@@ -242,9 +242,14 @@ def _feff(args: argparse.Namespace) -> int:
     else:
         import numpy as np
         from .exact import feff_exact
-        from .numeric import LOW_ACCURACY, evaluate
-        res = evaluate(law, _float64_stresses(sigmas, "--digits N evaluates it exactly"), errors="raise",
+        from .numeric import LOW_ACCURACY, OK, STATUS_MESSAGES, evaluate
+        res = evaluate(law, _float64_stresses(sigmas, "--digits N evaluates it exactly"), errors="flag",
                        estimate_error=True)
+        bad = np.flatnonzero((res.status != OK) & (res.status != LOW_ACCURACY))
+        if bad.size:
+            i = int(bad[0])
+            more = f" (and {bad.size - 1} more of the {len(sigmas)} stresses)" if bad.size > 1 else ""
+            raise NsimError(f"{law.name}: sigma = {sigmas[i]}: {STATUS_MESSAGES[int(res.status[i])]}{more}")
         rows = [{"sigma": float(res.sigma[i]), "feff": float(res.feff[i]), "k_lin": float(res.k_lin[i]),
                  "x_eff": float(res.x_eff[i])} for i in range(len(sigmas))]
         for i in np.flatnonzero(res.status == LOW_ACCURACY):    # 16 digits printed must be 16 digits had

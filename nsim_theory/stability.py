@@ -123,7 +123,8 @@ def _from_status(res: N.FeffArrays) -> tuple[np.ndarray, np.ndarray]:
     st = res.status
     fail[st == N.NOT_CONVERGED] = NO_CONVERGENCE
     fail[st == N.OVERFLOW] = OVERFLOWS
-    for code in (N.NEGATIVE, N.BEYOND_RANGE, N.SOFTENED, N.BEYOND_KNL, N.NOT_A_NUMBER, N.NOT_INVERTIBLE):
+    for code in (N.NEGATIVE, N.BEYOND_RANGE, N.SOFTENED, N.BEYOND_KNL, N.NOT_A_NUMBER, N.NOT_INVERTIBLE,
+                 N.IN_JUMP):
         fail[st == code] = LEAVES_DOMAIN
     return np.where(fail == 0, res.feff, np.nan), fail
 
@@ -164,10 +165,10 @@ def _naive_root(law: Law, s: np.ndarray):
     naive.gamma_table, naive.x_table = plan.gamma_table, plan.x_table
     with np.errstate(all="ignore"):
         f_, k_, x_, st, _, _ = N._root(naive, s, False)
-    fail = np.zeros(s.shape, np.int8)
+    fail = np.full(s.shape, LEAVES_DOMAIN, np.int8)      # every status but these leaves F_eff's domain
+    fail[st == N.OK] = OK_
     fail[st == N.NOT_CONVERGED] = NO_CONVERGENCE
-    fail[(st == N.SOFTENED) | (st == N.BEYOND_KNL)] = LEAVES_DOMAIN
-    fail[(st == N.OK) & ~np.isfinite(f_)] = OVERFLOWS
+    fail[(st == N.OVERFLOW) | ((st == N.OK) & ~np.isfinite(f_))] = OVERFLOWS
     return np.where(fail == 0, f_, np.nan), fail
 
 

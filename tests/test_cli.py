@@ -137,3 +137,12 @@ def test_exit_codes_as_documented(capsys, argv, code):
     err = capsys.readouterr().err
     if code == 2 and argv:
         assert err.count("\n") == 1 and "error:" in err, err
+
+
+def test_feff_names_the_first_stress_it_cannot_use_and_counts_the_rest(capsys):
+    """One line for the CLI user: the stress as typed, the reason, how many more; no library-only hint."""
+    code = main(["feff", "x + x**3/(1+x**2)", "--sigma", "0.5", "2", "5"])   # k_nl rises to 2.125, falls to 2
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "sigma = 2:" in err and "more than one displacement" in err and "1 more of the 3" in err
+    assert "errors=" not in err
