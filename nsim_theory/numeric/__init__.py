@@ -25,7 +25,7 @@ measuring it against mpmath when the law is prepared (once, cached per law).
 The package is split along the routes of the evaluator (each module one job):
 :mod:`.evaluator` (the entry point, the choice of route per point), :mod:`.plan` (what is
 prepared once per law), :mod:`.kernels` and :mod:`.calibration` (the float64 kernels and their
-measurement against mpmath), :mod:`.series` (the weak regime near sigma = 0), :mod:`.closed`
+measurement against mpmath), :mod:`.edge` (edge kernels rewritten without cancellation at the end), :mod:`.series` (the weak regime near sigma = 0), :mod:`.closed`
 (closed forms), :mod:`.root` (map by map, near a domain end, in long double) with
 :mod:`.newton` (the vectorised inversion), :mod:`.tables` (Newton's starting points),
 :mod:`.codes` and :mod:`.result` (what a point's status and route mean, the result type).
@@ -37,7 +37,7 @@ from __future__ import annotations
 from .calibration import _KERNEL_SAFETY, _calibrate, _overflows, _reference, _rel_error, _score, _taylor_switch
 from .closed import (_CLOSED_MATCH, SIGMA, _build_closed, _closed, _closed_error_vs_mpmath, _invert_tree,
                      _stable_rewrite, _tree_closed_form)
-from .codes import (BEYOND_KNL, BEYOND_RANGE, CLOSED, EDGE, EPS, EXTENDED, LOW_ACCURACY, METHODS, NEGATIVE, NONE,
+from .codes import (IN_JUMP, BEYOND_KNL, BEYOND_RANGE, CLOSED, EDGE, EPS, EXTENDED, LOW_ACCURACY, METHODS, NEGATIVE, NONE,
                     NOT_A_NUMBER, NOT_CONVERGED, NOT_INVERTIBLE, OK, OVERFLOW, ROOT, ROUTE_NAMES, SERIES, SOFTENED,
                     STATUS_MESSAGES, TARGET_RTOL, ZERO, _STATUS_ERROR)
 from .evaluator import _CHUNK, _STRING_LAWS, _as_law_cached, _evaluate_block, _raise_first, _scatter, evaluate
@@ -75,6 +75,6 @@ from ..shape_cache import cached_step
 __all__ = [
     "evaluate", "FeffArrays", "prepare", "Plan",
     "STATUS_MESSAGES", "ROUTE_NAMES", "OK", "NEGATIVE", "BEYOND_RANGE", "SOFTENED", "BEYOND_KNL",
-    "NOT_INVERTIBLE", "NOT_CONVERGED", "NOT_A_NUMBER", "OVERFLOW", "LOW_ACCURACY",
+    "NOT_INVERTIBLE", "NOT_CONVERGED", "NOT_A_NUMBER", "OVERFLOW", "LOW_ACCURACY", "IN_JUMP",
     "ZERO", "SERIES", "CLOSED", "ROOT", "EDGE", "EXTENDED", "NONE", "TARGET_RTOL", "METHODS",
 ]

@@ -15,8 +15,10 @@ from sympy.codegen.rewriting import optimize, optims_c99
 
 from ..domain import NUMPY_MODULES, classical_diff
 from ..forms import abstract_numbers, bounded
+from ..kinks import first_kinks
 from ..laws import Law, X
 from ..shape_cache import cached_step
+from .edge import stable_near_zero
 from .series import _horner
 
 
@@ -177,6 +179,20 @@ def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
     return _KernelForms(expr, params, list(forms), notes)
 
 
+@lru_cache(maxsize=512)
+def _edge_kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+    """The forms of an edge kernel (in y = end - x): those of its rewrite without cancellation
+    at y = 0 (:func:`.edge.stable_near_zero`) first, then those of expr as written; the mpmath
+    reference is expr as written (90 digits absorb its cancellation on the grid)."""
+    stable = stable_near_zero(expr)
+    if stable == expr:
+        return _kernel_forms(expr, params)
+    forms, notes = _candidates(stable)
+    plain, more = _candidates(expr)
+    forms = list(forms) + [f for f in plain if all(f != g for g in forms)]
+    return _KernelForms(expr, params, forms, list(notes) + [n for n in more if n not in notes])
+
+
 @lru_cache(maxsize=256)
 def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
     """The six kernels of the chain from the two branches (parameters as symbols)."""
@@ -203,10 +219,11 @@ def _side_exprs(law: Law) -> tuple[sp.Expr, sp.Expr, float, float]:
     branches, are used only below where they stop (the caller caps them), the weak series not.
     """
     fR, fL = law._branch_symbolic(+1), law._branch_symbolic(-1)
-    if not law.symbolic.has(sp.Piecewise) or _switches_at_0_only(law.symbolic):
-        return fR, fL, math.inf, math.inf
     lo, hi = law.domain
-    right, left = _branch_extent(law.f, +1), _branch_extent(law.f, -1)
+    # Min, Max, Abs, sign, Heaviside (and Piecewise) switching away from 0 (nsim_theory.kinks)
+    right, left = first_kinks(law)
+    if law.symbolic.has(sp.Piecewise) and not _switches_at_0_only(law.symbolic):
+        right, left = min(right, _branch_extent(law.f, +1)), min(left, _branch_extent(law.f, -1))
     if right >= hi and left >= min(-lo, hi):
         return fR, fL, math.inf, math.inf
     return law.symbolic, law.symbolic, right, left
