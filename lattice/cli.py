@@ -171,7 +171,7 @@ def _scene_sweep(args) -> int:
     finally:
         bar.close()
     summary = result.summary()
-    summary["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary["command"] = args.command_line
     unconverged = sum(t.success is False for t in result.tasks)
     if ns.json:
         from nsim_theory.cli import dump_json
@@ -359,7 +359,7 @@ def _scene_run(args) -> int:
     run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
                     domain=domain_from_args(args))
     full = run.to_dict()
-    full["command"] = "nsim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    full["command"] = args.command_line
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}
     summary.update({k: full[k] for k in _SUMMARY_KEYS if k in full})
     summary.update({"wall_s": full["wall_s"], "timings": full["timings"]})

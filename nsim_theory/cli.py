@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 from importlib.metadata import entry_points
 from typing import Sequence
@@ -49,7 +50,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nsim``; return the exit status (``EXIT_*``: 0 ok, 1 a check failed, 2 bad input)."""
     parser = build_parser()
     try:
-        args = parser.parse_args(_glue_negative_values(sys.argv[1:] if argv is None else list(argv)))
+        words = sys.argv[1:] if argv is None else list(argv)
+        args = parser.parse_args(_glue_negative_values(words))
+        args.command_line = "nsim " + " ".join(shlex.quote(w) for w in words)   # recorded in results
     except SystemExit as exc:           # --help (0) or a usage error (2, one line already printed)
         return int(exc.code or 0)
     if getattr(args, "handler", None) is None:
