@@ -451,49 +451,62 @@ SCENES = {"homogeneous-prestrain": homogeneous_prestrain, "pinned-sphere": pinne
 #: scene -> preset -> parameters. ``paper`` = the SI's; ``default`` = the smallest setting the
 #: convergence study (docs/nsim3d.md) shows still resolves the paper's claims; ``quick`` = tests.
 #: Shared keys: ``mu`` and ``fiber_length`` (the spring law exp(mu x) - 1 and the network),
-#: ``realisations`` and ``reference_radius`` (the reference curve), ``box`` and ``strains``
+#: ``realisations``, ``reference_target`` and ``reference_radius`` (the reference curve: at most
+#: ``realisations`` per force, fewer where the standard error of ln k_nl reaches
+#: ``reference_target`` -- 0 runs all of them at every force, the paper's fixed count), ``box`` and ``strains``
 #: (the isotropic macro calibration box and its number of strain steps).
 PRESETS: dict[str, dict[str, dict]] = {
     "reference-curve": {
-        "paper": dict(radius=25.5, mu=50.0, fiber_length=10, realisations=20),
-        "default": dict(radius=12.0, mu=50.0, fiber_length=10, realisations=4),
-        "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2),
+        "paper": dict(radius=25.5, mu=50.0, fiber_length=10, realisations=20, reference_target=0.0),
+        "default": dict(radius=12.0, mu=50.0, fiber_length=10, realisations=4, reference_target=0.0),
+        "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2, reference_target=0.0),
     },
     "macro-calibration": {
-        "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30, realisations=20, reference_radius=25.5),
-        "default": dict(box=8, mu=50.0, fiber_length=10, strains=30, realisations=4, reference_radius=12.0),
-        "quick": dict(box=3, mu=50.0, fiber_length=5, strains=16, realisations=2, reference_radius=6.0),
+        "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30, realisations=20, reference_target=0.0,
+                      reference_radius=25.5),
+        "default": dict(box=8, mu=50.0, fiber_length=10, strains=30, realisations=4, reference_target=0.0,
+                        reference_radius=12.0),
+        "quick": dict(box=3, mu=50.0, fiber_length=5, strains=16, realisations=2, reference_target=0.0,
+                      reference_radius=6.0),
     },
     "homogeneous-prestrain": {
         "paper": dict(radius=15.5, mu=100.0, fiber_length=12, prestrains=(0.003, 0.01, 0.02, 0.04, 0.07, 0.1),
-                      probes=40, margin=5.0, realisations=20, reference_radius=15.5, box=40, strains=30),
+                      probes=40, margin=5.0, realisations=20, reference_target=0.0, reference_radius=15.5, box=40,
+                      strains=30),
         "default": dict(radius=12.0, mu=100.0, fiber_length=12, prestrains=(0.003, 0.01, 0.02, 0.04, 0.07, 0.1),
-                        probes=30, margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30),
+                        probes=30, margin=4.0, realisations=4, reference_target=0.0, reference_radius=12.0, box=8,
+                        strains=30),
         "quick": dict(radius=6.0, mu=100.0, fiber_length=5, prestrains=(0.01, 0.03, 0.06), probes=10,
-                      margin=2.0, realisations=2, reference_radius=6.0, box=3, strains=16),
+                      margin=2.0, realisations=2, reference_target=0.0, reference_radius=6.0, box=3, strains=16),
     },
     "pinned-sphere": {
         "paper": dict(radius=25.5, contraction=0.55, cell_radius=5.1, mu=50.0, fiber_length=22, probes=1000,
-                      margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30, linear_control=True),
+                      margin=5.0, realisations=20, reference_target=0.0, reference_radius=25.5, box=40, strains=30,
+                      linear_control=True),
         # the paper's geometry scaled by R/25.5 (cell 5.1 -> 2.4, margin 5 -> 2.4): with the paper's
         # 5.1 cell at R = 12 bonds reach 1e10 and 397 of 400 probes leave the reference curve
         "default": dict(radius=12.0, contraction=0.55, cell_radius=2.4, mu=50.0, fiber_length=10, probes=150,
-                        margin=2.4, realisations=4, reference_radius=12.0, box=8, strains=30, linear_control=True),
+                        margin=2.4, realisations=4, reference_target=0.0, reference_radius=12.0, box=8, strains=30,
+                        linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, cell_radius=2.6, mu=50.0, fiber_length=6, probes=40,
-                      margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16, linear_control=True),
+                      margin=1.5, realisations=2, reference_target=0.0, reference_radius=6.0, box=3, strains=16,
+                      linear_control=True),
     },
     "ellipsoid-cell": {
         "paper": dict(radius=25.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                      probes=-1, margin=5.0, realisations=20, reference_radius=25.5, box=40, strains=30,
+                      probes=-1, margin=5.0, realisations=20, reference_target=0.0, reference_radius=25.5, box=40,
+                      strains=30,
                       baseline=True, linear_control=True),
         # measured (docs/nsim3d.md, "Ellipsoid default"): at R = 15.5 the probes nearest the tips
         # leave the reference (bonds at 3e5) and NSIM's decay along the axis is -2.4 against the
         # true 4.3; at R = 20.5 NSIM follows it (3.26 vs 3.15) and Fig. 3c holds (398 k0 vs 1.05)
         "default": dict(radius=20.5, contraction=0.5, semi_axes=(7.1, 1.4, 1.4), mu=50.0, fiber_length=10,
-                        probes=-1, margin=4.0, realisations=4, reference_radius=12.0, box=8, strains=30,
+                        probes=-1, margin=4.0, realisations=4, reference_target=0.0, reference_radius=12.0, box=8,
+                        strains=30,
                         baseline=True, linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, semi_axes=(3.6, 1.2, 1.2), mu=50.0, fiber_length=6,
-                      probes=-1, margin=1.5, realisations=2, reference_radius=6.0, box=3, strains=16,
+                      probes=-1, margin=1.5, realisations=2, reference_target=0.0, reference_radius=6.0, box=3,
+                      strains=16,
                       baseline=True, linear_control=True),
     },
 }
@@ -584,9 +597,20 @@ def _cache_key(kind: str, payload: dict) -> str:
     return f"{kind}-{hashlib.sha1(text.encode()).hexdigest()[:16]}"
 
 
-def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, executor=None):
+def _reference_rule(p: dict):
+    """The preset's realisation rule: ``reference_target`` > 0 stops adding realisations at a
+    force once the standard error of ln k_nl is below it (``realisations`` the maximum);
+    0 or absent: every realisation runs every force (the paper's fixed count)."""
+    from .nsim3d import RealisationRule
+    target = float(p.get("reference_target", 0.0) or 0.0)
+    return RealisationRule(target) if target > 0 else None
+
+
+def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, executor=None, rule=None):
     from .nsim3d import Reference3D, reference_curve
     payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
+    if rule is not None:        # fixed-count keys stay as they were (existing caches stay valid)
+        payload["rule"] = rule.to_dict(len(seeds))
     t0 = time.perf_counter()
     path = None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
     if path is not None and path.exists():
@@ -595,7 +619,7 @@ def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, exec
         timings["reference_s"] = round(time.perf_counter() - t0, 3)
         timings["reference_cached"] = True
         return ref
-    ref = reference_curve(law, radius, fiber_length, seeds, executor=executor)
+    ref = reference_curve(law, radius, fiber_length, seeds, executor=executor, rule=rule)
     if path is not None:
         _save_npz(path, ref.arrays())
     timings["reference_s"] = round(time.perf_counter() - t0, 3)
@@ -640,7 +664,7 @@ def _calibrations(law, p, seed, cache_dir, timings, executor=None):
     from .nsim3d import calibrate_3d, theory_reference
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
     ref = _cached_reference(law, p.get("reference_radius", p.get("radius")), p["fiber_length"], seeds, cache_dir,
-                            timings, executor)
+                            timings, executor, _reference_rule(p))
     mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], "isotropic", 0, cache_dir, timings)
     cal = calibrate_3d(ref, mac)
     cal_t = calibrate_3d(theory_reference(law, ref.k0), mac)
@@ -929,10 +953,12 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
 def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     from .nsim3d import theory_reference
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
-    ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings)
+    ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings, rule=_reference_rule(p))
     th = theory_reference(law, ref.k0)
     res = {"reference": ref.to_dict(), "k0": ref.k0, "k0_err": ref.k0_err, "k0_spread": ref.k0_spread,
-           "forces_reached_by_all": int(np.sum(ref.n_curves == len(seeds))),
+           "forces_reached_by_all": int(np.sum(ref.n_curves == len(ref.seeds))),
+           "realisations_used": len(ref.seeds), "realisations_per_force": ref.n_curves.tolist(),
+           "max_log_sem": float(np.nanmax(ref.log_sem)) if np.isfinite(ref.log_sem).any() else None,
            "max_log_spread": float(np.nanmax(ref.log_spread)) if np.isfinite(ref.log_spread).any() else None}
     arrays = {f"reference_{k}": v for k, v in ref.arrays().items()}
     arrays["theory_force"], arrays["theory_k_nl"] = th.force_pN, th.k_nl_pN_per_um
@@ -947,7 +973,8 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     ref = None
     if p.get("realisations"):
         seeds = tuple(range(1000, 1000 + int(p["realisations"])))
-        ref = _cached_reference(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings)
+        ref = _cached_reference(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings,
+                                rule=_reference_rule(p))
     for geo in GEOMETRIES:
         mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
                             key=f"macro_{geo}")
@@ -992,6 +1019,9 @@ def _validate(p: dict) -> None:
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")
     if "mu" in p and not p["mu"] > 0:
         raise DomainError(f"mu must be positive, got {p['mu']!r}")
+    if "reference_target" in p and not (math.isfinite(p["reference_target"]) and p["reference_target"] >= 0):
+        raise DomainError(f"reference_target must be a number >= 0 (0: every realisation runs every force), "
+                          f"got {p['reference_target']!r}")
 
 
 RUNNERS = {"homogeneous-prestrain": run_homogeneous_prestrain, "pinned-sphere": run_pinned_sphere,
