@@ -270,8 +270,9 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     spreads them, e.g. a process pool; default serial).
 
     ``rule=None``: every seed runs every force (the paper's fixed count). With a
-    :class:`RealisationRule` the seeds are taken in order, ``batch`` at a time (give the
-    executor's worker count), each running the forces up to the last one the rule keeps open;
+    :class:`RealisationRule` the seeds are taken in order -- the rule's minimum first, then
+    ``batch`` at a time (give the executor's worker count) -- each running the forces up to the
+    last one the rule keeps open (plus its support forces);
     ``len(seeds)`` is the maximum per force. The result's ``n_curves``, ``log_sem`` and
     ``stop_reason`` (and :meth:`Reference3D.per_force`) say what each force got."""
     t0 = time.perf_counter()
@@ -297,7 +298,8 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
         while len(used) < len(seeds):
             last = max(j for j in range(m) if open_[j] is None)
             stop = max(min(m, last + 1 + int(rule.overlap)), min(m, 4))     # the spline needs 4 points
-            chunk = seeds[len(used):len(used) + int(batch)]
+            size = int(batch) if used else max(int(batch), int(rule.min_realisations))  # the minimum at once
+            chunk = seeds[len(used):len(used) + size]
             for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs[:stop], rtol) for s in chunk]):
                 # beyond the last open force: spline support only
                 row["k_nl"] = np.concatenate([row["k_nl"][:last + 1], np.full(m - last - 1, np.nan)])

@@ -6,6 +6,7 @@ and writes PNG files; nothing here is imported by the library.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,9 @@ def _save(fig, path: Path) -> Path:
                 ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             else:
                 ax.xaxis.set_minor_formatter(NullFormatter())
+    with warnings.catch_warnings():     # a layout that cannot fit everything still saves
+        warnings.simplefilter("ignore", UserWarning)
+        fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     _plt().close(fig)
@@ -43,7 +47,10 @@ def _reference_panel(ax, ref: dict, theory=None) -> None:
     f = np.asarray(ref["forces"], dtype=float)
     k = np.array([np.nan if v is None else v for v in ref["k_nl"]], dtype=float)
     sp = np.array([np.nan if v is None else v for v in ref["log_spread"]], dtype=float)
-    ax.loglog(f, k, "k.-", label=f"lattice, {len(ref['seeds'])} realisations (geometric mean)")
+    n = [int(v) for v in ref.get("n_curves", [])]
+    counts = (f"{min(n)}-{max(n)} realisations per force (adaptive)" if n and min(n) != max(n)
+              else f"{len(ref['seeds'])} realisations")
+    ax.loglog(f, k, "k.-", label=f"lattice, {counts} (geometric mean)")
     ax.fill_between(f, k * np.exp(-sp), k * np.exp(sp), color="0.8", label="± 1 s.d. over realisations")
     if theory is not None:
         ax.loglog(*theory, "C1--", label="two-spring model of the law (scaled to k0)")
