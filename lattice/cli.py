@@ -254,7 +254,8 @@ _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_expone
                  "body_torque_residual", "stiffening_parallel", "stiffening_parallel_control",
                  "stiffening_perpendicular", "stiffening_perpendicular_control", "proportionality_prefactor",
                  "k0_err", "K0", "calibration_a_theory", "nodes", "bonds", "iterations", "energy", "max_residual",
-                 "status", "frame", "relative_residual")
+                 "status", "frame", "relative_residual",
+                 "realisations_used", "realisations_per_force", "max_log_sem")     # the reference-curve scene
 
 
 def _scene_run(args) -> int:
