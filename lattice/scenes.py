@@ -914,7 +914,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     metrics["decay_true_equilibrium"] = binned_decay(r_eq[along], sc.stress[along],
                                                      bins=_edges(r_eq[along])).to_dict()
     metrics["decay_whole_plane"] = binned_decay(sc.distance, sc.stress, bins=_edges(sc.distance)).to_dict()
-    metrics["decay_probes"] = "along the long axis (30 degree cone)" if along.sum() < len(along) else "all"
+    metrics["decay_probes"] = "along the long axis past the tips (within 30 degrees of it, seen from the tip)" if along.sum() < len(along) else "all"
     # Lamé of the same clamped shell: the shape of A + B/r^3 over these bins depends only on R, K/G
     lame = _lame_decay(sc.distance[along], float(np.prod(p["semi_axes"]) ** (1 / 3)), net.radius,
                        p["contraction"] / 3.0, law.k0, edges)
