@@ -484,8 +484,12 @@ PRESETS: dict[str, dict[str, dict]] = {
                       margin=5.0, realisations=20, reference_target=0.0, reference_radius=25.5, box=40, strains=30,
                       linear_control=True),
         # the paper's geometry scaled by R/25.5 (cell 5.1 -> 2.4, margin 5 -> 2.4): with the paper's
-        # 5.1 cell at R = 12 bonds reach 1e10 and 397 of 400 probes leave the reference curve
-        "default": dict(radius=12.0, contraction=0.55, cell_radius=2.4, mu=50.0, fiber_length=10, probes=150,
+        # 5.1 cell at R = 12 bonds reach 1e10 and 397 of 400 probes leave the reference curve.
+        # Convergence study (docs/nsim3d.md, 3 seeds per row): with 400 probes the decay exponent's
+        # interval separates from the linear control's in 3 of 3 seeds at R = 10, 12 and 16 (150
+        # probes: 2 of 3 at every R up to 20.5); at R = 10 the exponent is still flattened (1.16
+        # against 1.71-1.73 at R = 12-16), so R = 12 with 400 probes
+        "default": dict(radius=12.0, contraction=0.55, cell_radius=2.4, mu=50.0, fiber_length=10, probes=400,
                         margin=2.4, realisations=4, reference_target=0.0, reference_radius=12.0, box=8, strains=30,
                         linear_control=True),
         "quick": dict(radius=8.0, contraction=0.3, cell_radius=2.6, mu=50.0, fiber_length=6, probes=40,
