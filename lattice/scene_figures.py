@@ -48,8 +48,10 @@ def _reference_panel(ax, ref: dict, theory=None) -> None:
     k = np.array([np.nan if v is None else v for v in ref["k_nl"]], dtype=float)
     sp = np.array([np.nan if v is None else v for v in ref["log_spread"]], dtype=float)
     n = [int(v) for v in ref.get("n_curves", [])]
-    counts = (f"{min(n)}-{max(n)} realisations per force (adaptive)" if n and min(n) != max(n)
-              else f"{len(ref['seeds'])} realisations")
+    counts = f"{len(ref['seeds'])} realisations"
+    if n and min(n) != max(n):      # adaptive counts, or forces some realisations did not reach
+        counts += (f", {min(n)}-{max(n)} per force (adaptive)" if (ref.get("params") or {}).get("rule")
+                   else f", {min(n)}-{max(n)} reached each force")
     ax.loglog(f, k, "k.-", label=f"lattice, {counts} (geometric mean)")
     ax.fill_between(f, k * np.exp(-sp), k * np.exp(sp), color="0.8", label="± 1 s.d. over realisations")
     if theory is not None:
