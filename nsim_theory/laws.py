@@ -18,7 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
-from .domain import law_domain
+from .domain import classical_diff, law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
 from .parsing import X, parse_law_expression
@@ -305,6 +305,26 @@ class Law:
         """The exact numbers the domain's ends stand for (pi/2 for tan, whose hi is the float below)."""
         return self._ends if isinstance(self._ends, tuple) else self._ends.exact
 
+    def exact_end(self, which: str = "hi") -> sp.Expr:
+        """The exact number an end of the domain stands for: ``"hi"`` (``domain[1]``), ``"lo"``
+        (``domain[0]``) or ``"odd"`` (``odd_domain[1]``); pi/2 for tan(x), whose float end
+        1.5707963267948966 lies just below it; +-oo where unbounded. The one place every route
+        takes a finite end from (the float end is the exact one only where it is rational)."""
+        ends = {"hi": self.domain[1], "lo": self.domain[0], "odd": self.odd_domain[1]}
+        if which not in ends:
+            raise ValueError(f"which must be 'hi', 'lo' or 'odd', got {which!r}")
+        if which == "lo":
+            return self._domain_exact[0] if math.isfinite(self.domain[0]) else -sp.oo
+        return self._end_exact(ends[which])
+
+    def mp_end(self, which: str = "hi") -> mpmath.mpf:
+        """:meth:`exact_end` as an mpmath number at the working precision (+-inf where unbounded)."""
+        from .forms import mp_value
+        v = self.exact_end(which)
+        if v.is_infinite:
+            return mpmath.inf if v.is_extended_positive else mpmath.ninf
+        return mp_value(v)
+
     def _end_exact(self, end: float) -> sp.Expr:
         """The exact number that a float end of the domain or of the odd domain stands for
         (pi/2 for tan's 1.5707963267948966; the float itself where no other is known)."""
@@ -406,6 +426,12 @@ class Law:
         if slopes_sym[0] != slopes_sym[1] and not _is_zero(slopes[0] - slopes[1]):
             raise LawError(f"f' jumps at x = 0 (f'(0+) = {slopes[0]}, f'(0-) = {slopes[1]}): "
                            "k_lin and k0 would start from different k0")
+        if self.f.has(sp.Abs, sp.Min, sp.Max, sp.sign, sp.Heaviside):
+            # a Min, Max or Abs switching at 0 hides a jump of f' inside one branch (sympy's f'(0) is the mean)
+            sides = [classical_diff(one_sided(self.branch(s), s)).subs(X, 0) for s in (+1, -1)]
+            if sides[0] != sides[1] and not _is_zero(sides[0] - sides[1]):
+                raise LawError(f"f' jumps at x = 0 (f'(0+) = {sides[0]}, f'(0-) = {sides[1]}): "
+                               "k_lin and k0 would start from different k0")
         if all(map(math.isinf, self.domain)) and not self.symbolic.has(sp.Piecewise):
             proved, note = self._form.proved_increasing(self._signs)
             if note:

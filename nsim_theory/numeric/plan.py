@@ -16,7 +16,7 @@ from ..existence import knl_profile
 from ..laws import Law, X, as_law
 from .calibration import _calibrate
 from .closed import _build_closed, _closed_error_vs_mpmath
-from .kernels import _edge_exprs, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
+from .kernels import _edge_exprs, _edge_kernel_forms, _Kernel, _kernel_exprs, _kernel_forms, _side_exprs
 from .series import WeakSeries, _leading_ratio, _ratio_at_zero, _series_bound, _taylor_of, _weak_series
 from .tables import _build_tables, _Lazy, _Table
 
@@ -126,6 +126,10 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         plan.invertible = False
         return plan
     plan.profile = None if profile.monotonic else profile
+    # sup (k_nl - k0) from the profile's limit at the end, not from float64 samples of the edge
+    # kernel: those stay finite down to y = 1e-160 for x/sqrt(2 - x**2) (k_nl ~ y**-1.5), and
+    # sigma = 1e100 was flagged BEYOND_KNL ("k_lin beyond sup f~'") although sup f~' = inf
+    plan.dk_max = max(max(p.d_a, p.d_b) for p in profile.pieces)
     kR, kL, reach_r, reach_l = _side_exprs(law)
     branches = math.isinf(reach_r)      # the kernels are the branches at 0 (else the whole Piecewise)
     if not branches:
@@ -136,7 +140,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
     forms = {k: _kernel_forms(e, params) for k, e in exprs.items()}
     NT = 28
     # Taylor coefficients at 0: of the branches there (x*Abs(x): x**2 right, -x**2 left)
-    fR_t, fL_t = one_sided(law._branch_symbolic(+1), +1), one_sided(law._branch_symbolic(-1), -1)
+    fR_t, fL_t = (one_sided(law._branch_symbolic(s), s, law._values) for s in (+1, -1))
     aR = _taylor_of(fR_t, law, NT + 3)
     aL = _taylor_of(fL_t, law, NT + 3) if fL_t != fR_t else aR
     taylors: dict[str, list | None] = {k: None for k in exprs}
@@ -172,7 +176,7 @@ def _build_plan(law: Law, want_closed: str) -> Plan:
         eexprs, eparams, efloats, eexact = _edge_exprs(law, exprs, names, end)
         ygrid = np.logspace(-12, np.log10(end / 2), 60)
         for k, ee in eexprs.items():
-            kf = _kernel_forms(ee, eparams)
+            kf = _edge_kernel_forms(ee, eparams)
             plan.notes.extend(kf.notes)
             plan.k[k] = _calibrate(k, kf, efloats, eexact, None, ygrid)
     _build_tables(plan)
