@@ -7,14 +7,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from nsim_theory.atomic import write_atomic
-from nsim_theory.cli import DOMAIN_HELP, domain_from_args
+from nsim_theory.cli import DOMAIN_HELP, command_line, domain_from_args
 from nsim_theory.errors import NsimError
 
 __all__ = ["register_scene"]
@@ -171,7 +170,7 @@ def _scene_sweep(args) -> int:
     finally:
         bar.close()
     summary = result.summary()
-    summary["command"] = args.command_line
+    summary["command"] = command_line()
     unconverged = sum(t.success is False for t in result.tasks)
     if ns.json:
         from nsim_theory.cli import dump_json
@@ -360,7 +359,7 @@ def _scene_run(args) -> int:
     run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
                     domain=domain_from_args(args))
     full = run.to_dict()
-    full["command"] = args.command_line
+    full["command"] = command_line()
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}
     summary.update({k: full[k] for k in _SUMMARY_KEYS if k in full})
     summary.update({"wall_s": full["wall_s"], "timings": full["timings"]})

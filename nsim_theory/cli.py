@@ -46,15 +46,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_COMMAND_LINE = "nsim"
+
+
+def command_line() -> str:
+    """The ``nsim`` command line being run (what ``main`` parsed, not ``sys.argv``), for result files."""
+    return _COMMAND_LINE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nsim``; return the exit status (``EXIT_*``: 0 ok, 1 a check failed, 2 bad input)."""
     parser = build_parser()
     try:
         words = sys.argv[1:] if argv is None else list(argv)
         args = parser.parse_args(_glue_negative_values(words))
-        args.command_line = "nsim " + " ".join(shlex.quote(w) for w in words)   # recorded in results
     except SystemExit as exc:           # --help (0) or a usage error (2, one line already printed)
         return int(exc.code or 0)
+    global _COMMAND_LINE
+    _COMMAND_LINE = "nsim " + " ".join(shlex.quote(w) for w in words)
     if getattr(args, "handler", None) is None:
         parser.print_help()
         return EXIT_BAD_INPUT

@@ -106,8 +106,12 @@ def test_every_family_with_full_precision_parameters_matches_the_exact_route():
         fitted = {}   # family -> draws with a parameter that is not a short decimal
 
         def check(family):
+            # every example full precision (a filter, not luck: 5 random draws once missed a family;
+            # a strategy that never drew such values would now fail as Unsatisfiable)
+            full = laws(families=[family]).filter(lambda law: any(len(repr(v)) > 8 for v in law.params.values()))
+
             @settings(max_examples=5, suppress_health_check=list(HealthCheck))
-            @given(laws(families=[family]), st.data())
+            @given(full, st.data())
             def one(law, data):
                 sigma = np.array(data.draw(st.lists(stresses(law, min_value=1e-9, max_value=1e6),
                                                     min_size=1, max_size=3)))
@@ -116,8 +120,7 @@ def test_every_family_with_full_precision_parameters_matches_the_exact_route():
                 for s, f, e in zip(sigma, res.feff, res.error_estimate):
                     ref = float(feff_exact(law, float(s), digits=30).feff)
                     assert abs(f - ref) <= max(2 * e, 1e-12) * ref, (law, s, f, ref, e)
-                if any(len(repr(v)) > 8 for v in law.params.values()):
-                    fitted[family] = fitted.get(family, 0) + 1
+                fitted[family] = fitted.get(family, 0) + 1
             one()
 
         for family in sorted(FAMILIES):

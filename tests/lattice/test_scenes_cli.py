@@ -66,6 +66,7 @@ def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
     assert rc == 0 and all(k in obj for k in RUN_KEYS) and obj["success"] is True
     full = json.loads((tmp_path / "pinned-sphere.json").read_text())
     assert full["params"]["probes"] == 20 and full["library_version"] and full["seed"] == 0
+    assert full["command"].startswith("nsim scene run pinned-sphere --preset quick")   # not pytest's argv
     assert "ci" in full["metrics"]["within_factor_2"] and full["calibration"]["a_err"] > 0
     saved = np.load(tmp_path / "pinned-sphere.npz")
     assert saved["probe_k_lin"].shape == (20,)
