@@ -450,6 +450,7 @@ class MacroRheology:
     bonds: int
     params: dict
     wall_s: float
+    failures: tuple[str, ...] = ()   # "gamma = G: the minimiser's message" per step not relaxed
 
     @property
     def success(self) -> bool:
@@ -457,8 +458,9 @@ class MacroRheology:
 
     @property
     def message(self) -> str:
-        return (f"{self.geometry}: {int(self.converged.sum())} of {len(self.strains)} strains relaxed "
+        text = (f"{self.geometry}: {int(self.converged.sum())} of {len(self.strains)} strains relaxed "
                 f"({self.nodes} nodes)")
+        return text + "".join(f"; not relaxed at {f}" for f in self.failures)
 
     def to_macro_curve(self) -> MacroCurve:
         """K = dσ/dγ by the log-log smoothing spline of :func:`nsim_theory.inference.macro_modulus`."""
@@ -469,7 +471,8 @@ class MacroRheology:
         out = {"geometry": self.geometry, "success": self.success, "message": self.message,
                "nodes": self.nodes, "bonds": self.bonds, "max_relative_residual": self.max_relative_residual,
                "max_local_residual": self.max_local_residual, "params": dict(self.params),
-               "strains": self.strains.tolist(), "stress": _list(self.stress), "wall_s": round(self.wall_s, 3)}
+               "strains": self.strains.tolist(), "stress": _list(self.stress), "wall_s": round(self.wall_s, 3),
+               "failures": list(self.failures)}
         try:
             m = self.to_macro_curve()
             out.update({"K0": m.K0_Pa, "K0_err": m.K0_err_Pa, "K": _list(m.K_Pa)})
@@ -486,7 +489,7 @@ class MacroRheology:
         return cls(summary["geometry"], np.asarray(arrays["strains"]), np.asarray(arrays["stress"]),
                    np.asarray(arrays["stress_tensors"]), np.asarray(arrays["converged"], dtype=bool),
                    summary["max_relative_residual"], summary["max_local_residual"], summary["nodes"],
-                   summary["bonds"], summary["params"], summary["wall_s"])
+                   summary["bonds"], summary["params"], summary["wall_s"], tuple(summary.get("failures", ())))
 
     def __repr__(self) -> str:
         return f"MacroRheology({self.message})"
@@ -512,13 +515,14 @@ def macro_rheology(law: Law | str, n: int, geometry: str = "isotropic", *, strai
     tens = np.full((len(g), 3, 3), np.nan)
     conv = np.zeros(len(g), dtype=bool)
     x_prev, f_prev = np.array(net.positions), np.eye(3)
-    worst_rel, worst_loc = 0.0, 0.0
+    worst_rel, worst_loc, failures = 0.0, 0.0, []
     for i, gamma in enumerate(g):
         f = np.eye(3) + gamma * unit
         energy = SpringEnergy(net, law, box=deform_box(net, f))
         x0 = (x_prev @ np.linalg.inv(f_prev).T) @ f.T
         res = minimize(energy, x0, fixed, rtol=rtol)
         if not res.success:
+            failures.append(f"gamma = {gamma:.3g}: {res.message}")
             continue
         conv[i] = True
         x_prev, f_prev = np.array(res.positions), f
@@ -529,7 +533,7 @@ def macro_rheology(law: Law | str, n: int, geometry: str = "isotropic", *, strai
     params = {"law": str(law.f), "n": int(n), "fiber_length": fiber_length, "seed": int(seed), "rtol": rtol,
               "geometry": geometry}
     return MacroRheology(geometry, g, sig, tens, conv, worst_rel, worst_loc, net.n_nodes, net.n_bonds, params,
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0, tuple(failures))
 
 
 def calibrate_3d(reference: Reference3D | ReferenceCurve, macro: MacroRheology | MacroCurve,

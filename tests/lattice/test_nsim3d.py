@@ -86,6 +86,18 @@ def test_undiluted_box_relaxes_to_the_affine_fcc_stress(geometry):
     np.testing.assert_allclose(mac.stress, aff, rtol=1e-9)
 
 
+def test_a_step_that_does_not_relax_is_recorded_with_the_reason_and_the_ramp_goes_on():
+    """γ = 0.46 volume-conserving at μ = 50 (bond forces span ~1e10) stalls at the float64 floor
+    of the local residual; the box says where and why, keeps the strains before, and round-trips."""
+    g = np.geomspace(1e-5, 0.46, 30)[-4:]
+    mac = macro_rheology(EXP, 8, "volume-conserving", strains=g, fiber_length=10)
+    assert not mac.success and mac.converged[:-1].all() and not mac.converged[-1]
+    assert len(mac.failures) == 1 and mac.failures[0].startswith("gamma = 0.46: ")
+    assert "not relaxed at gamma = 0.46" in mac.message and np.isnan(mac.stress[-1])
+    back = type(mac).from_arrays(mac.arrays(), mac.to_dict())
+    assert back.failures == mac.failures and back.message == mac.message
+
+
 def test_box_linear_modulus_against_elastic_constants():
     """K0 of the isotropic dilation from the log-log spline against √3 (C11 + 2 C12) of the
     Cauchy-relation constants (scalar stress Tr(γ̂σ)/‖γ̂‖ = √3 (C11 + 2 C12) γ); fibre cuts
