@@ -594,10 +594,19 @@ def _scene_law(law, mu: float, law_params: dict, domain: tuple[float, float] | N
 
 
 # ---------------------------------------------------------------------------- cache
+# Bump when a change alters what the minimiser, probes or macro box return for the same inputs: a
+# cached result from older code is then recomputed, not reused (epoch 2: issue 13's probe minimiser
+# reaches every force, and a macro step counts as relaxed only at the 1e-6 local residual).
+CACHE_EPOCH = 2
+
+
 def _cache_key(kind: str, payload: dict) -> str:
     import hashlib
     import json
-    text = json.dumps(jsonable(payload), sort_keys=True)
+
+    import nsim_theory
+    text = json.dumps(jsonable({**payload, "cache_epoch": CACHE_EPOCH,
+                                "library_version": nsim_theory.__version__}), sort_keys=True)
     return f"{kind}-{hashlib.sha1(text.encode()).hexdigest()[:16]}"
 
 
@@ -613,7 +622,7 @@ def _reference_rule(p: dict):
 def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, executor=None, rule=None):
     from .nsim3d import Reference3D, reference_curve
     payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
-    if rule is not None:        # fixed-count keys stay as they were (existing caches stay valid)
+    if rule is not None:        # fixed-count and adaptive references are cached apart
         payload["rule"] = rule.to_dict(len(seeds))
     t0 = time.perf_counter()
     path = None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")

@@ -187,6 +187,16 @@ def test_homogeneous_prestrain_nsim_proportional_at_large_stress(cache):
     assert again.to_dict()["calibration_a"] == d["calibration_a"]
 
 
+def test_a_cache_from_older_code_is_recomputed_not_reused(tmp_path, monkeypatch):
+    """Results cached by a minimiser that has since changed must not be served to new code."""
+    import lattice.scenes as scenes
+    first = run_scene("homogeneous-prestrain", "quick", cache_dir=tmp_path)
+    assert not first.timings["reference_cached"]
+    monkeypatch.setattr(scenes, "CACHE_EPOCH", scenes.CACHE_EPOCH + 1)
+    later = run_scene("homogeneous-prestrain", "quick", cache_dir=tmp_path)
+    assert not later.timings["reference_cached"] and not later.timings["macro_cached"]
+
+
 def test_ellipsoid_cell_balances_force_and_torque(cache):
     run = run_scene("ellipsoid-cell", "quick", params={"linear_control": 0}, cache_dir=cache)
     d = run.to_dict()
