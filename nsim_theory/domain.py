@@ -349,11 +349,13 @@ def _touch(g_mp: Callable, a: float, b: float) -> mpmath.mpf | None:
     return m if gm is None or abs(gm) <= mpmath.mpf(10) ** -20 * max(top, 1) else None
 
 
-def _bisect(g_mp: Callable, a: float, b: float) -> mpmath.mpf:
-    """A sign change of g in [a, b], to ~1e-28 relative (mpmath)."""
+def _bisect(g_mp: Callable, a, b, rel=None) -> mpmath.mpf:
+    """A sign change of g in [a, b] (g(a) a number), to ``rel`` relative (default 1e-28; g need
+    not be continuous: a pole's sign change is found too)."""
     a, b = mpmath.mpf(a), mpmath.mpf(b)
+    rel = mpmath.mpf(10) ** -28 if rel is None else rel
     ga = _value(g_mp, a)
-    for _ in range(200):
+    for _ in range(max(200, 4 * mpmath.mp.prec)):
         m = (a + b) / 2
         gm = _value(g_mp, m)
         if gm is None or gm == 0:
@@ -362,7 +364,7 @@ def _bisect(g_mp: Callable, a: float, b: float) -> mpmath.mpf:
             a, ga = m, gm
         else:
             b = m
-        if abs(b - a) <= mpmath.mpf(10) ** -28 * abs(b):
+        if abs(b - a) <= rel * max(abs(a), abs(b)):
             break
     return (a + b) / 2
 

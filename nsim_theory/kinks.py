@@ -22,6 +22,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
+from .domain import _bisect as bisect_sign_change
 from .domain import _compiled, _linear_root, _value
 from .parsing import X
 
@@ -174,16 +175,4 @@ def _bisect(u_mp: Callable, a: mpmath.mpf, b: mpmath.mpf) -> mpmath.mpf | None:
     ua, ub = _value(u_mp, a), _value(u_mp, b)
     if ua is None or ub is None or ua == 0 or ub == 0 or (ua > 0) == (ub > 0):
         return None
-    eps = mpmath.mpf(2) ** (4 - mpmath.mp.prec)
-    for _ in range(4 * mpmath.mp.prec):
-        c = (a + b) / 2
-        uc = _value(u_mp, c)
-        if uc is None or uc == 0:
-            return c
-        if (uc > 0) == (ua > 0):
-            a, ua = c, uc
-        else:
-            b = c
-        if abs(b - a) <= eps * max(abs(a), abs(b)):
-            break
-    return (a + b) / 2
+    return bisect_sign_change(u_mp, a, b, rel=mpmath.mpf(2) ** (4 - mpmath.mp.prec))
