@@ -224,8 +224,7 @@ def register_scene(subparsers) -> None:
     run.add_argument("scene", nargs="?", metavar="NAME", help="the scene (see `nsim scene list`)")
     _add_run_options(run)
     run.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-    for q in (p,):
-        q.set_defaults(handler=lambda args, q=q: (q.print_help(), 2)[1])
+    p.set_defaults(handler=lambda args: (p.print_help(), 2)[1])
     run.set_defaults(handler=_scene_run)
 
 
@@ -319,8 +318,8 @@ def _cache_dir(args) -> Path | None:
 
 
 _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_exponent", "decay_exponent_ci",
-                 "decay_exponent_lame",
-                 "decay_exponent_power_plus_constant", "decay_exponent_nsim", "decay_exponent_linear_control", "linear_control_flags",
+                 "decay_exponent_lame", "decay_exponent_power_plus_constant", "decay_exponent_nsim",
+                 "decay_exponent_linear_control", "linear_control_flags",
                  "decay_exponent_equilibrium_frame", "regression_exponent", "regression_prefactor", "rho_klin_r",
                  "rho_sigma_r", "rho_klin_sigma", "within_factor_2", "calibration_a", "calibration_a_err",
                  "regression_true_on_nsim_exponent", "regression_true_on_nsim_prefactor",

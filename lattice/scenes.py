@@ -188,7 +188,7 @@ def homogeneous_prestrain(radius: float = 15.5, strain: float = 0.1, *, mu: floa
     ``exp(mu x) - 1``.
     """
     _check_common(radius, mu, fiber_length, probes)
-    check_prestrain(network.radius if network is not None and network.radius else radius, strain, margin=margin,
+    check_prestrain(_sphere_radius(network, radius), strain, margin=margin,
                     probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -267,7 +267,7 @@ def pinned_sphere(radius: float = 25.5, contraction: float = 0.55, *, cell_radiu
     if probe_spacing not in ("uniform", "log"):
         raise DomainError(f"probe_spacing must be 'uniform' or 'log', got {probe_spacing!r}")
     _check_common(radius, mu, fiber_length, probes)
-    check_pinned_sphere(network.radius if network is not None and network.radius else radius, contraction,
+    check_pinned_sphere(_sphere_radius(network, radius), contraction,
                         cell_radius, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -395,7 +395,7 @@ def ellipsoid_cell(radius: float = 15.5, contraction: float = 0.5, *, semi_axes=
     every other node of that plane (class ``"oblique"``): Fig. 3a's full set.
     """
     _check_common(radius, mu, fiber_length, probes if probes >= 0 else 0)
-    check_ellipsoid_cell(network.radius if network is not None and network.radius else radius, contraction,
+    check_ellipsoid_cell(_sphere_radius(network, radius), contraction,
                          semi_axes, margin=margin, probes=probes)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -591,6 +591,11 @@ def _scene_law(law, mu: float, law_params: dict, domain: tuple[float, float] | N
     if isinstance(law, Law):
         raise DomainError("domain= applies to a law given by name or expression; a Law carries its own")
     return Law(law, domain=domain, **law_params)
+
+
+def _sphere_radius(network, radius: float) -> float:
+    """The radius a scene's geometry is checked at: a given network's own, else the one asked for."""
+    return network.radius if network is not None and network.radius else radius
 
 
 # ---------------------------------------------------------------------------- cache

@@ -118,14 +118,18 @@ def reference(law: Law | str, sigma: Sequence[float], digits: int = 50) -> np.nd
 Method = Callable[[Law, np.ndarray], tuple[np.ndarray, np.ndarray]]   # -> (feff, failure codes)
 
 
-def _from_status(res: N.FeffArrays) -> tuple[np.ndarray, np.ndarray]:
-    fail = np.zeros(res.sigma.shape, np.int8)
-    st = res.status
+def _failure_codes(st: np.ndarray) -> np.ndarray:
+    """The evaluator's per-point status as this chart's failure code: every status but these
+    three leaves F_eff's domain (LOW_ACCURACY is a value, judged against mpmath like any other)."""
+    fail = np.full(st.shape, LEAVES_DOMAIN, np.int8)
+    fail[(st == N.OK) | (st == N.LOW_ACCURACY)] = OK_
     fail[st == N.NOT_CONVERGED] = NO_CONVERGENCE
     fail[st == N.OVERFLOW] = OVERFLOWS
-    for code in (N.NEGATIVE, N.BEYOND_RANGE, N.SOFTENED, N.BEYOND_KNL, N.NOT_A_NUMBER, N.NOT_INVERTIBLE,
-                 N.IN_JUMP):
-        fail[st == code] = LEAVES_DOMAIN
+    return fail
+
+
+def _from_status(res: N.FeffArrays) -> tuple[np.ndarray, np.ndarray]:
+    fail = _failure_codes(res.status)
     return np.where(fail == 0, res.feff, np.nan), fail
 
 
@@ -165,10 +169,8 @@ def _naive_root(law: Law, s: np.ndarray):
     naive.gamma_table, naive.x_table = plan.gamma_table, plan.x_table
     with np.errstate(all="ignore"):
         f_, k_, x_, st, _, _ = N._root(naive, s, False)
-    fail = np.full(s.shape, LEAVES_DOMAIN, np.int8)      # every status but these leaves F_eff's domain
-    fail[st == N.OK] = OK_
-    fail[st == N.NOT_CONVERGED] = NO_CONVERGENCE
-    fail[(st == N.OVERFLOW) | ((st == N.OK) & ~np.isfinite(f_))] = OVERFLOWS
+    fail = _failure_codes(st)
+    fail[(st == N.OK) & ~np.isfinite(f_)] = OVERFLOWS
     return np.where(fail == 0, f_, np.nan), fail
 
 
