@@ -225,6 +225,12 @@ def _finish(lattice: np.ndarray, bonds: np.ndarray, direction_index: np.ndarray,
 
 
 # --------------------------------------------------------------------------- builders
+def check_radius(radius: float) -> None:
+    """Refuse a sphere radius no network can have (:class:`GeometryError`): finite and >= 2 lattice units."""
+    if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius >= 2.0):
+        raise GeometryError(f"radius must be a finite number >= 2 lattice units, got {radius!r}")
+
+
 def fcc_sphere(radius: float, *, fiber_length: int | None = None, dilution: float = 0.0,
                seed: int | np.random.Generator | None = None, shell_width: float = 1.0,
                prune_floppy: bool = True) -> Network:
@@ -245,8 +251,7 @@ def fcc_sphere(radius: float, *, fiber_length: int | None = None, dilution: floa
     prune_floppy
         Remove dangling, floppy and disconnected parts (anchored on the shell); see :func:`prune`.
     """
-    if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius >= 2.0):
-        raise GeometryError(f"radius must be a finite number >= 2 lattice units, got {radius!r}")
+    check_radius(radius)
     if not 0 < shell_width < radius:
         raise GeometryError(f"shell_width must lie in (0, radius), got {shell_width!r}")
     _check_disorder(fiber_length, dilution)

@@ -33,7 +33,7 @@ import numpy as np
 
 from nsim_theory.errors import DomainError
 
-from .geometry import GeometryError
+from .geometry import GeometryError, check_radius
 
 __all__ = ["SceneGeometryError", "MAX_BOND_STRAIN", "BALL_SHAPE", "ELLIPSOID_SHAPE", "MIN_GAP", "MIN_CELL_RADIUS",
            "cell_strain", "check_pinned_sphere", "check_ellipsoid_cell", "check_prestrain", "check_scene",
@@ -61,6 +61,14 @@ def cell_strain(contraction: float, extent: float, radius: float) -> float:
     """``c a / (R - a)``: the cell surface's displacement over the gap to the clamped shell,
     the measured estimate of the largest bond strain."""
     return contraction * extent / (radius - extent) if radius > extent else math.inf
+
+
+def _radius(radius: float) -> None:
+    """The sphere's own check (:func:`lattice.geometry.check_radius`), as a scene refusal."""
+    try:
+        check_radius(float(radius))
+    except GeometryError as exc:
+        raise SceneGeometryError(str(exc)) from None
 
 
 def _fraction(contraction: float) -> None:
@@ -95,6 +103,7 @@ def _probe_room(inner: float, radius: float, margin: float, probes: int) -> None
 def check_pinned_sphere(radius: float, contraction: float, cell_radius: float, *, margin: float = 0.0,
                         probes: int = 0, shell_width: float = 1.0) -> None:
     """Refuse a pinned-sphere geometry that cannot work (module docstring); returns None if it can."""
+    _radius(radius)
     _fraction(contraction)
     if not (isinstance(cell_radius, (int, float)) and cell_radius >= MIN_CELL_RADIUS):
         raise SceneGeometryError(f"cell_radius must be >= {MIN_CELL_RADIUS:g} (a smaller ball is the centre node "
@@ -107,6 +116,7 @@ def check_ellipsoid_cell(radius: float, contraction: float, semi_axes, *, margin
                          probes: int = 0, shell_width: float = 1.0) -> None:
     """Refuse an ellipsoid-cell geometry that cannot work: the long semi-axis is the extent
     that the contraction moves (module docstring)."""
+    _radius(radius)
     _fraction(contraction)
     ax = np.asarray(semi_axes, dtype=float)
     if ax.shape != (3,) or not np.all(np.isfinite(ax)) or not np.all(ax > 0):
@@ -119,6 +129,7 @@ def check_prestrain(radius: float, strain: float, *, margin: float = 0.0, probes
     """Refuse a homogeneous prestrain that cannot work: no strain (no stress to infer), or a
     shell strain whose affine image stretches a lattice bond beyond :data:`MAX_BOND_STRAIN`
     (exact for the affine map; the relaxed interior stays near it)."""
+    _radius(radius)
     from .boundaries import prestrain_111
     from .geometry import DIRECTIONS
     if not (isinstance(strain, (int, float)) and math.isfinite(strain) and strain != 0.0 and abs(strain) < 1.0):

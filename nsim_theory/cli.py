@@ -175,6 +175,8 @@ def _float64_stresses(values: Sequence[str], exact_hint: str):
     import numpy as np
     out = np.array([float(v) for v in values])
     for v, x in zip(values, out):
+        if np.isinf(x) and v.strip().lstrip("+-").lower() in ("inf", "infinity"):
+            raise NsimError(f"--sigma {v} is not a stress: give a finite number")
         if np.isinf(x):
             raise NsimError(f"--sigma {v} is beyond float64 (largest 1.8e308); {exact_hint}")
     return out

@@ -67,6 +67,7 @@ def test_bounded_stiffness_has_no_strong_regime(capsys):
     (("strong", "nosuchlaw(x)"), "error"),
     (("strong", "wlc", "--sigma", "1e400"), "beyond float64"),          # was inf, "beyond sup f"
     (("feff", "tan(x)", "--sigma", "1", "1e400"), "--digits N evaluates it exactly"),
+    (("feff", "tan(x)", "--sigma", "inf"), "is not a stress: give a finite number"),
 ])
 def test_strong_bad_input_is_one_line_and_exit_2(capsys, argv, match):
     code, out, err = run(capsys, *argv)

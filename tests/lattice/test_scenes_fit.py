@@ -39,6 +39,16 @@ def test_library_scenes_refuse_a_geometry_that_cannot_work(call):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize("call", [
+    lambda: pinned_sphere(-3.0, 0.55, cell_radius=2.0),            # was "does not fit ... e.g. radius -1.43"
+    lambda: ellipsoid_cell(float("nan"), 0.5, semi_axes=(3.0, 1.2, 1.2)),
+    lambda: homogeneous_prestrain(1.0, 0.1),
+])
+def test_a_radius_no_sphere_can_have_is_refused_as_such(call):
+    with pytest.raises(SceneGeometryError, match="radius must be a finite number >= 2 lattice units"):
+        call()
+
+
 def test_the_rule_in_numbers():
     # c a / (R - a): the paper's geometry 0.1375; the lead's R = 8 case 0.98
     assert cell_strain(0.55, 5.1, 25.5) == pytest.approx(0.1375)
