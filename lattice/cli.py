@@ -249,6 +249,9 @@ def _add_run_options(run: argparse.ArgumentParser) -> None:
     run.add_argument("--no-cache", action="store_true", help="compute the reference and calibration afresh, store nothing")
     run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
     run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    run.add_argument("--workers", type=int, default=1, metavar="N",
+                     help="compute the reference curve's realisations on N processes (default 1; a cached "
+                          "reference is read, not recomputed; results do not depend on N)")
     _add_malloc_option(run)
 
 
@@ -355,8 +358,10 @@ def _scene_run(args) -> int:
     if args.keep_freed_memory:
         from .linalg import keep_freed_memory
         keep_freed_memory()
+    if args.workers < 1:
+        raise NsimError(f"--workers must be >= 1, got {args.workers}")
     run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
-                    domain=domain_from_args(args))
+                    domain=domain_from_args(args), workers=args.workers)
     full = run.to_dict()
     full["command"] = command_line()
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}

@@ -624,7 +624,9 @@ def _reference_rule(p: dict):
     return RealisationRule(target) if target > 0 else None
 
 
-def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, executor=None, rule=None):
+def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None):
+    """The reference curve from the cache, else computed (its realisations on a spawn pool of
+    ``workers`` processes when > 1) and cached."""
     from .nsim3d import Reference3D, reference_curve
     payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
     if rule is not None:        # fixed-count and adaptive references are cached apart
@@ -637,7 +639,14 @@ def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, exec
         timings["reference_s"] = round(time.perf_counter() - t0, 3)
         timings["reference_cached"] = True
         return ref
-    ref = reference_curve(law, radius, fiber_length, seeds, executor=executor, rule=rule)
+    if workers > 1:
+        from .linalg import freed_memory_kept
+        from .sweep import _process_pool
+        with _process_pool(workers, 1, keep_freed=freed_memory_kept()) as pool:
+            ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers)
+    else:
+        ref = reference_curve(law, radius, fiber_length, seeds, rule=rule)
+    timings["reference_workers"] = int(workers)
     if path is not None:
         _save_npz(path, ref.arrays())
     timings["reference_s"] = round(time.perf_counter() - t0, 3)
@@ -678,11 +687,11 @@ def _save_npz(path: Path, arrays: dict) -> None:
 
 
 # ---------------------------------------------------------------------------- runners
-def _calibrations(law, p, seed, cache_dir, timings, executor=None):
+def _calibrations(law, p, seed, cache_dir, timings, workers=1):
     from .nsim3d import calibrate_3d, theory_reference
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
     ref = _cached_reference(law, p.get("reference_radius", p.get("radius")), p["fiber_length"], seeds, cache_dir,
-                            timings, executor, _reference_rule(p))
+                            timings, workers, _reference_rule(p))
     mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], "isotropic", 0, cache_dir, timings)
     cal = calibrate_3d(ref, mac)
     cal_t = calibrate_3d(theory_reference(law, ref.k0), mac)
@@ -777,9 +786,9 @@ def _edges(r, bins=8):
     return np.geomspace(float(np.min(r)), float(np.max(r)) * (1 + 1e-9), bins + 1)
 
 
-def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, log_regression, max_local_residual, nsim_metrics, within_factor
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
     t0 = time.perf_counter()
     series = homogeneous_prestrain_series(list(p["prestrains"]), radius=p["radius"], law=law,
                                           fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
@@ -875,9 +884,9 @@ def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
     return sc.success and cal.success and not cover, msg, res, arrays, sc
 
 
-def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
     t0 = time.perf_counter()
     net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
     kw = dict(cell_radius=p["cell_radius"], fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
@@ -904,9 +913,9 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     return _cell_outcome(sc, cal, res, arrays, lin)
 
 
-def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings)
+    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
     t0 = time.perf_counter()
     net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
     count = int(p["probes"])
@@ -968,10 +977,11 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     return _cell_outcome(sc, cal, res, arrays, lin)
 
 
-def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def run_reference_curve(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import theory_reference
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
-    ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings, rule=_reference_rule(p))
+    ref = _cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings, workers,
+                            rule=_reference_rule(p))
     th = theory_reference(law, ref.k0)
     res = {"reference": ref.to_dict(), "k0": ref.k0, "k0_err": ref.k0_err, "k0_spread": ref.k0_spread,
            "forces_reached_by_all": int(np.sum(ref.n_curves == len(ref.seeds))),
@@ -983,7 +993,7 @@ def run_reference_curve(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     return ref.success, ref.message, res, arrays, None
 
 
-def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
+def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import GEOMETRIES, calibrate_3d
     from .stress import fcc_affine_stress, project_strain
     from .nsim3d import strain_tensor
@@ -992,7 +1002,7 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings) -> tuple:
     if p.get("realisations"):
         seeds = tuple(range(1000, 1000 + int(p["realisations"])))
         ref = _cached_reference(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings,
-                                rule=_reference_rule(p))
+                                workers, rule=_reference_rule(p))
     for geo in GEOMETRIES:
         mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
                             key=f"macro_{geo}")
@@ -1048,22 +1058,26 @@ RUNNERS = {"homogeneous-prestrain": run_homogeneous_prestrain, "pinned-sphere": 
 
 
 def run_scene(name: str, preset: str = "default", *, law=None, params: dict | None = None, seed: int = 0,
-              cache_dir: str | Path | None = None, domain: tuple[float, float] | None = None) -> SceneRun:
+              cache_dir: str | Path | None = None, domain: tuple[float, float] | None = None,
+              workers: int = 1) -> SceneRun:
     """Run one NSIM scene at a preset: build, relax, probe, infer, compare with the truth and
     the controls. ``law``: a Law, catalog name or expression (default exp(mu x) - 1), restricted
     to ``domain`` (lo, hi) when given (default: its natural domain);
     ``params`` override preset keys (others are the law's parameters); reference curves and
-    calibrations are read from / written to ``cache_dir`` (keyed by law, parameters, seeds)."""
+    calibrations are read from / written to ``cache_dir`` (keyed by law, parameters, seeds);
+    ``workers`` > 1 computes the reference's realisations on a process pool (results unchanged)."""
     if name not in RUNNERS:
         raise DomainError(f"unknown scene {name!r}; scenes: {', '.join(RUNNERS)}")
     t0 = time.perf_counter()
     p, law_params = preset_params(name, preset, params)
     _validate(p)
+    if not (int(workers) == workers and workers >= 1):
+        raise DomainError(f"workers must be an integer >= 1, got {workers!r}")
     if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
         law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params, domain)
     timings: dict = {}
-    success, message, results, arrays, scene = RUNNERS[name](p, the_law, int(seed), cache_dir, timings)
+    success, message, results, arrays, scene = RUNNERS[name](p, the_law, int(seed), cache_dir, timings, int(workers))
     p = dict(p, law=str(the_law.f), law_name=the_law.name)
     return SceneRun(name, preset, p, int(seed), bool(success), message, results, arrays,
                     time.perf_counter() - t0, timings, scene)

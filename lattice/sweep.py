@@ -373,9 +373,18 @@ def _execute(scene: str, seed: int, params: dict, threads: int | None, marker: s
     return {"result": summary, "success": success, "wall_s": round(wall, 4)}
 
 
-def _process_pool(workers: int, threads: int) -> cf.ProcessPoolExecutor:
+def _init_worker(threads: int, keep_freed: bool) -> None:
+    _pin_threads(threads)
+    if keep_freed:
+        from .linalg import keep_freed_memory
+        keep_freed_memory()
+
+
+def _process_pool(workers: int, threads: int, keep_freed: bool = False) -> cf.ProcessPoolExecutor:
+    """A spawn pool of ``workers`` processes, each pinned to ``threads`` BLAS threads (and keeping
+    freed memory when ``keep_freed``: the setting of the parent is not inherited by spawn)."""
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_pin_threads, initargs=(threads,))
+                                  initializer=_init_worker, initargs=(threads, keep_freed))
 
 
 class _Dask:
