@@ -251,7 +251,8 @@ def _add_run_options(run: argparse.ArgumentParser) -> None:
     run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
     run.add_argument("--workers", type=int, default=1, metavar="N",
                      help="compute the reference curve's realisations on N processes (default 1; a cached "
-                          "reference is read, not recomputed; results do not depend on N)")
+                          "reference is read, not recomputed). The fixed count does not depend on N; with "
+                          "--reference-target the realisations are added N at a time")
     _add_malloc_option(run)
 
 

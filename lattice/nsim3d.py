@@ -270,8 +270,10 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     spreads them, e.g. a process pool; default serial).
 
     ``rule=None``: every seed runs every force (the paper's fixed count). With a
-    :class:`RealisationRule` the seeds are taken in order -- the rule's minimum first, then
-    ``batch`` at a time (give the executor's worker count) -- each running the forces up to the
+    :class:`RealisationRule` the seeds are taken in order -- the rule's minimum first (rounded up
+    to whole batches), then ``batch`` at a time (give the executor's worker count, so that a
+    batch keeps every worker busy; counts per force can then differ by up to ``batch`` - 1 from a
+    serial run's) -- each running the forces up to the
     last one the rule keeps open (plus its support forces);
     ``len(seeds)`` is the maximum per force. The result's ``n_curves``, ``log_sem`` and
     ``stop_reason`` (and :meth:`Reference3D.per_force`) say what each force got."""
@@ -298,7 +300,8 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
         while len(used) < len(seeds):
             last = max(j for j in range(m) if open_[j] is None)
             stop = max(min(m, last + 1 + int(rule.overlap)), min(m, 4))     # the spline needs 4 points
-            size = int(batch) if used else max(int(batch), int(rule.min_realisations))  # the minimum at once
+            # the minimum at once, rounded up to whole batches (no worker idles through a full curve)
+            size = int(batch) if used else -(-int(rule.min_realisations) // int(batch)) * int(batch)
             chunk = seeds[len(used):len(used) + size]
             for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs[:stop], rtol) for s in chunk]):
                 # beyond the last open force: spline support only
