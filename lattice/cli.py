@@ -5,9 +5,11 @@ The benchmarks are suites of ``nsim bench`` (:mod:`lattice.bench`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -249,6 +251,8 @@ def _add_run_options(run: argparse.ArgumentParser) -> None:
     run.add_argument("--no-cache", action="store_true", help="compute the reference and calibration afresh, store nothing")
     run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
     run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress lines on stderr (reference realisations, macro strain steps, phases)")
     run.add_argument("--workers", type=int, default=1, metavar="N",
                      help="compute the reference curve's realisations on N processes (default 1; a cached "
                           "reference is read, not recomputed). The fixed count does not depend on N; with "
@@ -335,6 +339,34 @@ _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_expone
                  "realisations_used", "realisations_per_force", "max_log_sem")     # the reference-curve scene
 
 
+@contextlib.contextmanager
+def _progress_on_stderr(on: bool):
+    """Show ``lattice.progress`` (INFO) on stderr, each line with the minutes since the start."""
+    import logging
+    from .nsim3d import log
+    if not on:
+        yield
+        return
+    start = time.time()
+
+    class _Elapsed(logging.Formatter):
+        def format(self, record):
+            return f"[{(record.created - start) / 60:6.1f} min] {record.getMessage()}"
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Elapsed())
+    level, propagate = log.level, log.propagate
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)
+        log.propagate = propagate
+
+
 def _scene_run(args) -> int:
     from .scenes import PRESETS, run_scene
     if args.scene is None:
@@ -361,8 +393,9 @@ def _scene_run(args) -> int:
         keep_freed_memory()
     if args.workers < 1:
         raise NsimError(f"--workers must be >= 1, got {args.workers}")
-    run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed, cache_dir=_cache_dir(args),
-                    domain=domain_from_args(args), workers=args.workers)
+    with _progress_on_stderr(not args.quiet):
+        run = run_scene(args.scene, args.preset, law=args.law, params=params, seed=args.seed,
+                        cache_dir=_cache_dir(args), domain=domain_from_args(args), workers=args.workers)
     full = run.to_dict()
     full["command"] = command_line()
     summary = {"scene": run.scene, "preset": run.preset, "seed": run.seed}

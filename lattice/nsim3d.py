@@ -27,6 +27,7 @@ Lattice units throughout (spring rest length 1, forces in the units of f).
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 import warnings
@@ -50,6 +51,10 @@ from .geometry import Network, fcc_box, fcc_sphere
 from .probes import force_displacement_curve, linear_stiffness
 from .solver import minimize
 from .stress import fcc_elastic_constants, macroscopic_stress, project_strain
+
+#: progress of the long computations (reference realisations, macro strain steps) at INFO;
+#: ``nsim scene run`` shows it on stderr, a library user turns it on with ``logging``
+log = logging.getLogger("lattice.progress")
 
 __all__ = ["Reference3D", "reference_curve", "reference_realisation", "RealisationRule", "theory_reference",
            "MacroRheology", "macro_rheology", "GEOMETRIES", "strain_tensor",
@@ -290,7 +295,10 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
               "forces": fs.tolist()}
     m = len(fs)
     if rule is None:
-        rows = list(mapper(_reference_job, [(law, radius, fiber_length, s, fs, rtol) for s in seeds]))
+        rows = []
+        for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs, rtol) for s in seeds]):
+            rows.append(row)
+            _log_realisation(radius, row, len(rows), len(seeds), m)
         used, reasons, runs = seeds, ("fixed",) * m, [m] * len(rows)
     else:
         params["rule"] = rule.to_dict(len(seeds))
@@ -309,6 +317,7 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
                 row["displacements"] = np.concatenate([row["displacements"], np.full(m - stop, np.nan)])
                 rows.append(row)
                 runs.append(stop)
+                _log_realisation(radius, row, len(rows), len(seeds), stop)
             used = seeds[:len(rows)]
             attempts[:last + 1] += len(chunk)
             open_ = rule.stop_reasons(np.array([r["k_nl"] for r in rows]), attempts, len(seeds))
@@ -321,6 +330,12 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     ref = _combine(fs, k_each, d_each, k0e, tuple(used), params, time.perf_counter() - t0)
     return replace(ref, stop_reason=tuple(reasons), forces_run=np.array(runs, dtype=int),
                    cpu_each=np.array([r["cpu_s"] for r in rows], dtype=float))
+
+
+def _log_realisation(radius, row, done: int, most: int, forces: int) -> None:
+    reached = int(np.sum(np.isfinite(row["k_nl"][:forces])))
+    log.info("reference R = %g: realisation %d of at most %d (seed %d) done, %d of %d forces reached, "
+             "%.0f s CPU", radius, done, most, row["seed"], reached, forces, row["cpu_s"])
 
 
 def _reference_job(job) -> dict:
@@ -524,6 +539,8 @@ def macro_rheology(law: Law | str, n: int, geometry: str = "isotropic", *, strai
         energy = SpringEnergy(net, law, box=deform_box(net, f))
         x0 = (x_prev @ np.linalg.inv(f_prev).T) @ f.T
         res = minimize(energy, x0, fixed, rtol=rtol)
+        log.info("macro box %d^3 %s: strain %d of %d (gamma = %.3g) %s, %.0f s", n, geometry, i + 1, len(g),
+                 gamma, "relaxed" if res.success else "NOT relaxed", time.perf_counter() - t0)
         if not res.success:
             failures.append(f"gamma = {gamma:.3g}: {res.message}")
             continue

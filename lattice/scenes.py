@@ -23,6 +23,7 @@ from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
 from .geometry import Network, fcc_sphere
+from .nsim3d import log
 from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
 from .scene_checks import (SceneGeometryError, check_ellipsoid_cell, check_pinned_sphere, check_prestrain,
@@ -633,6 +634,9 @@ def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, work
         payload["rule"] = rule.to_dict(len(seeds))
     t0 = time.perf_counter()
     path = None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
+    log.info("reference curve R = %g, L_f = %s, %d seeds: %s", radius, fiber_length, len(seeds),
+             f"read from {path}" if path is not None and path.exists() else
+             f"computing on {workers} process{'es' if workers > 1 else ''}")
     if path is not None and path.exists():
         with np.load(path) as z:
             ref = Reference3D.from_arrays(dict(z), payload)
@@ -668,6 +672,7 @@ def _cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timi
         timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
         timings[f"{key}_cached"] = True
         return mac
+    log.info("macro box %d^3 %s, L_f = %s, %d strains: computing", n, geometry, fiber_length, int(strains))
     mac = macro_rheology(law, n, geometry, strains=g, fiber_length=fiber_length, seed=seed)
     if base is not None:
         _save_npz(base.with_suffix(".npz"), mac.arrays())
@@ -846,6 +851,7 @@ def _linear_control(p: dict, law, timings: dict, run, decay_points, edges) -> tu
     if not p.get("linear_control"):
         return None, None
     t1 = time.perf_counter()
+    log.info("linear-spring control: relaxing and probing")
     lin = run(as_law(f"{law.k0!r}*x"))
     timings["linear_control_s"] = round(time.perf_counter() - t1, 3)
     out = {"success": lin.success, "message": lin.message, "flags": list(lin.flags), "max_bond_strain":
@@ -891,6 +897,7 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings, workers: int 
     net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
     kw = dict(cell_radius=p["cell_radius"], fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
               margin=p["margin"], network=net, probe_spacing="log")
+    log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
     sc = pinned_sphere(p["radius"], p["contraction"], law=law, **kw)
     timings["scene_s"] = round(time.perf_counter() - t0, 3)
     timings.update(_scene_timings(sc))
@@ -921,6 +928,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings, workers: int
     count = int(p["probes"])
     kw = dict(semi_axes=tuple(p["semi_axes"]), fiber_length=p["fiber_length"], seed=seed,
               probes=count if count >= 0 else -1, margin=p["margin"], network=net, whole_plane=count < 0)
+    log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
     sc = ellipsoid_cell(p["radius"], p["contraction"], law=law, baseline=bool(p.get("baseline")), **kw)
     timings["scene_s"] = round(time.perf_counter() - t0, 3)
     timings.update(_scene_timings(sc))

@@ -106,3 +106,32 @@ def test_fixed_count_is_still_the_paper_mode_and_has_its_own_cache(adaptive):
                       cache_dir=cache)
     assert again.timings["reference_cached"] is True
     assert again.results["reference"]["per_force"] == run.results["reference"]["per_force"]
+
+
+class _Recorder:
+    """An executor whose ``map`` is the builtin one, recording how many realisations each call asks."""
+
+    def __init__(self):
+        self.sizes = []
+
+    def map(self, fn, jobs):
+        jobs = list(jobs)
+        self.sizes.append(len(jobs))
+        return map(fn, jobs)
+
+
+def test_batches_keep_every_worker_busy():
+    """With 2 workers the rule's minimum of 3 runs as 4 at once (a lone third full curve would
+    leave a worker idle), then 2 at a time; serially 3, then 1 at a time."""
+    from lattice.nsim3d import reference_curve
+    forces = DEFAULT_FORCES[::6]
+    rule = RealisationRule(target_sem=1e-6)           # never met: every seed runs
+    sizes = {}
+    for batch in (1, 2):
+        rec = _Recorder()
+        ref = reference_curve("exponential", 3.0, 3, range(6), forces=forces, rule=rule, executor=rec,
+                              batch=batch, mu=50.0)
+        sizes[batch] = rec.sizes
+        assert len(ref.seeds) == 6
+    assert sizes[1] == [3, 1, 1, 1]
+    assert sizes[2] == [4, 2]

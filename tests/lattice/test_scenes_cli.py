@@ -134,3 +134,25 @@ def test_cli_flags_and_param_are_one_route(capsys):
     assert main(["scene", "run", "pinned-sphere", "--help"]) == 0
     out = capsys.readouterr().out
     assert "--radius" in out and "--no-linear-control" in out and "--no-keep-freed-memory" in out
+
+
+def test_cli_reference_on_two_workers_matches_a_serial_realisation_and_shows_progress(capsys, tmp_path):
+    """``--workers 2`` spreads the realisations over a spawn pool: each realisation equals the one
+    computed here in-process (the same seed, serially); progress lines go to stderr, not into
+    the JSON, and ``--quiet`` silences them."""
+    from lattice.nsim3d import reference_realisation
+    args = ["scene", "run", "reference-curve", "--preset", "quick", "--radius", "4", "--realisations", "2",
+            "--no-cache", "--json", "--out", str(tmp_path)]
+    assert main(args + ["--workers", "2"]) == 0
+    captured = capsys.readouterr()
+    obj = json.loads(captured.out)
+    assert obj["timings"]["reference_workers"] == 2 and obj["realisations_used"] == 2
+    assert "realisation 2 of at most 2 (seed 1001) done" in captured.err
+    full = json.loads((tmp_path / "reference-curve.json").read_text())
+    saved = np.load(tmp_path / "reference-curve.npz")
+    serial = reference_realisation(full["params"]["law"], 4.0, full["params"]["fiber_length"], 1001)
+    np.testing.assert_allclose(saved["reference_k_nl_each"][1], serial["k_nl"], rtol=1e-12)
+    assert main(["scene", "run", "reference-curve", "--preset", "quick", "--radius", "4", "--realisations", "2",
+                 "--quiet", "--no-cache"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(args + ["--workers", "0"]) == 2
