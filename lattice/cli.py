@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from nsim_theory.atomic import write_atomic
-from nsim_theory.cli import DOMAIN_HELP, command_line, domain_from_args
+from nsim_theory.cli import DOMAIN_HELP, NEGATIVE_NUMBER, command_line, domain_from_args
 from nsim_theory.errors import NsimError
 
 __all__ = ["register_scene"]
@@ -48,7 +48,12 @@ def _register_sweep(sub) -> None:
 
 
 class _OneLineParser(argparse.ArgumentParser):
-    """The per-scene parser of ``sweep``/``run``: a usage error is one line (an NsimError, exit 2)."""
+    """The per-scene parser of ``sweep``/``run``: a usage error is one line (an NsimError, exit 2);
+    a negative value in any float spelling (``--contraction -1e-3``) is a value, as in ``nsim``'s."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
 
     def error(self, message: str):
         raise NsimError(f"{self.prog}: {message}")

@@ -68,6 +68,12 @@ def test_bounded_stiffness_has_no_strong_regime(capsys):
     (("strong", "wlc", "--sigma", "1e400"), "beyond float64"),          # was inf, "beyond sup f"
     (("feff", "tan(x)", "--sigma", "1", "1e400"), "--digits N evaluates it exactly"),
     (("feff", "tan(x)", "--sigma", "inf"), "is not a stress: give a finite number"),
+    # negative values in every float spelling reach the stress check (argparse read -1e5, -inf
+    # and -nan as unknown options: "unrecognized arguments" / "expected at least one argument")
+    (("feff", "x + x**3", "--sigma", "1", "-1e5"), "sigma = -1e5: sigma < 0"),
+    (("feff", "x + x**3", "--sigma", "-inf"), "--sigma -inf is not a stress"),
+    (("feff", "x + x**3", "--sigma", "-NaN"), "sigma is NaN"),
+    (("feff", "x + x**3", "--sigma", "-2.5E-3"), "sigma < 0"),
 ])
 def test_strong_bad_input_is_one_line_and_exit_2(capsys, argv, match):
     code, out, err = run(capsys, *argv)
