@@ -18,6 +18,7 @@ free mask, then refilled at every call.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sps
@@ -206,6 +207,36 @@ class SpringEnergy:
         """Tension f(l - 1) of every bond."""
         _, _, ext = self._extension(x)
         return np.asarray(self._f(ext), dtype=float)
+
+    def node_energy(self, x: np.ndarray, node: int, external: np.ndarray | None = None) -> Callable:
+        """The energy of ``node``'s own bonds (minus the work of its external force) as a
+        function of its position alone, every other node held at ``x``: ``y -> (energy,
+        gradient (3,), Hessian (3, 3))``, energy ``inf`` outside the law's domain. Where the
+        network's energy change is float64 noise (bond forces spanning 1e10), the node's own
+        bonds still resolve it."""
+        at_i, at_j = np.flatnonzero(self._i == node), np.flatnonzero(self._j == node)
+        # y - anchor is the bond vector from the other end (for bonds (i, j): d = x_j - x_i + offset)
+        anchor = np.concatenate([x[self._j[at_i]], x[self._i[at_j]]])
+        if self._offset is not None:
+            anchor[:len(at_i)] += self._offset[at_i]
+            anchor[len(at_i):] -= self._offset[at_j]
+        load = np.zeros(3) if external is None else np.asarray(external, dtype=float)[node]
+
+        def local(y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+            d = np.asarray(y, dtype=float) - anchor
+            length = np.sqrt(np.einsum("ij,ij->i", d, d))
+            ext = length - 1.0
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                if not (np.all(ext > self.lo) and np.all(ext < self.hi)):
+                    return np.inf, np.full(3, np.nan), np.full((3, 3), np.nan)
+                e = np.broadcast_to(np.asarray(self._e(ext), dtype=float), ext.shape)
+                f = np.broadcast_to(np.asarray(self._f(ext), dtype=float), ext.shape)
+                k = np.broadcast_to(np.asarray(self._df(ext), dtype=float), ext.shape)
+            n = d / length[:, None]
+            t = f / length
+            hess = np.einsum("b,bi,bj->ij", k - t, n, n) + np.sum(t) * np.eye(3)
+            return float(e.sum() - load @ y), n.T @ f - load, hess
+        return local
 
     # ------------------------------------------------------------------ Hessian
     def bond_blocks(self, x: np.ndarray, *, psd: bool = False) -> np.ndarray:

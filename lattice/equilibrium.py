@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["local_residual_function", "max_local_residual", "DEFAULT_FLOOR"]
+__all__ = ["local_residual_function", "local_residuals_function", "max_local_residual", "DEFAULT_FLOOR"]
 
 #: ``atol / local_rtol`` at the minimiser's defaults (1e-12 / 1e-6): the force scale below which
 #: a node's bonds count as carrying nothing
@@ -44,10 +44,22 @@ def local_residual_function(energy, free: np.ndarray, floor: float = 0.0) -> Cal
     ``tension``); the bond structure is sorted once, so the call is cheap inside a solver loop.
     A node whose bonds carry no force has residual 0 if its net force is 0, else ``inf``
     (with ``floor = 0``)."""
+    per_node = local_residuals_function(energy, free, floor)
+
+    def local(ev) -> float:
+        q = per_node(ev)[1]
+        return float(np.max(q)) if q.size else 0.0
+    return local
+
+
+def local_residuals_function(energy, free: np.ndarray, floor: float = 0.0) -> Callable:
+    """``ev -> (nodes, residuals)``: the local residual of every free node with bonds (the
+    quantity :func:`local_residual_function` takes the maximum of)."""
     free = np.asarray(free, dtype=bool)
     bonds = _bonds_of(energy)
+    none = (np.zeros(0, dtype=int), np.zeros(0))
     if bonds is None or bonds.size == 0:
-        return lambda ev: 0.0
+        return lambda ev: none
     m = len(bonds)
     ends = bonds.T.ravel()                                   # i of every bond, then j
     keep = free[ends] if ends.max() < len(free) else np.zeros(len(ends), bool)
@@ -55,20 +67,20 @@ def local_residual_function(energy, free: np.ndarray, floor: float = 0.0) -> Cal
     order = np.argsort(ends, kind="stable")
     ends, which = ends[order], which[order]
     if ends.size == 0:
-        return lambda ev: 0.0
+        return lambda ev: none
     starts = np.flatnonzero(np.concatenate([[True], ends[1:] != ends[:-1]]))
     nodes = ends[starts]
     floor = float(floor)
 
-    def local(ev) -> float:
+    def residuals(ev) -> tuple[np.ndarray, np.ndarray]:
         scale = np.maximum.reduceat(np.abs(ev.tension[which]), starts)
         g = ev.gradient[nodes]
         gn = np.sqrt(np.einsum("ij,ij->i", g, g))
         scale = np.maximum(scale, floor)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             q = np.where(scale > 0, gn / np.where(scale > 0, scale, 1.0), np.where(gn > 0, np.inf, 0.0))
-        return float(np.max(q))
-    return local
+        return nodes, q
+    return residuals
 
 
 def max_local_residual(energy, x: np.ndarray, fixed: np.ndarray, *, external: np.ndarray | None = None,

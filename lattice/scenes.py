@@ -602,8 +602,9 @@ def _sphere_radius(network, radius: float) -> float:
 # ---------------------------------------------------------------------------- cache
 # Bump when a change alters what the minimiser, probes or macro box return for the same inputs: a
 # cached result from older code is then recomputed, not reused (epoch 2: issue 13's probe minimiser
-# reaches every force, and a macro step counts as relaxed only at the 1e-6 local residual).
-CACHE_EPOCH = 2
+# reaches every force, and a macro step counts as relaxed only at the 1e-6 local residual;
+# epoch 3: a stalled minimisation moves its unbalanced nodes one at a time, so steps that failed relax).
+CACHE_EPOCH = 3
 
 
 def _cache_key(kind: str, payload: dict) -> str:

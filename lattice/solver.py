@@ -21,6 +21,11 @@ Strategy (each part answers a failure seen in prototypes):
   so early steps are cheap.
 * A step that multiplies the largest bond tension by more than ``tension_growth`` is
   shortened: the linear model overshoots exponential springs.
+* Where Newton stalls (the global energy change is float64 noise and the trust region
+  shrinks to nothing), the nodes still out of balance are moved one at a time, each to a
+  minimum of its own bonds' energy (exact 3x3 Hessian, scipy's trust-exact, which leaves a
+  saddle), and Newton goes on: a node held by slack compressed bonds beside bonds at 1e6
+  sits on a saddle the global step cannot see. At most three such rounds.
 * :func:`continuation` moves the boundary in load steps, with a secant predictor and
   step halving on failure; intermediate steps are solved loosely, the last one tightly.
 
@@ -38,7 +43,7 @@ import numpy as np
 from nsim_theory.errors import DomainError
 
 from .energy import Evaluation, SpringEnergy
-from .equilibrium import local_residual_function
+from .equilibrium import local_residual_function, local_residuals_function
 from .linalg import AMGPreconditioner, pcg, steihaug
 
 __all__ = ["MinimizeResult", "IterationInfo", "ContinuationResult", "minimize", "continuation",
@@ -98,6 +103,8 @@ class MinimizeResult:
     local_rtol: float = np.inf      # the local residual the run had to reach
     #: the process's peak resident memory when the run ended (MB; None where unknown)
     peak_memory_mb: float | None = None
+    #: nodes moved one at a time off a saddle of their own bonds (:func:`_relax_nodes`)
+    relaxed_nodes: int = 0
 
     @property
     def relative_residual(self) -> float:
@@ -112,7 +119,8 @@ class MinimizeResult:
                 "tolerance": self.tolerance, "iterations": self.iterations,
                 "cg_iterations": self.cg_iterations, "amg_setups": self.amg_setups,
                 "true_hessian_steps": self.true_hessian_steps,
-                "psd_hessian_steps": self.psd_hessian_steps, "wall_s": self.wall_s,
+                "psd_hessian_steps": self.psd_hessian_steps, "relaxed_nodes": self.relaxed_nodes,
+                "wall_s": self.wall_s,
                 # measurements of this run that vary run to run: timings and the peak memory
                 "timings": {**self.timings, "peak_memory_mb": self.peak_memory_mb}}
 
@@ -246,9 +254,29 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     ev = evaluate(x)
     prec = None
     history: list[float] = []
-    counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0}
+    counters = {"cg": 0, "amg": 0, "true": 0, "psd": 0, "refresh": 0, "relaxed": 0, "escapes": 0}
 
-    local_of = local_residual_function(energy, free, atol / local_rtol if 0 < local_rtol < np.inf else atol * 1e6)
+    floor = atol / local_rtol if 0 < local_rtol < np.inf else atol * 1e6
+    local_of = local_residual_function(energy, free, floor)
+
+    def escape(tol: float) -> bool:
+        """Newton stalls: move the nodes out of balance (against their own bonds or the global
+        tolerance) one at a time, worst first (at most ``_ESCAPES`` rounds); True when a node
+        moved, so Newton goes on from there."""
+        nonlocal x, ev
+        if counters["escapes"] >= _ESCAPES or not hasattr(energy, "node_energy"):
+            return False
+        counters["escapes"] += 1
+        nodes, q = local_residuals_function(energy, free, floor)(ev)
+        g = ev.gradient[nodes]
+        bad = (q > local_rtol) | (np.sqrt(np.einsum("ij,ij->i", g, g)) > tol)
+        failing = nodes[bad][np.argsort(-q[bad])][:_ESCAPE_NODES]
+        x_new, moved = _relax_nodes(energy, x, failing, external)
+        if not moved:
+            return False
+        counters["relaxed"] += moved
+        x, ev = x_new, evaluate(x_new)
+        return True
 
     def finish(status: int, it: int, extra: str = "") -> MinimizeResult:
         g = ev.gradient[free] if np.isfinite(ev.energy) else np.full((int(free.sum()), 3), np.nan)
@@ -264,7 +292,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             wall_s=time.perf_counter() - t_start, timings={k: round(v, 4) for k, v in tm.items()},
             residual_history=tuple(history), preconditioner=prec,
             max_local_residual=local_of(ev) if np.isfinite(ev.energy) else np.inf, local_rtol=local_rtol,
-            peak_memory_mb=peak_memory_mb())
+            peak_memory_mb=peak_memory_mb(), relaxed_nodes=counters["relaxed"])
 
     if not np.isfinite(ev.energy):
         return finish(4, 0)
@@ -303,6 +331,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             # the energy no longer tells progress (or only the local criterion is unmet)
             no_progress += 1
             if no_progress >= 8:
+                if escape(tol):
+                    best_res, no_progress, radius = np.inf, 0, np.inf
+                    continue
                 return finish(3, it, _unmet(res, tol, local, local_rtol))
 
         gflat = g.ravel()
@@ -373,6 +404,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             tm["cg"] += time.perf_counter() - t0 - out.evaluate_s
             counters["cg"] += cg_its
             if out.accepted is None:
+                if escape(tol):
+                    best_res, no_progress, radius = np.inf, 0, np.inf
+                    continue
                 return finish(2, it, "the trust region shrank to nothing: no step lowers the energy or "
                                      "the gradient")
             radius = out.radius
@@ -429,6 +463,36 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                                    cg_its, time.perf_counter() - t_start,
                                    radius if kind == "true" else float("nan"), cg_status))
     return finish(1, max_iter)
+
+
+#: rounds of :func:`_relax_nodes` one minimisation may try, and nodes per round
+_ESCAPES, _ESCAPE_NODES = 3, 256
+
+
+def _relax_nodes(energy, x: np.ndarray, nodes: np.ndarray, external) -> tuple[np.ndarray, int]:
+    """Move each of ``nodes`` alone, its neighbours held (nonlinear Gauss-Seidel), to a minimum
+    of its own bonds' energy, by scipy's trust-region method on the exact 3x3 Hessian, which
+    leaves a saddle along negative curvature. Why: a node held by nearly slack compressed
+    bonds (tensions ~ -1 beside 1e6 in a strained box) can sit on a saddle that the global
+    trust region, measured in a norm dominated by the stiff bonds and judged by an energy
+    whose changes are float64 noise there, cannot leave (the volume-conserving box at
+    gamma = 0.46 stalled at a local residual of 7e-4). A move is kept only if it lowers
+    the node's own energy; returns the new positions and how many nodes moved."""
+    from scipy.optimize import minimize as scipy_minimize
+    x = np.array(x, dtype=float)
+    moved = 0
+    for node in np.asarray(nodes, dtype=int):
+        local = energy.node_energy(x, int(node), external)
+        e0 = local(x[node])[0]
+        with np.errstate(all="ignore"):
+            out = scipy_minimize(lambda y: local(y)[0], x[node], jac=lambda y: local(y)[1],
+                                 hess=lambda y: local(y)[2], method="trust-exact",
+                                 options={"gtol": 1e-14, "maxiter": 200, "initial_trust_radius": 1e-3,
+                                          "max_trust_radius": 0.25})
+        if np.all(np.isfinite(out.x)) and local(out.x)[0] < e0:
+            x[node] = out.x
+            moved += 1
+    return x, moved
 
 
 def _unmet(res: float, tol: float, local: float, local_rtol: float) -> str:

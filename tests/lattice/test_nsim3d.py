@@ -87,12 +87,15 @@ def test_undiluted_box_relaxes_to_the_affine_fcc_stress(geometry):
 
 
 def test_a_step_that_does_not_relax_is_recorded_with_the_reason_and_the_ramp_goes_on():
-    """γ = 0.46 volume-conserving at μ = 50 (bond forces span ~1e10) stalls at the float64 floor
-    of the local residual; the box says where and why, keeps the strains before, and round-trips."""
-    g = np.geomspace(1e-5, 0.46, 30)[-4:]
-    mac = macro_rheology(EXP, 8, "volume-conserving", strains=g, fiber_length=10)
+    """Springs that cannot stretch by 30 % (a pole at x = 0.3) under 46 % dilation: the last
+    step cannot be relaxed; the box says where and why, keeps the strains before, and
+    round-trips. (The volume-conserving μ = 50 step this test used before relaxes now:
+    test_solver's saddle test.)"""
+    g = np.array([0.01, 0.1, 0.46])
+    mac = macro_rheology("x/(1 - x/0.3)", 3, "isotropic", strains=g, fiber_length=5)
     assert not mac.success and mac.converged[:-1].all() and not mac.converged[-1]
     assert len(mac.failures) == 1 and mac.failures[0].startswith("gamma = 0.46: ")
+    assert "outside the spring law's domain" in mac.failures[0]
     assert "not relaxed at gamma = 0.46" in mac.message and np.isnan(mac.stress[-1])
     back = type(mac).from_arrays(mac.arrays(), mac.to_dict())
     assert back.failures == mac.failures and back.message == mac.message

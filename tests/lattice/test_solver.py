@@ -194,3 +194,40 @@ def test_steihaug_against_dense_linear_algebra():
         assert info.status == ("boundary" if radius == 1.0 else "negative_curvature")
         assert mnorm(x) == pytest.approx(info.radius, rel=1e-10) and np.isfinite(info.radius)
         assert model(indefinite, x) < 0
+
+
+def test_node_energy_against_the_network_and_finite_differences():
+    """``SpringEnergy.node_energy``: its gradient is the node's row of the network's gradient
+    (another route: the incidence matrix), its Hessian the finite differences of that
+    gradient, its energy change the network's energy change -- in a sheared periodic box."""
+    from lattice.boundaries import deform_box
+    from lattice.geometry import fcc_box
+    from lattice.nsim3d import strain_tensor
+    net = fcc_box(3, fiber_length=3, seed=4)
+    energy = SpringEnergy(net, "exp(20*x) - 1", box=deform_box(net, np.eye(3) + 0.05 * strain_tensor("uniaxial")))
+    rng = np.random.default_rng(0)
+    x = net.positions @ (np.eye(3) + 0.05 * strain_tensor("uniaxial")).T + rng.normal(0, 0.02, net.positions.shape)
+    load = rng.normal(0, 0.3, x.shape)
+    for node in (0, 17, net.n_nodes - 1):
+        local = energy.node_energy(x, node, load)
+        e, g, h = local(x[node])
+        np.testing.assert_allclose(g, energy.evaluate(x, load).gradient[node], rtol=1e-12, atol=1e-12)
+        step = 1e-6
+        fd = np.array([(local(x[node] + step * u)[1] - local(x[node] - step * u)[1]) / (2 * step) for u in np.eye(3)])
+        np.testing.assert_allclose(h, fd, rtol=1e-6, atol=1e-6)
+        y = x.copy()
+        y[node] += np.array([0.01, -0.02, 0.015])
+        assert local(y[node])[0] - e == pytest.approx(energy.evaluate(y, load).energy - energy.evaluate(x, load).energy,
+                                                     rel=1e-9)
+
+
+def test_a_node_on_a_saddle_of_slack_bonds_is_relaxed_not_left_stalled():
+    """The volume-conserving box's last strain (gamma = 0.46, mu = 50): bond tensions span
+    1e6 to slack compressed bonds at -1, and a node held only by those sat on a saddle the
+    global trust region could not leave (before: 29 of 30 strains relaxed, "the trust region
+    shrank to nothing"; the 8^3 box stalled at a local residual of 7e-4). Now every strain
+    relaxes, each node against its own bonds to 1e-6."""
+    from lattice.nsim3d import macro_rheology
+    m = macro_rheology("exp(50*x) - 1", 6, "volume-conserving", fiber_length=10, seed=2)
+    assert m.success and m.converged.all() and not m.failures, m.message
+    assert m.max_local_residual <= 1e-6
