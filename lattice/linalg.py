@@ -374,7 +374,10 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
     curvature the current direction is followed to the boundary; with ``radius = inf`` the
     boundary is put at the larger of the current step's norm and the preconditioned
     gradient's, so the step stays a finite descent step. A preconditioner found not positive
-    definite (``r.M^-1 r <= 0``) raises ``ValueError``: the region's norm would be meaningless.
+    definite (``r.M^-1 r <= 0``) at the start raises ``ValueError``: the region's norm would be
+    meaningless. Found later (rounding in a nearly singular PSD Hessian: floppy nodes held by
+    slack bonds), the iterate reached so far -- inside the region, in a norm that was still
+    positive -- is returned with status ``"breakdown"``.
     """
     x = np.zeros_like(b)
     r = b.copy()
@@ -403,6 +406,8 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
         alpha = rz / curv
         xx_new = xx + 2.0 * alpha * xp + alpha * alpha * pp
         if not xx_new >= 0:
+            if k > 1:
+                return x, TrustRegionStep("breakdown", k - 1, rnorm / bnorm, float(np.sqrt(xx)), radius)
             raise ValueError("the preconditioner is not positive definite (negative M-norm)")
         if xx_new >= radius * radius:
             return to_boundary("boundary", k, radius)
@@ -415,7 +420,7 @@ def steihaug(a: sps.spmatrix, b: np.ndarray, precondition, radius: float, *, rto
         z = precondition(r) if precondition is not None else r
         rz_new = _dot(r, z)
         if not rz_new > 0:
-            raise ValueError("the preconditioner is not positive definite (r.M^-1 r <= 0)")
+            return x, TrustRegionStep("breakdown", k, rnorm / bnorm, float(np.sqrt(xx)), radius)
         beta = rz_new / rz
         p *= beta
         p += z

@@ -108,6 +108,10 @@ class Reference3D:
     @property
     def message(self) -> str:
         k0 = f"k0 = {self.k0:.5g} ± {self.k0_err:.2g} (spread {self.k0_spread:.2g})"
+        failed = self.params.get("failed_realisations")
+        if failed:
+            k0 += (f"; {len(failed)} realisation{'s' if len(failed) > 1 else ''} failed "
+                   f"(seed {failed[0]['seed']}: {failed[0]['error']})")
         rule = self.params.get("rule")
         if not rule:
             full = int(np.sum(self.n_curves == len(self.seeds)))
@@ -165,16 +169,25 @@ class Reference3D:
             out["stop_reason"] = np.asarray(self.stop_reason)
         if self.forces_run is not None:
             out["forces_run"], out["cpu_each"] = self.forces_run, self.cpu_each
+        failed = self.params.get("failed_realisations")
+        if failed:
+            out["failed_seeds"] = np.array([f["seed"] for f in failed])
+            out["failed_errors"] = np.array([f["error"] for f in failed])
         return out
 
     @classmethod
     def from_arrays(cls, arrays, params: dict, wall_s: float = 0.0) -> "Reference3D":
         """Rebuild from :meth:`arrays` (the cache)."""
         k0e = np.asarray(arrays["k0_each"], dtype=float)
+        k0_ok = k0e[np.isfinite(k0e)]
         opt = {k: np.asarray(arrays[k]) for k in ("forces_run", "cpu_each") if k in arrays}
+        if "failed_seeds" in arrays:
+            params = dict(params, failed_realisations=[{"seed": int(s), "error": str(e)} for s, e in
+                                                       zip(arrays["failed_seeds"], arrays["failed_errors"])])
         return cls(np.asarray(arrays["forces"]), np.asarray(arrays["k_nl"]), np.asarray(arrays["log_spread"]),
-                   np.asarray(arrays["log_sem"]), np.asarray(arrays["n_curves"]), float(np.mean(k0e)),
-                   _sem(k0e), _sd(k0e), np.asarray(arrays["k_nl_each"]), np.asarray(arrays["displacements_each"]),
+                   np.asarray(arrays["log_sem"]), np.asarray(arrays["n_curves"]),
+                   float(np.mean(k0_ok)) if k0_ok.size else float("nan"),
+                   _sem(k0_ok), _sd(k0_ok), np.asarray(arrays["k_nl_each"]), np.asarray(arrays["displacements_each"]),
                    k0e, tuple(int(s) for s in arrays["seeds"]), params, wall_s,
                    tuple(str(r) for r in arrays["stop_reason"]) if "stop_reason" in arrays else (),
                    opt.get("forces_run"), opt.get("cpu_each"))
@@ -327,20 +340,38 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     k_each = np.array([r["k_nl"] for r in rows])
     d_each = np.array([r["displacements"] for r in rows])
     k0e = np.array([r["k0"] for r in rows])
+    failed = [{"seed": r["seed"], "error": r["error"]} for r in rows if "error" in r]
+    if failed:
+        params["failed_realisations"] = failed
     ref = _combine(fs, k_each, d_each, k0e, tuple(used), params, time.perf_counter() - t0)
     return replace(ref, stop_reason=tuple(reasons), forces_run=np.array(runs, dtype=int),
                    cpu_each=np.array([r["cpu_s"] for r in rows], dtype=float))
 
 
 def _log_realisation(radius, row, done: int, most: int, forces: int) -> None:
+    if "error" in row:
+        log.warning("reference R = %g: realisation %d of at most %d (seed %d) FAILED after %.0f s CPU: %s",
+                    radius, done, most, row["seed"], row["cpu_s"], row["error"])
+        return
     reached = int(np.sum(np.isfinite(row["k_nl"][:forces])))
     log.info("reference R = %g: realisation %d of at most %d (seed %d) done, %d of %d forces reached, "
              "%.0f s CPU", radius, done, most, row["seed"], reached, forces, row["cpu_s"])
 
 
 def _reference_job(job) -> dict:
+    """One realisation; one that raises is returned as reaching no force, with the error, so the
+    others (hours of work at R = 25.5) are kept and the reference says which seed failed."""
     law, radius, fiber_length, seed, fs, rtol = job
-    return reference_realisation(law, radius, fiber_length, seed, forces=fs, rtol=rtol)
+    c0 = time.process_time()
+    try:
+        return reference_realisation(law, radius, fiber_length, seed, forces=fs, rtol=rtol)
+    except (MemoryError, KeyboardInterrupt):
+        raise
+    except Exception as exc:            # noqa: BLE001 -- recorded with its type, never silent
+        nan = np.full(len(fs), np.nan)
+        return {"seed": int(seed), "k0": np.nan, "k_nl": nan, "displacements": nan.copy(), "forces": np.asarray(fs),
+                "node": -1, "wall_s": np.nan, "cpu_s": time.process_time() - c0,
+                "error": f"{type(exc).__name__}: {exc}"}
 
 
 def _combine(fs, k_each, d_each, k0e, seeds, params, wall_s) -> Reference3D:
@@ -355,7 +386,9 @@ def _combine(fs, k_each, d_each, k0e, seeds, params, wall_s) -> Reference3D:
     k_nl = np.full(len(fs), np.nan)
     if ok.any():
         k_nl[ok] = np.exp(isotonic_increasing(mean[ok], w=n[ok].astype(float)))
-    return Reference3D(fs, k_nl, spread, sem, n, float(np.mean(k0e)), _sem(k0e), _sd(k0e), k_each, d_each,
+    k0_ok = k0e[np.isfinite(k0e)]                  # a failed realisation has no k0
+    k0 = float(np.mean(k0_ok)) if k0_ok.size else float("nan")
+    return Reference3D(fs, k_nl, spread, sem, n, k0, _sem(k0_ok), _sd(k0_ok), k_each, d_each,
                        k0e, seeds, params, wall_s)
 
 

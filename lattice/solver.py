@@ -398,8 +398,13 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                 tm["amg_refresh"] += time.perf_counter() - t1
                 counters["refresh"] += 1
                 t0 += time.perf_counter() - t1          # the refresh is not CG time
-                out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget,
-                                         max_step)
+                try:
+                    out = _trust_region_step(evaluate, h, prec, x, free, ev, gflat, gnorm, radius, eta, budget,
+                                             max_step)
+                except ValueError as exc:
+                    # not even the PSD matrix's hierarchy is positive definite here (a nearly
+                    # singular Hessian): a typed failure, never an exception out of minimize
+                    return finish(2, it, f"trust-region step impossible: {exc}")
             cg_its, cg_status = out.cg_iterations, out.cg_status
             tm["cg"] += time.perf_counter() - t0 - out.evaluate_s
             counters["cg"] += cg_its
@@ -444,9 +449,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             # once CG needs clearly more iterations than just after the last refresh
             if cg_after_refresh is None or want_true != last_true or refreshed:
                 cg_after_refresh = max(cg_its, 1)
-            refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status == "maxiter"
+            refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status in ("maxiter", "breakdown")
         else:
-            refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status == "maxiter"
+            refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status in ("maxiter", "breakdown")
             cg_after_refresh = None
         last_true = want_true
         counters[kind] += 1
