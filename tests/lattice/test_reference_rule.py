@@ -135,3 +135,26 @@ def test_batches_keep_every_worker_busy():
         assert len(ref.seeds) == 6
     assert sizes[1] == [3, 1, 1, 1]
     assert sizes[2] == [4, 2]
+
+
+def test_a_realisation_that_raises_is_recorded_and_the_others_kept(monkeypatch, tmp_path):
+    """One seed's realisation raising (as a solver bug once did at R = 25.5, losing an hour of
+    both cores) leaves the others: the reference says which seed failed and why, its k0 and
+    k_nl come from the rest, and the failure survives the cache round trip."""
+    import lattice.nsim3d as nsim3d
+    real = nsim3d.reference_realisation
+
+    def flaky(law, radius, fiber_length, seed, **kw):
+        if seed == 1:
+            raise ValueError("the preconditioner is not positive definite")
+        return real(law, radius, fiber_length, seed, **kw)
+    monkeypatch.setattr(nsim3d, "reference_realisation", flaky)
+    forces = DEFAULT_FORCES[:12:2]                    # 1e-2 ... 46: every one reached at R = 3
+    ref = nsim3d.reference_curve("exponential", 3.0, 3, [0, 1, 2], forces=forces, mu=50.0)
+    assert ref.params["failed_realisations"] == [{"seed": 1, "error": "ValueError: the preconditioner is not "
+                                                                       "positive definite"}]
+    assert "1 realisation failed (seed 1: ValueError" in ref.message
+    assert np.all(np.isnan(ref.k_nl_each[1])) and np.all(ref.n_curves == 2) and ref.success
+    assert np.isfinite(ref.k0) and ref.k0 == pytest.approx(np.mean(ref.k0_each[[0, 2]]))
+    back = nsim3d.Reference3D.from_arrays(ref.arrays(), {"law": "x"})
+    assert back.params["failed_realisations"] == ref.params["failed_realisations"] and back.k0 == ref.k0

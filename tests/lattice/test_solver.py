@@ -196,6 +196,50 @@ def test_steihaug_against_dense_linear_algebra():
         assert model(indefinite, x) < 0
 
 
+def test_steihaug_returns_its_iterate_when_the_preconditioner_loses_definiteness():
+    """A preconditioner positive on the first residual and not on a later one (rounding in a
+    nearly singular PSD Hessian; it crashed the paper preset's R = 25.5 reference at F = 4.6e4
+    with "the preconditioner is not positive definite"): the step reached so far -- the first
+    CG step, computed densely here -- comes back as "breakdown", a descent step of the model;
+    indefinite on the very first residual it still raises (there is no step)."""
+    import scipy.sparse as sps
+    from lattice.linalg import steihaug
+    rng = np.random.default_rng(5)
+    n = 12
+    q = rng.normal(size=(n, n))
+    a = q @ q.T / n + 0.1 * np.eye(n)
+    b = rng.normal(size=n)
+    d = np.diag(a).copy()
+    calls = []
+
+    def turning(r):
+        calls.append(1)
+        return r / d if len(calls) == 1 else -r / d
+    x, info = steihaug(sps.csr_matrix(a), b, turning, np.inf, rtol=1e-12, maxiter=50)
+    p0 = b / d
+    first = (b @ p0) / (p0 @ a @ p0) * p0
+    assert info.status == "breakdown" and info.iterations == 1
+    np.testing.assert_allclose(x, first, rtol=1e-12)
+    assert -b @ x + 0.5 * x @ a @ x < 0
+    with pytest.raises(ValueError, match="not positive definite"):
+        steihaug(sps.csr_matrix(a), b, lambda r: -r, np.inf, rtol=1e-12, maxiter=50)
+
+
+def test_minimize_returns_a_typed_failure_when_no_trust_region_step_can_be_formed(monkeypatch):
+    """Where even the PSD matrix's hierarchy is not positive definite, minimize reports status 2
+    with the reason (it raised ValueError out of minimize before)."""
+    import lattice.solver as solver
+    net = fcc_sphere(4.0, fiber_length=3, seed=1)
+    energy = SpringEnergy(net, "exponential", mu=20)
+    bnd = fixed_shell(net, prestrain_111(0.05))
+
+    def indefinite(*args, **kwargs):
+        raise ValueError("the preconditioner is not positive definite (r.M^-1 r <= 0)")
+    monkeypatch.setattr(solver, "_trust_region_step", indefinite)
+    res = minimize(energy, bnd.positions, bnd.fixed, hessian="true")
+    assert not res.success and res.status == 2 and "not positive definite" in res.message
+
+
 def test_node_energy_against_the_network_and_finite_differences():
     """``SpringEnergy.node_energy``: its gradient is the node's row of the network's gradient
     (another route: the incidence matrix), its Hessian the finite differences of that
