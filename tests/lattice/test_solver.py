@@ -198,7 +198,7 @@ def test_steihaug_against_dense_linear_algebra():
 
 def test_steihaug_returns_its_iterate_when_the_preconditioner_loses_definiteness():
     """A preconditioner positive on the first residual and not on a later one (rounding in a
-    nearly singular PSD Hessian; it crashed the paper preset's R = 25.5 reference at F = 4.6e4
+    nearly singular PSD Hessian; it crashed the paper preset's R = 25.5 reference at F >= 4.6e4
     with "the preconditioner is not positive definite"): the step reached so far -- the first
     CG step, computed densely here -- comes back as "breakdown", a descent step of the model;
     indefinite on the very first residual it still raises (there is no step)."""
