@@ -1074,7 +1074,8 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     to ``domain`` (lo, hi) when given (default: its natural domain);
     ``params`` override preset keys (others are the law's parameters); reference curves and
     calibrations are read from / written to ``cache_dir`` (keyed by law, parameters, seeds);
-    ``workers`` > 1 computes the reference's realisations on a process pool (results unchanged)."""
+    ``workers`` > 1 computes the reference's realisations on a process pool (the fixed count
+    gives the same numbers for any ``workers``; the adaptive rule adds them ``workers`` at a time)."""
     if name not in RUNNERS:
         raise DomainError(f"unknown scene {name!r}; scenes: {', '.join(RUNNERS)}")
     t0 = time.perf_counter()
