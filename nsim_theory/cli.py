@@ -337,7 +337,7 @@ def register_strong(sub) -> None:
     p.add_argument("--domain", metavar="LO,HI", help=DOMAIN_HELP)
     p.add_argument("--sigma", nargs="+", metavar="S", help="also evaluate F_eff/sigma at these stresses")
     p.add_argument("--seconds", type=float, default=30.0,
-                   help="time limit of the symbolic limits (default 30)")
+                   help="time limit of the symbolic limits, in CPU seconds (default 30)")
     p.add_argument("--json", action="store_true", help="emit one JSON object")
     p.set_defaults(handler=_strong)
 

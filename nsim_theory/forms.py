@@ -12,7 +12,7 @@ to the exact values at the working precision for mpmath (:func:`bind_numpy`,
 :func:`bind_mpmath`).
 
 Every step that sympy may not finish (simplify, integrate, limit, rewrites) runs under
-:func:`bounded`: a time limit (SIGALRM in the main thread; elsewhere the step runs in a
+:func:`bounded`: a time limit (a CPU-time timer in the main thread; elsewhere the step runs in a
 helper thread that is abandoned on time-out), with a fallback chosen by the caller and a
 note saying what was skipped.
 """
@@ -37,8 +37,14 @@ from .parsing import X
 __all__ = ["Form", "form_of", "bounded", "Bounded", "signed_symbols", "bind_numpy", "bind_mpmath",
            "mp_value", "abstract_numbers", "SYMBOLIC_SECONDS"]
 
-#: default time limit of one bounded symbolic step (seconds)
+#: default time limit of one bounded symbolic step (CPU seconds)
 SYMBOLIC_SECONDS = 4.0
+
+#: the clock of every time limit on a symbolic step: this process's CPU time (user + system,
+#: ``ITIMER_PROF``), so what sympy is given time to find does not depend on the machine's load
+#: (a 2 s wall-clock limit, at a nice-10 share of a busy machine, cut off a 0.4 s closed form
+#: in a fresh install and crashed ``nsim verify``)
+TIMER, TIMER_SIGNAL = (signal.ITIMER_PROF, signal.SIGPROF) if hasattr(signal, "SIGPROF") else (None, None)
 
 
 class _OutOfTime(BaseException):
@@ -61,41 +67,41 @@ def bounded(fn: Callable[[], Any], *, seconds: float = SYMBOLIC_SECONDS, what: s
     """Run the symbolic step ``fn()`` for at most ``seconds``; an exception or the time-out
     gives ``Bounded(None, note)``.
 
-    In the main thread a SIGALRM timer interrupts the step (nested limits keep the tighter
+    In the main thread a CPU-time timer (:data:`TIMER`) interrupts the step (nested limits keep the tighter
     one and re-arm the outer). Elsewhere signals cannot reach it, so it runs in a daemon
     thread that is abandoned on time-out (it finishes in the background; its result is
     dropped). Steps whose *memory* could blow up are not to be bounded by this: they must
     not be attempted (see :func:`abstract_numbers`).
     """
-    if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGALRM"):
+    if threading.current_thread() is threading.main_thread() and TIMER is not None:
         return _bounded_alarm(fn, seconds, what)
     return _bounded_thread(fn, seconds, what)
 
 
 def _bounded_alarm(fn, seconds: float, what: str) -> Bounded:
-    outer_left, _ = signal.getitimer(signal.ITIMER_REAL)
+    outer_left, _ = signal.getitimer(TIMER)
     limit = seconds if outer_left <= 0 else min(seconds, outer_left)
-    start = time.monotonic()
+    start = time.process_time()
 
     def _raise(signum, frame):
         raise _OutOfTime()
 
-    old = signal.signal(signal.SIGALRM, _raise)
+    old = signal.signal(TIMER_SIGNAL, _raise)
     # re-fire every 50 ms after the limit: an _OutOfTime raised inside a gc callback or a
     # __del__ is swallowed by Python ("Exception ignored in ..."), and a one-shot timer
     # would then leave the step unbounded (seen: sympy.diff of tan(x) 31 times)
-    signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
+    signal.setitimer(TIMER, limit, 0.05)
     try:
         return Bounded(fn())
     except _OutOfTime:
-        return Bounded(None, f"{what}: skipped after {limit:.3g} s")
+        return Bounded(None, f"{what}: skipped after {limit:.3g} s CPU")
     except Exception as exc:  # sympy raises many kinds for what it cannot do
         return Bounded(None, f"{what}: sympy could not ({type(exc).__name__}: {str(exc)[:120]})")
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.setitimer(TIMER, 0)
+        signal.signal(TIMER_SIGNAL, old)
         if outer_left > 0:  # re-arm the enclosing limit with what is left of it
-            signal.setitimer(signal.ITIMER_REAL, max(outer_left - (time.monotonic() - start), 1e-6))
+            signal.setitimer(TIMER, max(outer_left - (time.process_time() - start), 1e-6))
 
 
 def _bounded_thread(fn, seconds: float, what: str) -> Bounded:

@@ -25,6 +25,7 @@ from typing import NamedTuple
 import sympy as sp
 
 from .errors import DomainError, NotInvertibleError
+from .forms import TIMER, TIMER_SIGNAL
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -44,33 +45,33 @@ class _Alarm(BaseException):
 
 @contextmanager
 def _time_limit(seconds: float):
-    """Interrupt a sympy call that runs too long with TimeoutError (main thread only; elsewhere
-    no limit).
+    """Interrupt a sympy call that runs more than ``seconds`` of CPU time (the clock of
+    :data:`nsim_theory.forms.TIMER`) with TimeoutError (main thread only; elsewhere no limit).
 
     The alarm raises a BaseException, so sympy's own ``except Exception`` cannot swallow it, and
     re-fires every 50 ms after the limit, because one raised inside a gc callback or ``__del__``
     is dropped by Python; an enclosing limit is re-armed with what is left of it."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGALRM"):
+    if threading.current_thread() is not threading.main_thread() or TIMER is None:
         yield
         return
 
     def _raise(signum, frame):
         raise _Alarm
 
-    outer_left, _ = signal.getitimer(signal.ITIMER_REAL)
+    outer_left, _ = signal.getitimer(TIMER)
     limit = seconds if outer_left <= 0 else min(seconds, outer_left)
-    start = time.monotonic()
-    old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
+    start = time.process_time()
+    old = signal.signal(TIMER_SIGNAL, _raise)
+    signal.setitimer(TIMER, limit, 0.05)
     try:
         yield
     except _Alarm:
-        raise TimeoutError(f"sympy step ran past {limit:.3g} s") from None
+        raise TimeoutError(f"sympy step ran past {limit:.3g} s CPU") from None
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.setitimer(TIMER, 0)
+        signal.signal(TIMER_SIGNAL, old)
         if outer_left > 0:
-            signal.setitimer(signal.ITIMER_REAL, max(outer_left - (time.monotonic() - start), 1e-6))
+            signal.setitimer(TIMER, max(outer_left - (time.process_time() - start), 1e-6))
 
 
 # ---------------------------------------------------------------------------- series

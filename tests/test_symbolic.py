@@ -153,7 +153,8 @@ def test_closed_form_is_none_with_a_reason_where_sympy_solve_has_no_algorithm():
 
 
 def test_time_limit_cannot_be_swallowed_by_an_except_exception():
-    """sympy wraps much of its work in ``except Exception``; the limit must still end the call."""
+    """sympy wraps much of its work in ``except Exception``; the limit (CPU time) must still end
+    the call."""
     import time as _time
 
     from nsim_theory.symbolic import _time_limit
@@ -162,7 +163,7 @@ def test_time_limit_cannot_be_swallowed_by_an_except_exception():
         end = _time.monotonic() + 20
         while _time.monotonic() < end:
             try:
-                _time.sleep(0.01)
+                sum(i * i for i in range(2000))          # busy, as sympy is
             except Exception:          # what sympy does in places
                 pass
 
@@ -171,3 +172,18 @@ def test_time_limit_cannot_be_swallowed_by_an_except_exception():
         with _time_limit(0.2):
             swallowing_loop()
     assert _time.monotonic() - t0 < 5
+
+
+def test_time_limits_count_cpu_time_not_the_wall_clock():
+    """A step that waits (a loaded machine: the process gets no CPU) is not cut off; one that
+    computes is. The limits were wall-clock: at a nice-10 share beside two heavy jobs a 2 s
+    limit cut off the 0.4 s closed form of S~(k) and ``nsim verify`` crashed."""
+    import time as _time
+
+    from nsim_theory.forms import bounded
+    from nsim_theory.symbolic import _time_limit
+    with _time_limit(0.2):
+        _time.sleep(0.5)                                  # 0.5 s of wall clock, ~0 s of CPU
+    assert bounded(lambda: (_time.sleep(0.5), 7)[1], seconds=0.2, what="waiting").value == 7
+    spin = lambda: [sum(range(10_000)) for _ in range(10**6)]
+    assert bounded(spin, seconds=0.2, what="spinning").note.endswith("skipped after 0.2 s CPU")

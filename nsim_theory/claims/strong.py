@@ -96,7 +96,11 @@ def _points():
 
 
 def _exp_S():
+    """S and S~ of exp(50x) - 1 in closed form; a TimeoutError (the claim is then undecided,
+    with the reason) where sympy did not find them within the strong-regime limit."""
     st = strong("exponential")
+    if st.S is None or st.S_odd is None:
+        raise TimeoutError("S(k) or S~(k) of exp(50x) - 1 was not found in closed form: " + "; ".join(st.notes))
     return st.S, st.S_odd
 
 
