@@ -123,8 +123,12 @@ def test_a_bounded_step_is_cut_off_in_the_main_thread_and_in_others():
 
     from nsim_theory.forms import bounded
 
-    def slow():
-        time.sleep(30)
+    stop = threading.Event()
+
+    def slow():                         # busy, as sympy is: the main-thread limit counts CPU time
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not stop.is_set():
+            sum(range(1000))
         return 1
 
     t = time.monotonic()
@@ -136,6 +140,7 @@ def test_a_bounded_step_is_cut_off_in_the_main_thread_and_in_others():
     worker.start()
     worker.join(10)
     assert "abandoned in a helper thread" in box["got"].note and time.monotonic() - t < 5
+    stop.set()                          # the abandoned step would spin on in the background
     assert bounded(lambda: 1 / 0, what="bad step").note.startswith("bad step: sympy could not")
     assert bounded(lambda: 7, what="fine").value == 7
 
