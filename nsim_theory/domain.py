@@ -408,8 +408,10 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
     """The zero c (30 digits) of the guard g as an exact number (pi/2 for cos(x)), or None.
 
     Candidates: the shortest decimal of c (an end typed as a parameter, 1 - x/L with L = 0.735),
-    then, for a guard with transcendental functions, :func:`sympy.nsimplify` against pi and e;
-    one is accepted only where sympy shows g vanishes there exactly, so a wrong one never is.
+    then, for a guard with transcendental functions, :func:`sympy.nsimplify` against pi and e,
+    then the zeros :func:`sympy.solve` finds (sqrt(2)*log(1 + pi/2) for cos(exp(x/sqrt(2)) - 1),
+    which nsimplify misses); one is accepted only where sympy shows g vanishes there exactly, so
+    a wrong one never is. Each search is time-limited; an end not recognised stays the float.
     """
     from .forms import bounded, mp_value
     lin = _linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition needed)
@@ -435,10 +437,20 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
             return rational
         transcendental = gv.has(sp.cos, sp.sin, sp.tan, sp.exp, sp.log)
         cand = sp.nsimplify(text, [sp.pi, sp.E] if transcendental else [], tolerance=sp.Rational(1, 10**24))
-        if not cand.is_number or abs(float(cand) - float(c)) > 1e-20 * max(1.0, abs(float(c))):
-            return None
-        return cand if vanishes(cand) else None
+        return cand if close(cand) and vanishes(cand) else None
+
+    def close(cand) -> bool:
+        return bool(cand.is_number and cand.is_real
+                    and abs(float(cand) - float(c)) <= 1e-20 * max(1.0, abs(float(c))))
+
+    def solved():
+        return next((r for r in sp.solve(gv, X) if close(r) and vanishes(r)), None)
     got = bounded(recognise, seconds=0.5, what="exact domain end")
+    if got.ok and got.value is not None:
+        return got.value
+    if gv.is_polynomial(X) or not gv.has(sp.cos, sp.sin, sp.tan, sp.exp, sp.log):
+        return None
+    got = bounded(solved, seconds=1.0, what="exact domain end (solve)")
     return got.value if got.ok else None
 
 

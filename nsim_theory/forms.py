@@ -158,10 +158,21 @@ def abstract_numbers(expr: sp.Expr) -> tuple[sp.Expr, dict]:
 
 
 def mp_value(v: sp.Expr) -> mpmath.mpf:
-    """An exact sympy number as an mpmath number at the current working precision."""
+    """An exact sympy number as an mpmath number at the current working precision.
+
+    The value passes as binary (sympy's Float is mpmath's mpf underneath), not as a decimal
+    string: Python refuses to parse integers of more than 4300 digits, so at the precisions the
+    exact route takes near a domain end (``x + 3*tan(exp(x/sqrt(2)) - 1)`` at sigma = 1e150
+    asks for ~5000 digits) a string raised TypeError."""
     if v.is_Rational:
         return mpmath.mpf(int(v.p)) / int(v.q)
-    return mpmath.mpmathify(str(sp.N(v, mpmath.mp.dps + 10)))
+    x = sp.N(v, mpmath.mp.dps + 10)
+    if x.is_Float:
+        return mpmath.mpf(x._mpf_)
+    re_, im = x.as_real_imag()
+    if re_.is_Float or re_.is_zero and im.is_Float:
+        return mpmath.mpc(mpmath.mpf(sp.Float(re_)._mpf_), mpmath.mpf(sp.Float(im)._mpf_))
+    return mpmath.mpmathify(str(x))
 
 
 def signed_symbols(symbols: tuple, values: tuple) -> dict:

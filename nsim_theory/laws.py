@@ -357,10 +357,12 @@ class Law:
         got = _sup_limit(self._branch_symbolic(+1), end, self._symbols, self._signs)
         if got.ok:
             value = self._num(got.value)
-            if value.is_finite:
-                # at 60 digits: f at the float below a pole loses ~log10(f) of them
-                # (sympy's float() of tan there is wrong in the 7th digit)
-                return float(sp.N(value, 60))
+            # at 60 digits: f at the float below a pole loses ~log10(f) of them (sympy's float()
+            # of tan there is wrong in the 7th digit); sympy may leave f at a float end
+            # unevaluated, finite but not known to be (x + 3*tan(exp(x/sqrt(2)) - 1): 3.2e16)
+            number = sp.N(value, 60)
+            if value.is_finite or number.is_Float:
+                return float(number)
             if value in (sp.oo, sp.zoo) or value.is_infinite:
                 return math.inf
         self.notes.append(f"{got.note or 'sup f: sympy gave no limit'}; sup f taken from values near the end")

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from nsim_theory.exact import feff_exact, feff_fixed_precision
 from nsim_theory.errors import ConvergenceError, DomainError
 from nsim_theory.laws import Law
-from nsim_theory.numeric import evaluate
+from nsim_theory.numeric import BEYOND_RANGE, OK, evaluate
 
 x, u = sp.symbols("x u", positive=True)
 
@@ -196,3 +196,44 @@ def test_fixed_precision_names_an_unresolved_edge():
     ConvergenceError that says so (main raised an untyped ZeroDivisionError)."""
     with pytest.raises(ConvergenceError, match="closer than"):
         feff_fixed_precision(Law("wlc"), 1e100, 15)
+
+
+# ------------------------------------------------- ends sympy solves, ends it does not
+def test_an_exact_number_passes_at_any_precision():
+    """mp_value went through a decimal string, which Python refuses past 4300 digits: the exact
+    route of x + 3*tan(exp(x/sqrt(2)) - 1) at sigma = 1e150 raised TypeError there."""
+    from nsim_theory.forms import mp_value
+    with mpmath.workdps(6000):
+        assert mp_value(1 + 3 * sp.sqrt(2) / 2) == 1 + 3 * mpmath.sqrt(2) / 2
+        assert abs(mp_value(sp.pi) - mpmath.pi) < mpmath.mpf(10) ** -5990
+
+
+def test_a_pole_found_by_solve_is_exact_and_reached_far_beyond_float64():
+    """nsimplify misses sqrt(2)*log(1 + pi/2); with the float end the law claimed sup f = inf, but
+    no precision reaches past f(float end) = 3.2e16: the exact route doubled its digits to 4096
+    (200 s per try) and raised TypeError. sympy's solve recognises the end; F_eff -> sigma/sqrt(2)
+    at a simple pole (the asymptote, an independent route)."""
+    law = Law("x + 3*tan(exp(x/sqrt(2)) - 1)")
+    assert sp.simplify(law.exact_end("hi") - sp.sqrt(2) * sp.log(1 + sp.pi / 2)) == 0
+    assert math.isinf(law.sigma_max)
+    p = feff_exact(law, 1e150, digits=20)
+    with mpmath.workdps(40):
+        assert abs(p.feff / p.sigma * mpmath.sqrt(2) - 1) < mpmath.mpf(10) ** -19     # sigma: the float 1e150
+    res = evaluate(law, np.array([1e150]), errors="flag")
+    assert res.status[0] == OK and math.isclose(res.feff[0], 1e150 / math.sqrt(2), rel_tol=1e-12)
+
+
+def test_a_pole_left_as_its_float_has_the_finite_sup_every_route_refuses_beyond():
+    """An end no search recognises stays its float, so sup f is f there (finite), and a stress
+    beyond it is refused at once by both routes, not hunted for at ever more digits."""
+    law = Law("x + 3*tan(exp(x/(3/7)) - 1)")
+    with mpmath.workdps(60):
+        hi = mpmath.mpf(law.domain[1])
+        at_end = hi + 3 * mpmath.tan(mpmath.exp(7 * hi / 3) - 1)
+    assert 1e15 < law.sigma_max < 1e18
+    assert math.isclose(law.sigma_max, float(at_end), rel_tol=1e-12)
+    with pytest.raises(DomainError, match="beyond the largest tension"):
+        feff_exact(law, 1e30, digits=20)
+    assert evaluate(law, np.array([1e30]), errors="flag").status[0] == BEYOND_RANGE
+    p = feff_exact(law, 1e15, digits=20)       # below it: both routes, sigma/sqrt(2) to ~1e-15
+    assert math.isclose(float(p.feff), 1e15 / math.sqrt(2), rel_tol=1e-9)
