@@ -1,11 +1,11 @@
 import pytest
 
-from nsim_theory.claims import REGISTRY, VERDICTS, Check, Outcome, verdict_from, verify
+from nsim_theory.claims import REGISTRY, VERDICTS, Check, Outcome, verdict_from
 
 
 @pytest.fixture(scope="module")
-def verdicts():
-    return {v.id: v for v in verify()}
+def verdicts(all_verdicts):
+    return {v.id: v for v in all_verdicts}
 
 
 def test_every_numbered_equation_of_si4_and_eq1_is_registered():

@@ -78,7 +78,9 @@ def test_installed_command_prints_no_traceback():
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "linear" in proc.stderr
 
 
-def test_report_writes_the_derivation_documents(tmp_path, capsys):
+def test_report_writes_the_derivation_documents(tmp_path, capsys, monkeypatch, all_verdicts):
+    # the verdicts are the session's (tests/test_claims.py checks them); the report writes them
+    monkeypatch.setattr("nsim_theory.claims.verify", lambda: list(all_verdicts))
     code, out, _ = run(capsys, "report", "--out", str(tmp_path))
     assert code == 0
     text = (tmp_path / "claims.md").read_text()

@@ -15,9 +15,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def verdicts():
-    from nsim_theory.claims import verify
-    return verify()
+def verdicts(all_verdicts):
+    return list(all_verdicts)
 
 
 @pytest.fixture(scope="module")
