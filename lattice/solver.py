@@ -725,7 +725,7 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
                  max_iter_step: int = 60, min_step: float = 1e-3, grow: float = 1.5,
                  external: Callable[[float], np.ndarray] | None = None,
                  callback: Callable[[float, MinimizeResult], None] | None = None,
-                 **minimize_options) -> ContinuationResult:
+                 preconditioner=None, **minimize_options) -> ContinuationResult:
     """Reach load 1 from load 0 in steps, minimising at each.
 
     Parameters
@@ -748,6 +748,9 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
         Optional ``external(s)`` forces at load ``s`` (for force-controlled paths).
     callback
         ``callback(s, result)`` after each converged step.
+    preconditioner
+        The first step's preconditioner (as :func:`minimize` takes it); each later step starts
+        from the hierarchy the step before it used.
     """
     if steps < 1:
         raise DomainError(f"steps must be >= 1, got {steps}")
@@ -760,7 +763,7 @@ def continuation(energy: SpringEnergy, target: Callable[[float], np.ndarray], fi
     ds = 1.0 / steps
     loads, iters, failed = [], [], []
     last = None
-    prec = None
+    prec = preconditioner
     cg_total = amg_total = 0
     parts: dict[str, float] = {}
     while s_done < 1.0:

@@ -338,6 +338,19 @@ def test_curve_preconditioned_by_the_rest_factorisation_reaches_the_same_minima(
         force_displacement_curve(energy, x, fixed, node, forces=forces, precondition="ilu")
 
 
+def test_factorisation_preconditioned_retries_run(small_curve_setup):
+    # three Newton iterations per attempt send the larger forces to the halved-increment and
+    # from-rest retries, which run lattice.solver.continuation with the rest factorisation as
+    # its first preconditioner (a TypeError, "multiple values for 'preconditioner'", before)
+    energy, x, fixed, node = small_curve_setup
+    forces = np.logspace(-3, 1.5, 6)
+    fac = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=3,
+                                   precondition="factorization")
+    amg = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=3)
+    assert "substeps" in fac.path and fac.path == amg.path
+    assert np.allclose(fac.displacements, amg.displacements, rtol=1e-7)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_diagonal_blocks_of_the_inverse(prestrained, backend):
     energy, bnd, res = prestrained
