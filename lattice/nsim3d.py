@@ -216,7 +216,12 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
                           forces=None, rtol: float = 1e-8, **law_params: float) -> dict:
     """One realisation of the reference: the probe at the free node nearest the centre, pushed
     along (111) (a central node has no direction towards the centre), ``forces`` applied by
-    continuation (:func:`lattice.probes.force_displacement_curve`); k0 by linear response."""
+    continuation (:func:`lattice.probes.force_displacement_curve`); k0 by linear response.
+
+    A step that needs a retry is not cross-checked from rest: the curve keeps the quasi-static
+    minimum either way, k_nl on the other path differs by <= 1.5e-3 (R = 16, docs/lattice.md)
+    against a spread of ~0.15 between realisations, and at R = 25.5 that ramp cost 2.5 times
+    the step itself (docs/nsim3d.md, "The reference curve's cost, force by force")."""
     c0 = time.process_time()
     net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
     energy = SpringEnergy(net, law, **law_params)
@@ -226,7 +231,8 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
     node = int(np.argmin(r))
     k0 = float(linear_stiffness(energy, net.positions, fixed, [node], AXIS_111).k[0])
     curve = force_displacement_curve(energy, net.positions, fixed, node, AXIS_111,
-                                     forces=DEFAULT_FORCES if forces is None else forces, rtol=rtol)
+                                     forces=DEFAULT_FORCES if forces is None else forces, rtol=rtol,
+                                     cross_check=False)
     k = np.where(curve.k_nl_valid, curve.k_nl, np.nan)
     return {"seed": int(seed), "k0": k0, "k_nl": k, "displacements": curve.displacements,
             "forces": curve.forces, "node": node, "wall_s": curve.wall_s, "cpu_s": time.process_time() - c0}

@@ -383,12 +383,21 @@ def _check_forces(forces) -> np.ndarray:
     return forces
 
 
+#: Newton iterations per attempt along a force-displacement curve (the direct step, each
+#: sub-step). Measured at R = 25.5, L_f = 10, seed 1000 (docs/nsim3d.md, "The reference curve's
+#: cost, force by force"): the snap-through steps to F = 1e4 and 1e5 converge directly in 120
+#: and 154 iterations (70 and 127 s CPU); with 100 they failed, and the retries cost 267 s
+#: (1e4, converged) and 1,127 s (1e5, every path failed). Steps that make no progress end
+#: earlier by the minimiser's own tests (stall, trust region shrunk to nothing).
+CURVE_MAX_ITER = 400
+
+
 class _Tracer:
     """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
     per force, what each step reached; :meth:`curve` assembles the result."""
 
-    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=100, path_tol=1e-5,
-                 precondition="amg"):
+    def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=CURVE_MAX_ITER,
+                 path_tol=1e-5, precondition="amg"):
         self.energy, self.x, self.fixed, self.node, self.e = energy, np.asarray(x, float), fixed, node, e
         self.rtol, self.retry, self.cross_check, self.path_tol = rtol, retry, cross_check, path_tol
         self.max_iter = max_iter
@@ -466,7 +475,7 @@ class _Tracer:
 
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                              direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
-                             cross_check: bool | str = True, max_iter: int = 100,
+                             cross_check: bool | str = True, max_iter: int = CURVE_MAX_ITER,
                              precondition: str = "amg") -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
     each step starting from the previous force's minimum (quasi-static continuation).
@@ -477,7 +486,7 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     minimum. ``cross_check``: where a retry was needed (``True``), or at every force (``"all"``),
     the path not taken (the ramp from rest, for a direct step) is run too and a different
     displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
-    per attempt (and per sub-step). ``precondition="factorization"`` factorises the Hessian at
+    per attempt (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises the Hessian at
     rest once and preconditions every Newton step's CG with it (measured in docs/lattice.md:
     it does not pay at the default forces); ``"amg"`` (default) builds AMG hierarchies.
     """

@@ -603,8 +603,10 @@ def _sphere_radius(network, radius: float) -> float:
 # Bump when a change alters what the minimiser, probes or macro box return for the same inputs: a
 # cached result from older code is then recomputed, not reused (epoch 2: issue 13's probe minimiser
 # reaches every force, and a macro step counts as relaxed only at the 1e-6 local residual;
-# epoch 3: a stalled minimisation moves its unbalanced nodes one at a time, so steps that failed relax).
-CACHE_EPOCH = 3
+# epoch 3: a stalled minimisation moves its unbalanced nodes one at a time, so steps that failed relax;
+# epoch 4: a curve's direct step may take 400 Newton iterations, not 100, so strong-regime steps that
+# went to the retries -- or failed on every path -- converge directly, to a neighbouring minimum).
+CACHE_EPOCH = 4
 
 
 def _cache_key(kind: str, payload: dict) -> str:
