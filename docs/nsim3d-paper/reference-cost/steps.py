@@ -1,0 +1,40 @@
+"""One reference realisation force by force: path, Newton iterations and CPU seconds per force
+(lattice.probes.force_displacement_curve, the SI §2 probe: R, L_f = 10, mu = 50, the central
+node along (111), the 22 default forces), each converged state saved to states_R<R>_s<seed>.npz
+here (for direct.py).
+
+    python docs/nsim3d-paper/reference-cost/steps.py 25.5 1000 [--cross-check]
+
+old-code-seed1000.txt is this log at commit 672d8a9 (budget 100 per attempt, cross-check on,
+as the reference ran before 63ec7f5)."""
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+import lattice.probes as P
+from lattice.energy import SpringEnergy
+from lattice.geometry import fcc_sphere
+from lattice.nsim3d import AXIS_111, DEFAULT_FORCES
+
+here = pathlib.Path(__file__).parent
+R, seed = float(sys.argv[1]), int(sys.argv[2])
+net = fcc_sphere(R, fiber_length=10, seed=seed)
+energy = SpringEnergy(net, "exponential", mu=50.0)
+fixed, x = net.shell, net.positions
+node = int(np.argmin(np.where(fixed, np.inf, np.linalg.norm(x, axis=1))))
+e = P._directions(x, np.array([node]), AXIS_111)[0]
+tracer = P._Tracer(energy, x, fixed, node, e, rtol=1e-8, retry=True, cross_check="--cross-check" in sys.argv)
+states, total = {}, 0.0
+for f in DEFAULT_FORCES:
+    c0 = time.process_time()
+    tracer.run([f])
+    row, cpu = tracer.rows[-1], time.process_time() - c0
+    total += cpu
+    print(f"F={f:9.3g} {row['path']:9s} cpu={cpu:7.1f}",
+          [(a["path"], a["iterations"], a["wall_s"], a["success"], a["message"][:40]) for a in row["attempts"]],
+          flush=True)
+    states[f"F{f:.4g}"] = np.array(tracer.state)
+    np.savez(here / f"states_R{R}_s{seed}.npz", node=node, e=e, **states)
+print("nodes", net.n_nodes, "cpu", round(total, 1))
