@@ -386,8 +386,8 @@ def _check_forces(forces) -> np.ndarray:
 #: Newton iterations per attempt along a force-displacement curve (the direct step, each
 #: sub-step). Measured at R = 25.5, L_f = 10, seed 1000 (docs/nsim3d.md, "The reference curve's
 #: cost, force by force"): the snap-through steps to F = 1e4 and 1e5 converge directly in 120
-#: and 154 iterations (70 and 127 s CPU); with 100 they failed, and the retries cost 267 s
-#: (1e4, converged) and 1,127 s (1e5, every path failed). Steps that make no progress end
+#: and 154 iterations (70 and 127 s CPU); with 100 they failed, and the retries cost 252 s
+#: (1e4, converged) and 1,153 s (1e5, every path failed). Steps that make no progress end
 #: earlier by the minimiser's own tests (stall, trust region shrunk to nothing).
 CURVE_MAX_ITER = 400
 
@@ -485,10 +485,11 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     recorded (``success`` False, ``path`` "failed") and the next force continues from the last
     minimum. ``cross_check``: where a retry was needed (``True``), or at every force (``"all"``),
     the path not taken (the ramp from rest, for a direct step) is run too and a different
-    displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations
-    per attempt (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises the Hessian at
-    rest once and preconditions every Newton step's CG with it (measured in docs/lattice.md:
-    it does not pay at the default forces); ``"amg"`` (default) builds AMG hierarchies.
+    displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations per attempt
+    (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises
+    the Hessian at rest once and preconditions every Newton step's CG with it (measured in
+    docs/lattice.md: it does not pay at the default forces); ``"amg"`` (default) builds AMG
+    hierarchies.
     """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)
