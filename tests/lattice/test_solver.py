@@ -167,18 +167,23 @@ def test_linear_springs_buckle_and_snap_through():
     assert energy.tension(res.positions).min() < -1.0
 
 
+def _spd_system(n: int, seed: int, shift: float):
+    """A random symmetric positive definite matrix (eigenvalues >= ``shift``), a right-hand side
+    and the matrix's diagonal (the Jacobi preconditioner)."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, n))
+    a = q @ q.T / n + shift * np.eye(n)
+    return a, rng.normal(size=n), np.diag(a).copy()
+
+
 def test_steihaug_against_dense_linear_algebra():
     """Steihaug-CG: the interior step is the Newton step; the boundary steps have exactly the
     trust radius in the preconditioner norm (computed densely here, not by CG's recurrences);
     negative curvature gives a step of lower model value than the radius-limited SPD case."""
     import scipy.sparse as sps
     from lattice.linalg import steihaug
-    rng = np.random.default_rng(3)
     n = 40
-    q = rng.normal(size=(n, n))
-    a = q @ q.T / n + 0.05 * np.eye(n)
-    b = rng.normal(size=n)
-    d = np.diag(a).copy()
+    a, b, d = _spd_system(n, seed=3, shift=0.05)
     mnorm = lambda v: float(np.sqrt(v @ (d * v)))            # M = diag(a); precondition = M^-1
     model = lambda m, v: float(-b @ v + 0.5 * v @ m @ v)
     x, info = steihaug(sps.csr_matrix(a), b, lambda r: r / d, np.inf, rtol=1e-12, maxiter=400)
@@ -204,12 +209,7 @@ def test_steihaug_returns_its_iterate_when_the_preconditioner_loses_definiteness
     indefinite on the very first residual it still raises (there is no step)."""
     import scipy.sparse as sps
     from lattice.linalg import steihaug
-    rng = np.random.default_rng(5)
-    n = 12
-    q = rng.normal(size=(n, n))
-    a = q @ q.T / n + 0.1 * np.eye(n)
-    b = rng.normal(size=n)
-    d = np.diag(a).copy()
+    a, b, d = _spd_system(12, seed=5, shift=0.1)
     calls = []
 
     def turning(r):
