@@ -220,7 +220,7 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
 
     A step that needs a retry is not cross-checked from rest: the curve keeps the quasi-static
     minimum either way, k_nl on the other path differs by <= 1.5e-3 (R = 16, docs/lattice.md)
-    against a spread of ~0.15 between realisations, and at R = 25.5 that ramp cost 2.5 times
+    against a spread of ~0.15 between realisations, and at R = 25.5 that ramp cost 2.7 times
     the step itself (docs/nsim3d.md, "The reference curve's cost, force by force")."""
     c0 = time.process_time()
     net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
