@@ -5,8 +5,9 @@ here (for direct.py).
 
     python docs/nsim3d-paper/reference-cost/steps.py 25.5 1000 [--cross-check]
 
-old-code-seed1000.txt is this log at commit 672d8a9 (budget 100 per attempt, cross-check on,
-as the reference ran before 63ec7f5)."""
+old-code-seed1000.txt is the same per-force log (robust_step timed around each force; a trailing
+"alt" marks a step whose cross-check ran) taken at commit 672d8a9 with force_displacement_curve's
+defaults then -- budget 100 per attempt, cross-check on -- as the reference ran before 63ec7f5."""
 import pathlib
 import sys
 import time
