@@ -5,8 +5,9 @@ budget and a per-iteration log (energy, residual, Hessian used, CG iterations, t
 
 direct-400-F1e4.txt and direct-400-F1e5.txt are its logs from 4.64e3 to 1e4 and from 4.64e4
 to 1e5 (budget 400)."""
+import argparse
+import math
 import pathlib
-import sys
 import time
 
 import numpy as np
@@ -16,8 +17,22 @@ from lattice.geometry import fcc_sphere
 from lattice.solver import minimize
 
 here = pathlib.Path(__file__).parent
-R, seed, f0, f1, budget = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
-saved = np.load(here / f"states_R{R}_s{seed}.npz")
+ap = argparse.ArgumentParser(description="one direct minimisation from a state saved by steps.py")
+ap.add_argument("radius", type=float)
+ap.add_argument("seed", type=int)
+ap.add_argument("start", help="the saved force to start from, as steps.py names it (e.g. 4642)")
+ap.add_argument("force", type=float, help="the force to reach (> 0)")
+ap.add_argument("budget", type=int, help="Newton iterations allowed (>= 1)")
+args = ap.parse_args()
+if not (math.isfinite(args.force) and args.force > 0) or args.budget < 1:
+    ap.error("force must be a finite number > 0 and budget an integer >= 1")
+R, seed, f0, f1, budget = args.radius, args.seed, args.start, args.force, args.budget
+path = here / f"states_R{R}_s{seed}.npz"
+if not path.exists():
+    ap.error(f"{path.name} not found: run steps.py {R:g} {seed} first")
+saved = np.load(path)
+if f"F{f0}" not in saved:
+    ap.error(f"no saved state F{f0}; saved: {', '.join(k for k in saved.files if k.startswith('F'))}")
 net = fcc_sphere(R, fiber_length=10, seed=seed)
 energy = SpringEnergy(net, "exponential", mu=50.0)
 node, e, x = int(saved["node"]), saved["e"], saved[f"F{f0}"]

@@ -8,8 +8,8 @@ here (for direct.py).
 old-code-seed1000.txt is the same per-force log (robust_step timed around each force; a trailing
 "alt" marks a step whose cross-check ran) taken at commit 672d8a9 with force_displacement_curve's
 defaults then -- budget 100 per attempt, cross-check on -- as the reference ran before 63ec7f5."""
+import argparse
 import pathlib
-import sys
 import time
 
 import numpy as np
@@ -20,13 +20,20 @@ from lattice.geometry import fcc_sphere
 from lattice.nsim3d import AXIS_111, DEFAULT_FORCES
 
 here = pathlib.Path(__file__).parent
-R, seed = float(sys.argv[1]), int(sys.argv[2])
+ap = argparse.ArgumentParser(description="one reference realisation force by force")
+ap.add_argument("radius", type=float, help="sphere radius R (> 1)")
+ap.add_argument("seed", type=int, help="network seed")
+ap.add_argument("--cross-check", action="store_true", help="also ramp from rest after a retry")
+args = ap.parse_args()
+if not args.radius > 1.0:           # also refuses NaN
+    ap.error(f"radius must be a number > 1, got {args.radius}")
+R, seed = args.radius, args.seed
 net = fcc_sphere(R, fiber_length=10, seed=seed)
 energy = SpringEnergy(net, "exponential", mu=50.0)
 fixed, x = net.shell, net.positions
 node = int(np.argmin(np.where(fixed, np.inf, np.linalg.norm(x, axis=1))))
 e = P._directions(x, np.array([node]), AXIS_111)[0]
-tracer = P._Tracer(energy, x, fixed, node, e, rtol=1e-8, retry=True, cross_check="--cross-check" in sys.argv)
+tracer = P._Tracer(energy, x, fixed, node, e, rtol=1e-8, retry=True, cross_check=args.cross_check)
 states, total = {}, 0.0
 for f in DEFAULT_FORCES:
     c0 = time.process_time()
