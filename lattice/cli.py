@@ -161,6 +161,10 @@ def _scene_sweep(args) -> int:
         raise NsimError(f"--threads-per-worker must be >= 1, got {ns.threads_per_worker}")
     if ns.scheduler not in ("processes", "dask") and ns.workers is not None:
         raise NsimError("--workers sizes a local pool; a Dask scheduler address brings its own workers")
+    if args.scene in SCENES:              # a MODULE:FUNCTION scene takes whatever seeds it likes
+        from .geometry import check_seed
+        for seed in ns.seeds:
+            check_seed(seed, NsimError)
     tasks = expand_tasks(args.scene, ns.seeds, params, grid)
     bar = tqdm(total=len(tasks), desc=args.scene, unit="task", file=sys.stderr, disable=None)
     seen = {"computed": 0, "reused": 0, "failed": 0}

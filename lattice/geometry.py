@@ -162,7 +162,19 @@ def _check_disorder(fiber_length: int | None, dilution: float) -> None:
 
 
 def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
-    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if isinstance(seed, np.random.Generator):
+        return seed
+    check_seed(seed, GeometryError)
+    return np.random.default_rng(seed)
+
+
+def check_seed(seed, error: type[Exception] = GeometryError) -> None:
+    """Refuse, as ``error``, a seed numpy's generators cannot take: a network seed is None or an
+    integer >= 0 (numpy raises a bare ValueError deep in SeedSequence otherwise)."""
+    if seed is None:
+        return
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise error(f"a seed is an integer >= 0, got {seed!r}")
 
 
 def _line_coordinates(lattice: np.ndarray, bonds: np.ndarray, direction_index: np.ndarray,

@@ -22,7 +22,7 @@ from nsim_theory.jsonable import jsonable
 from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
-from .geometry import Network, fcc_sphere
+from .geometry import Network, check_seed, fcc_sphere
 from .nsim3d import log
 from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
@@ -1085,6 +1085,7 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     _validate(p)
     if not (int(workers) == workers and workers >= 1):
         raise DomainError(f"workers must be an integer >= 1, got {workers!r}")
+    check_seed(seed, DomainError)
     if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
         law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params, domain)

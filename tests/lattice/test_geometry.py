@@ -77,11 +77,17 @@ def test_prune_removes_dangling_chain():
 
 @pytest.mark.parametrize("kwargs", [dict(radius=1.0), dict(radius=float("nan")), dict(radius=5, fiber_length=0),
                                     dict(radius=5, fiber_length=2.5), dict(radius=5, dilution=1.0),
-                                    dict(radius=5, dilution=-0.1), dict(radius=5, shell_width=6)])
+                                    dict(radius=5, dilution=-0.1), dict(radius=5, shell_width=6),
+                                    dict(radius=5, fiber_length=3, seed=-1), dict(radius=5, fiber_length=3, seed=True),
+                                    dict(radius=5, fiber_length=3, seed=2.5)])
 def test_bad_sphere_arguments_raise_typed_errors(kwargs):
     with pytest.raises(GeometryError):
         fcc_sphere(**kwargs)
     assert issubclass(GeometryError, NsimError)
+
+
+def test_numpy_integer_seeds_are_seeds():
+    assert fcc_sphere(4.0, fiber_length=3, seed=np.int64(7)).n_bonds == fcc_sphere(4.0, fiber_length=3, seed=7).n_bonds
 
 
 def test_bad_box_arguments():

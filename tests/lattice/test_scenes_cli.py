@@ -92,6 +92,15 @@ def test_cli_bad_input(capsys):
     assert "error" in err and "Traceback" not in err
 
 
+def test_a_negative_seed_is_refused_in_one_line(capsys, tmp_path):
+    # numpy's SeedSequence raised a bare ValueError with a traceback for both
+    assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--seed", "-3", "--no-cache"]) == 2
+    assert main(["scene", "sweep", "pinned-sphere", "--seeds", "1", "-2", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and err.count("seed is an integer >= 0") == 2
+    assert not list(tmp_path.iterdir())        # refused before any task ran
+
+
 def test_domain_reaches_the_scene_law_and_a_bad_one_is_refused(capsys):
     from lattice.scenes import _scene_law
     law = _scene_law("wlc", 50.0, {}, (-np.inf, 0.9))
