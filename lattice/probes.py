@@ -29,6 +29,10 @@ __all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displac
            "CoveringCurve", "covering_curve", "coverage"]
 
 _DIRECT_MAX_DOF = 6000
+#: ``linear_stiffness(method="auto")`` solves at most this many probes of a large system by AMG-CG
+#: rather than factorising: one probe at R = 25.5 costs 4.2 s CPU against PARDISO's 78 s (the
+#: factorisation pays from ~30 probes there, ~16 at R = 12; docs/lattice.md)
+CG_MAX_PROBES = 4
 
 
 @dataclass(frozen=True, repr=False)
@@ -103,13 +107,16 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
     * ``"direct"``: one sparse factorisation of the true Hessian (:mod:`lattice.direct`: MKL
       PARDISO if installed, else SuperLU), every probe a right-hand side of one solve;
     * ``"amg"``: one AMG hierarchy, one CG solve per probe (``rtol``, ``maxiter``);
-    * ``"auto"``: PARDISO when installed and its factorisation fits in memory, SuperLU up to a
-      few thousand unknowns, AMG-CG otherwise (``note`` says why).
+    * ``"auto"``: up to a few thousand unknowns a factorisation; above, AMG-CG for at most
+      :data:`CG_MAX_PROBES` probes (falling back to a factorisation if CG fails), else PARDISO
+      when installed and its factorisation fits in memory, else AMG-CG (``note`` says why). One
+      probe at rest at R = 25.5 (295k unknowns): AMG-CG 4.2 s CPU, PARDISO 78 s, k equal to 1e-14.
 
     Raises :class:`ConvergenceError` if the true Hessian is not positive definite there (the
     direct solvers read the inertia of ``LDL^T``; CG meets negative curvature or a
     non-positive ``e.H^-1.e``) or CG does not converge. ``keep_factorization`` keeps the
-    factorisation in the result for reuse (it holds memory until dropped).
+    factorisation in the result for reuse (it holds memory until dropped; it implies a
+    factorisation under ``"auto"``).
     """
     t0 = time.perf_counter()
     if method not in ("auto", "direct", "amg"):
@@ -123,15 +130,28 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
     timings = {"assemble_s": time.perf_counter() - t0}
     fidx = pattern.free_index[nodes]
     note = ""
+    cg_error = None
+    if (method == "auto" and ndof > _DIRECT_MAX_DOF and len(nodes) <= CG_MAX_PROBES
+            and not keep_factorization):
+        try:
+            return _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings,
+                                     f"AMG-CG: {len(nodes)} probe(s) <= CG_MAX_PROBES = {CG_MAX_PROBES}")
+        except ConvergenceError as exc:          # a factorisation, where there is one, gives its own verdict
+            cg_error = exc
+            note = f"factorisation after AMG-CG failed ({exc})"
     if method != "amg":
         have = backends()
         if method == "auto" and "pardiso" not in have and ndof > _DIRECT_MAX_DOF:
+            if cg_error is not None:
+                raise cg_error
             note = (f"AMG-CG: PARDISO (pypardiso) is not installed and SuperLU is kept to <= {_DIRECT_MAX_DOF} "
                     "unknowns")
         else:
             try:
                 fac = factorize(h, probe_dofs=(3 * fidx[:, None] + np.arange(3)).ravel())
             except DirectSolveUnavailable as exc:
+                if cg_error is not None:
+                    raise cg_error from exc
                 if method == "direct":
                     raise
                 note = f"AMG-CG: {exc}"
@@ -147,11 +167,17 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
                     fac.close()
                 return LinearStiffness(nodes, dirs, 1.0 / comp, fac.backend, 0, time.perf_counter() - t0, note,
                                        timings, fac if keep_factorization else None)
+    return _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note)
+
+
+def _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note) -> LinearStiffness:
+    """One AMG hierarchy (of the Hessian's positive semidefinite part), one CG solve per probe."""
+    ndof = h.shape[0]
     ks = np.empty(len(nodes))
     cg_total = 0
     t1 = time.perf_counter()
     prec = AMGPreconditioner(pattern.fill(energy.bond_blocks(x, psd=True)))
-    timings["amg_setup_s"] = time.perf_counter() - t1
+    timings = dict(timings, amg_setup_s=time.perf_counter() - t1)
     t1 = time.perf_counter()
     for k, (f, e) in enumerate(zip(fidx, dirs)):
         rhs = np.zeros(ndof)

@@ -155,6 +155,8 @@ def test_direct_solver_falls_back_to_amg_when_it_would_not_fit(prestrained, monk
         factorize(energy.hessian(res.positions, ~bnd.fixed))
     with pytest.raises(DirectSolveUnavailable):
         linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
+    import lattice.probes as probes
+    monkeypatch.setattr(probes, "CG_MAX_PROBES", 0)      # the rule for many probes
     auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="auto")
     assert auto.method == "amg-cg" and auto.note.startswith("AMG-CG:") and "GiB" in auto.note
     assert np.allclose(auto.k, ref.k, rtol=1e-8)
@@ -171,9 +173,34 @@ def test_direct_backend_not_installed(prestrained, monkeypatch):
     import lattice.probes as probes
     monkeypatch.setattr(probes, "backends", lambda: ("splu",))
     monkeypatch.setattr(probes, "_DIRECT_MAX_DOF", 10)
+    monkeypatch.setattr(probes, "CG_MAX_PROBES", 0)
     nodes = _interior(bnd, res.positions)
     auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes)
     assert auto.method == "amg-cg" and "not installed" in auto.note
+
+
+def test_auto_solves_a_few_probes_of_a_large_system_by_cg_and_falls_back_to_a_factorisation(
+        prestrained, monkeypatch):
+    # one probe at R = 25.5: PARDISO's factorisation 78 s CPU, AMG-CG 4.2 s (docs/lattice.md)
+    import lattice.probes as probes
+    energy, bnd, res = prestrained
+    nodes = _interior(bnd, res.positions)
+    monkeypatch.setattr(probes, "_DIRECT_MAX_DOF", 10)
+    d = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
+    few = linear_stiffness(energy, res.positions, bnd.fixed, nodes[:2])
+    assert few.method == "amg-cg" and "CG_MAX_PROBES" in few.note and few.cg_iterations > 0
+    assert np.allclose(few.k, d.k[:2], rtol=1e-8)
+    many = linear_stiffness(energy, res.positions, bnd.fixed, nodes, keep_factorization=True)
+    assert many.method == d.method and many.factorization is not None
+    many.factorization.close()
+    # CG that cannot converge hands over to the factorisation, which says why in the note
+    failed = linear_stiffness(energy, res.positions, bnd.fixed, nodes[:2], maxiter=1)
+    assert failed.method == d.method and failed.note.startswith("factorisation after AMG-CG failed")
+    assert np.allclose(failed.k, d.k[:2], rtol=1e-12)
+    # ... and without one the CG error itself is raised, typed
+    monkeypatch.setattr(probes, "backends", lambda: ("splu",))
+    with pytest.raises(ConvergenceError, match="CG did not reach"):
+        linear_stiffness(energy, res.positions, bnd.fixed, nodes[:2], maxiter=1)
 
 
 def test_finite_displacement_reuses_the_factorisation(prestrained):
