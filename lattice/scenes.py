@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -628,15 +629,20 @@ def _reference_rule(p: dict):
     return RealisationRule(target) if target > 0 else None
 
 
-def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None):
-    """The reference curve from the cache, else computed (its realisations on a spawn pool of
-    ``workers`` processes when > 1) and cached."""
-    from .nsim3d import Reference3D, reference_curve
+def _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule) -> tuple[dict, Path | None]:
+    """The reference's cache payload and file (None without a cache)."""
     payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
     if rule is not None:        # fixed-count and adaptive references are cached apart
         payload["rule"] = rule.to_dict(len(seeds))
+    return payload, None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
+
+
+def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None, pool=None):
+    """The reference curve from the cache, else computed (its realisations on ``pool``, or on a
+    spawn pool of ``workers`` processes when > 1) and cached."""
+    from .nsim3d import Reference3D, reference_curve
+    payload, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
     t0 = time.perf_counter()
-    path = None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
     log.info("reference curve R = %g, L_f = %s, %d seeds: %s", radius, fiber_length, len(seeds),
              f"read from {path}" if path is not None and path.exists() else
              f"computing on {workers} process{'es' if workers > 1 else ''}")
@@ -646,11 +652,11 @@ def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, work
         timings["reference_s"] = round(time.perf_counter() - t0, 3)
         timings["reference_cached"] = True
         return ref
-    if workers > 1:
-        from .linalg import freed_memory_kept
-        from .sweep import _process_pool
-        with _process_pool(workers, 1, keep_freed=freed_memory_kept()) as pool:
-            ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers)
+    if pool is not None:
+        ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers)
+    elif workers > 1:
+        with _reference_pool(workers) as own:
+            ref = reference_curve(law, radius, fiber_length, seeds, executor=own, rule=rule, batch=workers)
     else:
         ref = reference_curve(law, radius, fiber_length, seeds, rule=rule)
     timings["reference_workers"] = int(workers)
@@ -659,6 +665,84 @@ def _cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, work
     timings["reference_s"] = round(time.perf_counter() - t0, 3)
     timings["reference_cached"] = False
     return ref
+
+
+def _reference_pool(workers: int):
+    from .linalg import freed_memory_kept
+    from .sweep import _process_pool
+    return _process_pool(workers, 1, keep_freed=freed_memory_kept())
+
+
+class ReferenceBeside:
+    """A scene's remote reference curve, read from the cache or computed, as a context manager.
+
+    With ``workers`` > 1 and no cached curve, its realisations run on a process pool of
+    ``workers`` driven from a background thread, while the caller goes on in the main process
+    with what does not need the curve (the macro box, relaxing and probing the scene): run after
+    the reference, those left a core idle for 13.8 of Fig. 3's 49.6 min (docs/nsim3d.md).
+    :meth:`result` waits for the curve (``timings["reference_wait_s"]``). Otherwise the curve
+    is read or computed at once, as before. Leaving the block on an error waits for the running
+    reference so that it is cached (a rerun then starts from it; Ctrl-C stops it); on Ctrl-C, or
+    when that wait is interrupted, the pool's workers are terminated.
+    """
+
+    def __init__(self, law, radius, fiber_length, seeds, cache_dir, timings: dict, workers: int = 1, rule=None):
+        self._args = (law, radius, fiber_length, tuple(seeds), cache_dir, timings, int(workers), rule)
+        self._timings = timings
+        self._value = None
+        self._future = None
+
+    def __enter__(self) -> "ReferenceBeside":
+        import concurrent.futures as cf
+        law, radius, fiber_length, seeds, cache_dir, timings, workers, rule = self._args
+        _, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
+        if workers > 1 and not (path is not None and path.exists()):
+            self._pool = _reference_pool(workers)
+            self._thread = cf.ThreadPoolExecutor(1, thread_name_prefix="nsim-reference")
+            self._future = self._thread.submit(_cached_reference, *self._args, pool=self._pool)
+            timings["reference_beside"] = True
+            log.info("reference curve: computing on %d processes; the macro box and the scene go on beside it",
+                     workers)
+        else:
+            self._value = _cached_reference(*self._args)
+        return self
+
+    def result(self):
+        """The reference curve (:class:`lattice.nsim3d.Reference3D`), waiting for it if need be."""
+        if self._future is None:
+            return self._value
+        t0 = time.perf_counter()
+        if not self._future.done():
+            log.info("waiting for the reference curve")
+        ref = self._future.result()
+        self._timings["reference_wait_s"] = round(time.perf_counter() - t0, 3)
+        return ref
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if self._future is None:
+            return False
+        try:
+            if exc_type is not None and not issubclass(exc_type, KeyboardInterrupt) and not self._future.done():
+                log.warning("%s: %s -- finishing the reference curve so that it is cached (Ctrl-C stops it)",
+                            exc_type.__name__, exc)
+                try:
+                    self._future.result()
+                except Exception as ref_exc:       # noqa: BLE001 -- the scene's error is the one raised
+                    log.warning("the reference curve failed too: %s: %s", type(ref_exc).__name__, ref_exc)
+        finally:
+            if not self._future.done():            # Ctrl-C, here or in the scene
+                self._terminate()
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._thread.shutdown(wait=True)
+        return False
+
+    def _terminate(self) -> None:
+        stop = getattr(self._pool, "terminate_workers", None)     # Python >= 3.14
+        if stop is not None:
+            stop()
+            return
+        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+            proc.terminate()
 
 
 def _cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timings, key="macro"):
@@ -695,15 +779,31 @@ def _save_npz(path: Path, arrays: dict) -> None:
 
 
 # ---------------------------------------------------------------------------- runners
+class Calibrations:
+    """What NSIM calibrates a scene on: the remote reference (possibly still computing beside
+    the caller, :class:`ReferenceBeside`) and the isotropic macro box. :meth:`result` gives
+    ``(reference, macro box, calibration, the theory route's calibration)``."""
+
+    def __init__(self, law, reference: ReferenceBeside, macro):
+        self.law, self.reference, self.macro = law, reference, macro
+
+    def result(self) -> tuple:
+        from .nsim3d import calibrate_3d, theory_reference
+        ref = self.reference.result()
+        return (ref, self.macro, calibrate_3d(ref, self.macro),
+                calibrate_3d(theory_reference(self.law, ref.k0), self.macro))
+
+
+@contextmanager
 def _calibrations(law, p, seed, cache_dir, timings, workers=1):
-    from .nsim3d import calibrate_3d, theory_reference
+    """The scene's :class:`Calibrations`: the reference starts (beside the caller with
+    ``workers`` > 1), the macro box is computed, then the block runs the scene and asks for
+    :meth:`Calibrations.result` when it needs NSIM."""
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
-    ref = _cached_reference(law, p.get("reference_radius", p.get("radius")), p["fiber_length"], seeds, cache_dir,
-                            timings, workers, _reference_rule(p))
-    mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], "isotropic", 0, cache_dir, timings)
-    cal = calibrate_3d(ref, mac)
-    cal_t = calibrate_3d(theory_reference(law, ref.k0), mac)
-    return ref, mac, cal, cal_t
+    with ReferenceBeside(law, p.get("reference_radius", p.get("radius")), p["fiber_length"], seeds, cache_dir,
+                         timings, workers, _reference_rule(p)) as ref:
+        mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], "isotropic", 0, cache_dir, timings)
+        yield Calibrations(law, ref, mac)
 
 
 def _calibration_dict(c) -> dict:
@@ -796,12 +896,13 @@ def _edges(r, bins=8):
 
 def run_homogeneous_prestrain(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, log_regression, max_local_residual, nsim_metrics, within_factor
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
-    t0 = time.perf_counter()
-    series = homogeneous_prestrain_series(list(p["prestrains"]), radius=p["radius"], law=law,
-                                          fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
-                                          margin=p["margin"])
-    timings["scene_s"] = round(time.perf_counter() - t0, 3)
+    with _calibrations(law, p, seed, cache_dir, timings, workers) as cals:
+        t0 = time.perf_counter()
+        series = homogeneous_prestrain_series(list(p["prestrains"]), radius=p["radius"], law=law,
+                                              fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
+                                              margin=p["margin"])
+        timings["scene_s"] = round(time.perf_counter() - t0, 3)
+        ref, mac, cal, cal_t = cals.result()
     ok_runs = [s for s in series if s.success]
     k = np.concatenate([s.k_lin for s in ok_runs]) if ok_runs else np.zeros(0)
     sig = np.concatenate([s.stress for s in ok_runs]) if ok_runs else np.zeros(0)
@@ -895,25 +996,26 @@ def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
 
 def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
-    t0 = time.perf_counter()
-    net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
-    kw = dict(cell_radius=p["cell_radius"], fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
-              margin=p["margin"], network=net, probe_spacing="log")
-    log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
-    sc = pinned_sphere(p["radius"], p["contraction"], law=law, **kw)
-    timings["scene_s"] = round(time.perf_counter() - t0, 3)
-    timings.update(_scene_timings(sc))
+    with _calibrations(law, p, seed, cache_dir, timings, workers) as cals:
+        t0 = time.perf_counter()
+        net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
+        kw = dict(cell_radius=p["cell_radius"], fiber_length=p["fiber_length"], seed=seed, probes=p["probes"],
+                  margin=p["margin"], network=net, probe_spacing="log")
+        log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
+        sc = pinned_sphere(p["radius"], p["contraction"], law=law, **kw)
+        timings["scene_s"] = round(time.perf_counter() - t0, 3)
+        timings.update(_scene_timings(sc))
+        edges = _edges(sc.distance)
+        lin, lin_dict = _linear_control(p, law, timings, lambda k_law: pinned_sphere(
+            p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance, r.stress), edges)
+        ref, mac, cal, cal_t = cals.result()
     x = np.asarray(sc.positions)
     r_eq = np.linalg.norm(x[sc.probe_nodes], axis=1)
     probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
     metrics = nsim_metrics(probes, r_eq=r_eq)
-    edges = _edges(sc.distance)
     lame = _lame_decay(sc.distance, p["cell_radius"], net.radius, p["contraction"], law.k0, edges)
     fixed = contracted_ball(net, p["cell_radius"], p["contraction"]).fixed
     loc = max_local_residual(SpringEnergy(net, law), x, fixed)
-    lin, lin_dict = _linear_control(p, law, timings, lambda k_law: pinned_sphere(
-        p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance, r.stress), edges)
     res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["lame"] = lame
@@ -925,28 +1027,31 @@ def run_pinned_sphere(p: dict, law, seed: int, cache_dir, timings, workers: int 
 
 def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     from .nsim3d import infer_probes, max_local_residual, nsim_metrics, binned_decay
-    ref, mac, cal, cal_t = _calibrations(law, p, seed, cache_dir, timings, workers)
-    t0 = time.perf_counter()
-    net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
-    count = int(p["probes"])
-    kw = dict(semi_axes=tuple(p["semi_axes"]), fiber_length=p["fiber_length"], seed=seed,
-              probes=count if count >= 0 else -1, margin=p["margin"], network=net, whole_plane=count < 0)
-    log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
-    sc = ellipsoid_cell(p["radius"], p["contraction"], law=law, baseline=bool(p.get("baseline")), **kw)
-    timings["scene_s"] = round(time.perf_counter() - t0, 3)
-    timings.update(_scene_timings(sc))
+    with _calibrations(law, p, seed, cache_dir, timings, workers) as cals:
+        t0 = time.perf_counter()
+        net = fcc_sphere(p["radius"], fiber_length=p["fiber_length"], seed=seed)
+        count = int(p["probes"])
+        kw = dict(semi_axes=tuple(p["semi_axes"]), fiber_length=p["fiber_length"], seed=seed,
+                  probes=count if count >= 0 else -1, margin=p["margin"], network=net, whole_plane=count < 0)
+        log.info("cell scene R = %g (%d nodes): relaxing and probing", p["radius"], net.n_nodes)
+        sc = ellipsoid_cell(p["radius"], p["contraction"], law=law, baseline=bool(p.get("baseline")), **kw)
+        timings["scene_s"] = round(time.perf_counter() - t0, 3)
+        timings.update(_scene_timings(sc))
+        # Fig. 3f: the decay along the contraction axis (the "along" cone, where the stress is tensile);
+        # the whole plane mixes compressed (perpendicular) and stretched probes
+        along = sc.probe_class == "along"
+        if along.sum() < 6:
+            along = np.ones(len(sc.probe_class), dtype=bool)
+        edges = _edges(sc.distance[along])
+        lin, lin_dict = _linear_control(p, law, timings, lambda k_law: ellipsoid_cell(
+            p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance[along], r.stress[along]), edges)
+        ref, mac, cal, cal_t = cals.result()
     x = np.asarray(sc.positions)
     center = sc.body.translation + np.zeros(3)
     r_eq = np.linalg.norm(x[sc.probe_nodes] - center, axis=1)
     probes = infer_probes(sc.distance, sc.k_lin, sc.stress, ref, cal, law=law, theory_calibration=cal_t)
     metrics = nsim_metrics(probes, decay=False)
-    # Fig. 3f: the decay along the contraction axis (the "along" cone, where the stress is tensile);
-    # the whole plane mixes compressed (perpendicular) and stretched probes
-    along = sc.probe_class == "along"
-    if along.sum() < 6:
-        along = np.ones(len(sc.probe_class), dtype=bool)
     ok = probes.flag == "ok"
-    edges = _edges(sc.distance[along])
     metrics["decay_true"] = binned_decay(sc.distance[along], sc.stress[along], bins=edges).to_dict()
     metrics["decay_nsim"] = binned_decay(sc.distance[along & ok], probes.sigma_nsim[along & ok], bins=edges).to_dict()
     metrics["decay_true_equilibrium"] = binned_decay(r_eq[along], sc.stress[along],
@@ -961,8 +1066,6 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings, workers: int
     be_inner = BodyEnergy(SpringEnergy(net, law), ellipsoid_body(net, p["semi_axes"],
                                                                   contraction=p["contraction"])).inner
     loc = max_local_residual(be_inner, x, fixed)
-    lin, lin_dict = _linear_control(p, law, timings, lambda k_law: ellipsoid_cell(
-        p["radius"], p["contraction"], law=k_law, **kw), lambda r: (r.distance[along], r.stress[along]), edges)
     res = _common_results(sc, probes, metrics, ref, mac, cal, cal_t, loc)
     res.update(_decay_fields(metrics, lame, None if lin_dict is None else lin_dict.get("decay")))
     res["decay_exponent_whole_plane"] = metrics["decay_whole_plane"]["p"]
@@ -1009,14 +1112,13 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings, workers: 
     from .stress import fcc_affine_stress, project_strain
     from .nsim3d import strain_tensor
     res, arrays, ok = {"geometries": {}}, {}, True
-    ref = None
-    if p.get("realisations"):
-        seeds = tuple(range(1000, 1000 + int(p["realisations"])))
-        ref = _cached_reference(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings,
-                                workers, rule=_reference_rule(p))
-    for geo in GEOMETRIES:
-        mac = _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
-                            key=f"macro_{geo}")
+    seeds = tuple(range(1000, 1000 + int(p.get("realisations") or 0)))
+    with ReferenceBeside(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings,
+                         workers, _reference_rule(p)) if seeds else nullcontext() as pending:
+        macs = {geo: _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
+                                   key=f"macro_{geo}") for geo in GEOMETRIES}
+        ref = pending.result() if seeds else None
+    for geo, mac in macs.items():
         d = mac.to_dict()
         aff = np.array([project_strain(fcc_affine_stress(law, np.eye(3) + strain_tensor(geo, g)),
                                        strain_tensor(geo)) for g in mac.strains])
