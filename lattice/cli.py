@@ -264,7 +264,8 @@ def _add_run_options(run: argparse.ArgumentParser) -> None:
                      help="no progress lines on stderr (reference realisations, macro strain steps, phases)")
     run.add_argument("--workers", type=int, default=1, metavar="N",
                      help="compute the reference curve's realisations on N processes (default 1; a cached "
-                          "reference is read, not recomputed). The fixed count does not depend on N; with "
+                          "reference is read, not recomputed), while the macro box and the scene go on beside "
+                          "them in this process. The fixed count does not depend on N; with "
                           "--reference-target the realisations are added N at a time")
     _add_malloc_option(run)
 

@@ -30,8 +30,8 @@ __all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displac
 
 _DIRECT_MAX_DOF = 6000
 #: ``linear_stiffness(method="auto")`` solves at most this many probes of a large system by AMG-CG
-#: rather than factorising: one probe at R = 25.5 costs 4.2 s CPU against PARDISO's 78 s (the
-#: factorisation pays from ~30 probes there, ~16 at R = 12; docs/lattice.md)
+#: rather than factorising: one probe at R = 25.5 costs 3.7 s CPU against PARDISO's 70 s (the
+#: factorisation pays from ~30 probes there, ~12 at R = 12; docs/lattice.md)
 CG_MAX_PROBES = 4
 
 
@@ -110,7 +110,7 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
     * ``"auto"``: up to a few thousand unknowns a factorisation; above, AMG-CG for at most
       :data:`CG_MAX_PROBES` probes (falling back to a factorisation if CG fails), else PARDISO
       when installed and its factorisation fits in memory, else AMG-CG (``note`` says why). One
-      probe at rest at R = 25.5 (295k unknowns): AMG-CG 4.2 s CPU, PARDISO 78 s, k equal to 1e-14.
+      probe at rest at R = 25.5 (261k unknowns): AMG-CG 3.7 s CPU, PARDISO 70 s, k equal to 1e-14.
 
     Raises :class:`ConvergenceError` if the true Hessian is not positive definite there (the
     direct solvers read the inertia of ``LDL^T``; CG meets negative curvature or a

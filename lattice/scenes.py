@@ -701,8 +701,7 @@ class ReferenceBeside:
             self._thread = cf.ThreadPoolExecutor(1, thread_name_prefix="nsim-reference")
             self._future = self._thread.submit(_cached_reference, *self._args, pool=self._pool)
             timings["reference_beside"] = True
-            log.info("reference curve: computing on %d processes; the macro box and the scene go on beside it",
-                     workers)
+            log.info("reference curve: the macro box and the scene go on beside it in this process")
         else:
             self._value = _cached_reference(*self._args)
         return self

@@ -181,7 +181,7 @@ def test_direct_backend_not_installed(prestrained, monkeypatch):
 
 def test_auto_solves_a_few_probes_of_a_large_system_by_cg_and_falls_back_to_a_factorisation(
         prestrained, monkeypatch):
-    # one probe at R = 25.5: PARDISO's factorisation 78 s CPU, AMG-CG 4.2 s (docs/lattice.md)
+    # one probe at R = 25.5: PARDISO's factorisation 70 s CPU, AMG-CG 3.7 s (docs/lattice.md)
     import lattice.probes as probes
     energy, bnd, res = prestrained
     nodes = _interior(bnd, res.positions)
