@@ -409,9 +409,12 @@ def theory_reference(law: Law | str, k0: float, *, points: int = 400, k_ratio_ma
     kt0 = float(law.np.dodd(np.array([0.0]))[0])
     # grow the extension until the stiffening ratio reaches k_ratio_max (or the domain ends)
     top = 1.0 if not math.isfinite(xmax) else 0.999 * xmax
+    seen = []                               # the stiffening ratios met on the way: a softening law never exceeds 1
     with np.errstate(all="ignore"):
         for _ in range(200):
             kk = float(np.asarray(law.np.dodd(np.array([top])))[0])
+            if math.isfinite(kk) and kk > 0:
+                seen.append(kk / kt0)
             if not math.isfinite(kk) or kk / kt0 > k_ratio_max:
                 top *= 0.7
             elif kk / kt0 < k_ratio_max / 10 and (not math.isfinite(xmax) or top < 0.99 * xmax):
@@ -423,6 +426,11 @@ def theory_reference(law: Law | str, k0: float, *, points: int = 400, k_ratio_ma
         k = np.asarray(law.np.dodd(x), dtype=float) * (k0 / kt0)
     good = np.isfinite(F) & np.isfinite(k) & (k > 0)
     F, k = F[good], k[good]
+    ratios = np.concatenate([seen, k / k0]) if len(k) else np.asarray(seen)
+    if len(ratios) and ratios.max() <= 1.0 and ratios.min() < 1.0 - 1e-9:
+        raise DomainError(f"{law.f} softens (the slope f~' of its odd part falls below f~'(0) and never rises "
+                          "above it): NSIM reads stress from stiffening, k_lin > k0, so it has no answer with "
+                          "this law")
     keep = np.concatenate([[True], np.diff(F) > 0])
     from nsim_theory.inference import reference_from_arrays
     return reference_from_arrays(F[keep], k[keep], k0_err_pN_per_um=0.0)

@@ -10,6 +10,7 @@ CG solve per probe. Nonlinear probes walk up a list of forces and retry a failed
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -418,6 +419,19 @@ def _check_forces(forces) -> np.ndarray:
 CURVE_MAX_ITER = 400
 
 
+def _holdable_force(energy, node: int) -> tuple[float, int]:
+    """(the largest load the node's own bonds can balance, their number z): z * max(sup f,
+    sup -f) when the law's force is bounded both ways (tanh, x/(1+|x|)), else inf. A larger
+    point force has no equilibrium, so minimising towards one only burns the iteration budget
+    of every retry (a tanh reference ran for minutes per force)."""
+    bonds = energy.network.bonds
+    z = int(np.count_nonzero((bonds[:, 0] == node) | (bonds[:, 1] == node)))
+    law = getattr(energy, "law", None)
+    if law is None or not math.isfinite(law.sigma_max) or not math.isfinite(law.compression_max):
+        return math.inf, z
+    return z * max(law.sigma_max, law.compression_max), z
+
+
 class _Tracer:
     """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
     per force, what each step reached; :meth:`curve` assembles the result."""
@@ -436,6 +450,7 @@ class _Tracer:
         self.state, self.f_done = self.x, 0.0
         self.rows: list[dict] = []
         self.t0 = time.perf_counter()
+        self.hold, self.bonds_at_node = _holdable_force(energy, node)
 
     def problem(self, f: float):
         ext = np.zeros_like(self.x)
@@ -448,6 +463,15 @@ class _Tracer:
     def run(self, forces) -> None:
         for f in forces:
             f = float(f)
+            if f > self.hold:                   # no equilibrium exists: nothing to minimise towards
+                msg = (f"no equilibrium: F = {f:g} exceeds the {self.bonds_at_node} bonds' largest force "
+                       f"{self.hold / self.bonds_at_node:g} x {self.bonds_at_node} = {self.hold:g} at node {self.node}")
+                self.rows.append({"force": f, "success": False, "path": "failed", "iterations": 0,
+                                  "attempts": ({"path": "skipped", "success": False, "iterations": 0, "wall_s": 0.0,
+                                                "message": msg},),
+                                  "u": np.nan, "energy": np.nan, "u_alt": np.nan, "energy_alt": np.nan,
+                                  "dependent": False})
+                continue
             if self.retry:
                 step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
                                    load_from=self.f_done, rest=self.x, rest_load=0.0, rtol=self.rtol,

@@ -368,6 +368,27 @@ class Law:
         self.notes.append(f"{got.note or 'sup f: sympy gave no limit'}; sup f taken from values near the end")
         return sup_numeric(self.mp.f, self.domain[1])
 
+    @cached_property
+    def compression_max(self) -> float:
+        """Supremum of the compressive force -f on the domain's x < 0 side: the limit at its lower
+        end (+inf at a pole or where f falls without bound), as :attr:`sigma_max` for tension.
+        With it, a node of z bonds cannot balance a load above z * max(sigma_max,
+        compression_max) (:mod:`lattice.probes` skips such forces)."""
+        lo = self.domain[0]
+        end = next((s for s, v in zip(self._symbols, self._floats) if v == lo), None)
+        end = -(end if end is not None else self._end_exact(lo))
+        mirrored = -self._branch_symbolic(-1).xreplace({X: -X})       # -f(-y), y -> -lo from below
+        got = _sup_limit(mirrored, end, self._symbols, self._signs)
+        if got.ok:
+            value = self._num(got.value)
+            number = sp.N(value, 60)
+            if value.is_finite or number.is_Float:
+                return float(number)
+            if value in (sp.oo, sp.zoo) or value.is_infinite:
+                return math.inf
+        self.notes.append(f"{got.note or 'sup -f: sympy gave no limit'}; sup -f taken from values near the end")
+        return sup_numeric(lambda y: -self.mp.f(-y), -lo)
+
     # ----------------------------------------------------------------- callables
     @cached_property
     def np(self) -> "_Callables":

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from nsim_theory import CATALOG, Law, X
+from nsim_theory import CATALOG, Law, X, as_law
 from nsim_theory.errors import LawError, NotMonotonicError, ParseError
 from nsim_theory.parsing import ALLOWED_FUNCTIONS
 
@@ -165,3 +165,19 @@ def test_parameters_stay_symbols_in_the_shared_form():
     assert float(a.np.df(np.array([0.1]))[0]) == pytest.approx(13.629 * math.exp(1.3629), rel=1e-15)
     with mpmath.workdps(60):   # the exact value at the working precision, not the float
         assert abs(a.mp.f(mpmath.mpf(1)) - mpmath.expm1(mpmath.mpf(13629) / 1000)) < mpmath.mpf(10) ** -50
+
+
+@pytest.mark.parametrize("expr, tension, compression", [
+    ("tanh(x)", 1.0, 1.0), ("x/(1+Abs(x))", 1.0, 1.0), ("atan(x)", math.pi / 2, math.pi / 2),
+    ("exp(5*x) - 1", math.inf, 1.0), ("1 - exp(-x)", 1.0, math.inf), ("x + x**3", math.inf, math.inf),
+])
+def test_compression_max_is_the_sup_of_minus_f_checked_far_out_by_mpmath(expr, tension, compression):
+    law = as_law(expr)
+    assert law.sigma_max == pytest.approx(tension) and law.compression_max == pytest.approx(compression)
+    far = -mpmath.mpf(10) ** 6                  # an independent route: the value far out on the x < 0 side
+    value = -law.mp.f(far)
+    assert (value > 1e6) if math.isinf(compression) else abs(value - compression) < 1e-5
+
+
+def test_compression_max_of_the_wlc_is_unbounded_at_its_lower_end():
+    assert as_law("wlc").compression_max == math.inf

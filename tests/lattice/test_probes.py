@@ -400,3 +400,22 @@ def test_coverage_counts():
     assert c.fraction == pytest.approx(0.6)
     empty = coverage([np.nan], [1.0, 2.0])
     assert empty.inside == 0 and empty.above == 2 and empty.fraction == 0.0
+
+
+def test_forces_beyond_what_a_bounded_law_can_hold_are_skipped_at_once():
+    # tanh bonds hold at most 1 each: a node of z bonds cannot balance F > z, so there is no minimum to
+    # look for; every path of the retries used to burn its iteration budget on each such force
+    net = fcc_sphere(4.5, fiber_length=4, seed=3)
+    energy = SpringEnergy(net, "tanh(x)")
+    node = int(np.argmin(np.linalg.norm(net.positions, axis=1)))
+    z = int(np.sum((net.bonds[:, 0] == node) | (net.bonds[:, 1] == node)))
+    forces = np.array([0.01, 0.05, 0.1, 0.2, z + 0.5, 10.0 * z, 1e5])
+    curve = force_displacement_curve(energy, net.positions, net.shell, node, [1, 1, 1], forces=forces)
+    assert curve.success[:4].all()
+    assert not curve.success[4:].any() and (curve.iterations[4:] == 0).all()
+    for attempts in curve.attempts[4:]:
+        assert attempts[0]["path"] == "skipped" and "no equilibrium" in attempts[0]["message"]
+    # the exponential law's tension is unbounded: nothing is skipped
+    big = force_displacement_curve(SpringEnergy(net, "exponential", mu=5), net.positions, net.shell, node,
+                                   [1, 1, 1], forces=forces[:5])
+    assert big.iterations[4] > 0

@@ -53,3 +53,4 @@ def test_ctrl_c_in_the_scene_stops_the_reference_workers(tmp_path, monkeypatch):
                   cache_dir=tmp_path, workers=2)
     assert _references(tmp_path) == []           # not finished, not cached, not waited for
     assert not multiprocessing.active_children()
+
