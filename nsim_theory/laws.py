@@ -355,6 +355,11 @@ class Law:
         # the end as a parameter when it is one's value (the worm-like chain's L): one limit per family
         end = next((s for s, v in zip(self._symbols, self._floats) if v == hi), None) or self._end_exact(hi)
         got = _sup_limit(self._branch_symbolic(+1), end, self._symbols, self._signs)
+        return self._sup_value(got, "sup f", lambda: sup_numeric(self.mp.f, self.domain[1]))
+
+    def _sup_value(self, got, what: str, fallback: Callable[[], float]) -> float:
+        """The float of a :func:`_sup_limit` result (inf for an infinite limit), else ``fallback()``
+        with a note."""
         if got.ok:
             value = self._num(got.value)
             # at 60 digits: f at the float below a pole loses ~log10(f) of them (sympy's float()
@@ -365,8 +370,8 @@ class Law:
                 return float(number)
             if value in (sp.oo, sp.zoo) or value.is_infinite:
                 return math.inf
-        self.notes.append(f"{got.note or 'sup f: sympy gave no limit'}; sup f taken from values near the end")
-        return sup_numeric(self.mp.f, self.domain[1])
+        self.notes.append(f"{got.note or what + ': sympy gave no limit'}; {what} taken from values near the end")
+        return fallback()
 
     @cached_property
     def compression_max(self) -> float:
@@ -379,15 +384,7 @@ class Law:
         end = -(end if end is not None else self._end_exact(lo))
         mirrored = -self._branch_symbolic(-1).xreplace({X: -X})       # -f(-y), y -> -lo from below
         got = _sup_limit(mirrored, end, self._symbols, self._signs)
-        if got.ok:
-            value = self._num(got.value)
-            number = sp.N(value, 60)
-            if value.is_finite or number.is_Float:
-                return float(number)
-            if value in (sp.oo, sp.zoo) or value.is_infinite:
-                return math.inf
-        self.notes.append(f"{got.note or 'sup -f: sympy gave no limit'}; sup -f taken from values near the end")
-        return sup_numeric(lambda y: -self.mp.f(-y), -lo)
+        return self._sup_value(got, "sup -f", lambda: sup_numeric(lambda y: -self.mp.f(-y), -lo))
 
     # ----------------------------------------------------------------- callables
     @cached_property
