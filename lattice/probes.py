@@ -427,7 +427,7 @@ def _holdable_force(energy, node: int) -> tuple[float, int]:
     bonds = energy.network.bonds
     z = int(np.count_nonzero((bonds[:, 0] == node) | (bonds[:, 1] == node)))
     law = getattr(energy, "law", None)
-    if law is None or not math.isfinite(law.sigma_max) or not math.isfinite(law.compression_max):
+    if law is None or z == 0 or not math.isfinite(law.sigma_max) or not math.isfinite(law.compression_max):
         return math.inf, z
     return z * max(law.sigma_max, law.compression_max), z
 
