@@ -1190,9 +1190,8 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
         law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params, domain)
-    if name in SCENES:                  # NSIM scenes: a softening law is refused before the long reference
-        from .nsim3d import theory_reference
-        theory_reference(the_law, 1.0, points=40)
+    from .nsim3d import theory_reference        # every scene has a reference: a softening law, which
+    theory_reference(the_law, 1.0, points=40)   # NSIM cannot read, is refused before the long run
     timings: dict = {}
     success, message, results, arrays, scene = RUNNERS[name](p, the_law, int(seed), cache_dir, timings, int(workers))
     p = dict(p, law=str(the_law.f), law_name=the_law.name)

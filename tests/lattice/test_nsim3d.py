@@ -230,7 +230,8 @@ def test_presets_and_bad_input():
 def test_a_softening_law_is_refused_before_the_reference_runs(tmp_path):
     # tanh's bonds soften: NSIM reads stress from stiffening, so every probe would be outside it; this
     # used to run the whole reference (minutes of failing steps), then fail in the theory route
-    with pytest.raises(DomainError, match="softens"):
-        run_scene("pinned-sphere", "quick", law="tanh(x)", cache_dir=tmp_path)
+    for scene in ("pinned-sphere", "reference-curve", "macro-calibration"):
+        with pytest.raises(DomainError, match="softens"):
+            run_scene(scene, "quick", law="tanh(x)", cache_dir=tmp_path)
     assert not list(tmp_path.glob("reference-*"))
     theory_reference("50*x", 1.0)          # a linear law neither stiffens nor softens: not refused here
