@@ -432,6 +432,12 @@ def _holdable_force(energy, node: int) -> tuple[float, int]:
     return z * max(law.sigma_max, law.compression_max), z
 
 
+def _row(force: float, success: bool, path: str, iterations: int, attempts: tuple) -> dict:
+    """One force of a :class:`_Tracer`, its displacements and energies not yet known."""
+    return {"force": force, "success": success, "path": path, "iterations": iterations, "attempts": attempts,
+            "u": np.nan, "energy": np.nan, "u_alt": np.nan, "energy_alt": np.nan, "dependent": False}
+
+
 class _Tracer:
     """Walks a probe node up a list of forces with :func:`lattice.paths.robust_step` and keeps,
     per force, what each step reached; :meth:`curve` assembles the result."""
@@ -466,11 +472,8 @@ class _Tracer:
             if f > self.hold:                   # no equilibrium exists: nothing to minimise towards
                 msg = (f"no equilibrium: F = {f:g} exceeds the {self.bonds_at_node} bonds' largest force "
                        f"{self.hold / self.bonds_at_node:g} x {self.bonds_at_node} = {self.hold:g} at node {self.node}")
-                self.rows.append({"force": f, "success": False, "path": "failed", "iterations": 0,
-                                  "attempts": ({"path": "skipped", "success": False, "iterations": 0, "wall_s": 0.0,
-                                                "message": msg},),
-                                  "u": np.nan, "energy": np.nan, "u_alt": np.nan, "energy_alt": np.nan,
-                                  "dependent": False})
+                self.rows.append(_row(f, False, "failed", 0, ({"path": "skipped", "success": False, "iterations": 0,
+                                                              "wall_s": 0.0, "message": msg},)))
                 continue
             if self.retry:
                 step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
@@ -486,9 +489,7 @@ class _Tracer:
                 attempts = ({"path": "direct", "success": bool(res.success), "iterations": res.iterations,
                              "wall_s": round(res.wall_s, 3), "message": res.message},)
                 alt, iters = None, res.iterations
-            row = {"force": f, "success": bool(res.success), "path": path, "iterations": int(iters),
-                   "attempts": attempts, "u": np.nan, "energy": np.nan, "u_alt": np.nan, "energy_alt": np.nan,
-                   "dependent": False}
+            row = _row(f, bool(res.success), path, int(iters), attempts)
             if res.success:
                 row["u"], row["energy"] = self.displacement(res.positions), float(res.energy)
                 if alt is not None:

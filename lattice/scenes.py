@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -1111,20 +1111,18 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings, workers: 
     from .stress import fcc_affine_stress, project_strain
     from .nsim3d import strain_tensor
     res, arrays, ok = {"geometries": {}}, {}, True
-    seeds = tuple(range(1000, 1000 + int(p.get("realisations") or 0)))
+    seeds = tuple(range(1000, 1000 + int(p["realisations"])))        # >= 2: _validate
     with ReferenceBeside(law, p.get("reference_radius", 12.0), p["fiber_length"], seeds, cache_dir, timings,
-                         workers, _reference_rule(p)) if seeds else nullcontext() as pending:
+                         workers, _reference_rule(p)) as pending:
         macs = {geo: _cached_macro(law, p["box"], p["fiber_length"], p["strains"], geo, seed, cache_dir, timings,
                                    key=f"macro_{geo}") for geo in GEOMETRIES}
-        ref = pending.result() if seeds else None
+        ref = pending.result()
     for geo, mac in macs.items():
         d = mac.to_dict()
         aff = np.array([project_strain(fcc_affine_stress(law, np.eye(3) + strain_tensor(geo, g)),
                                        strain_tensor(geo)) for g in mac.strains])
         d["affine_undiluted_stress"] = aff.tolist()
-        if ref is not None:
-            c = calibrate_3d(ref, mac)
-            d["calibration"] = _calibration_dict(c)
+        d["calibration"] = _calibration_dict(calibrate_3d(ref, mac))
         res["geometries"][geo] = d
         ok &= mac.success
         arrays[f"{geo}_strain"], arrays[f"{geo}_stress"] = mac.strains, mac.stress
@@ -1134,10 +1132,9 @@ def run_macro_calibration(p: dict, law, seed: int, cache_dir, timings, workers: 
             arrays[f"{geo}_K"], arrays[f"{geo}_K_stress"] = m.K_Pa, m.stress_Pa
         except NsimError:
             pass
-    if ref is not None:
-        res["calibration_a"] = {g: res["geometries"][g].get("calibration", {}).get("a") for g in GEOMETRIES}
-        arrays["reference_forces"], arrays["reference_k_nl"] = ref.forces, ref.k_nl
-        arrays["reference_k0"] = np.array([ref.k0])
+    res["calibration_a"] = {g: res["geometries"][g]["calibration"]["a"] for g in GEOMETRIES}
+    arrays["reference_forces"], arrays["reference_k_nl"] = ref.forces, ref.k_nl
+    arrays["reference_k0"] = np.array([ref.k0])
     res["K0"] = {g: res["geometries"][g].get("K0") for g in GEOMETRIES}
     return ok, "; ".join(res["geometries"][g]["message"] for g in GEOMETRIES), res, arrays, None
 
