@@ -565,7 +565,7 @@ def preset_params(scene: str, preset: str = "default", overrides: dict | None = 
             old = p[k]
             if isinstance(old, bool):
                 p[k] = bool(v)
-            elif isinstance(old, int) and float(v) == int(v):
+            elif isinstance(old, int) and math.isfinite(float(v)) and float(v) == int(float(v)):
                 p[k] = int(v)
             elif isinstance(old, (tuple, list)):
                 vals = tuple(float(x) for x in (v if isinstance(v, (tuple, list)) else (v,)))
@@ -1152,7 +1152,7 @@ def _validate(p: dict) -> None:
     for strain in p.get("prestrains", ()):
         check_prestrain(p["radius"], strain, margin=p["margin"], probes=p["probes"])
     for key in ("box", "realisations", "strains"):
-        if key in p and not (int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
+        if key in p and not (math.isfinite(p[key]) and int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")
     if "mu" in p and not p["mu"] > 0:
         raise DomainError(f"mu must be positive, got {p['mu']!r}")

@@ -92,6 +92,15 @@ def test_cli_bad_input(capsys):
     assert "error" in err and "Traceback" not in err
 
 
+def test_a_nan_or_infinite_count_is_refused_in_one_line(capsys):
+    # int(nan) and int(inf) raised ValueError / OverflowError with a traceback
+    for value in ("nan", "inf"):
+        assert main(["scene", "run", "macro-calibration", "--preset", "quick", "--param", f"realisations={value}",
+                     "--no-cache"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "realisations must be an integer" in err
+
+
 def test_a_negative_seed_is_refused_in_one_line(capsys, tmp_path):
     # numpy's SeedSequence raised a bare ValueError with a traceback for both
     assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--seed", "-3", "--no-cache"]) == 2
