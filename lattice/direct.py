@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.sparse.linalg import splu
 
+from lattice.memory import available_memory
 from nsim_theory.errors import ConvergenceError, DomainError, NsimError
 
 __all__ = ["DirectSolveUnavailable", "Factorization", "FactorizationPreconditioner", "factorize", "backends",
@@ -72,18 +73,6 @@ def _pardiso_loads() -> bool:
 def backends() -> tuple[str, ...]:
     """The direct backends installed here, best first."""
     return ("pardiso", "splu") if _pardiso_loads() else ("splu",)
-
-
-def available_memory() -> int:
-    """Bytes of memory available now (``MemAvailable``; total physical memory if unknown)."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
 
 
 def _not_stable(negative: int, zero: int, n: int) -> ConvergenceError:

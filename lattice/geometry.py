@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.sparse.csgraph import connected_components
 
+from lattice.memory import available_memory, gib
 from nsim_theory.errors import NsimError
 
 __all__ = [
@@ -237,10 +238,37 @@ def _finish(lattice: np.ndarray, bonds: np.ndarray, direction_index: np.ndarray,
 
 
 # --------------------------------------------------------------------------- builders
+#: bytes a builder allocates per node at its peak (measured with tracemalloc: fcc_sphere
+#: 1.6 kB at R = 12..40, fcc_box 2.0 kB at n = 10..30), rounded up
+BUILD_BYTES_PER_NODE = 2048
+
+
 def check_radius(radius: float) -> None:
     """Refuse a sphere radius no network can have (:class:`GeometryError`): finite and >= 2 lattice units."""
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius >= 2.0):
         raise GeometryError(f"radius must be a finite number >= 2 lattice units, got {radius!r}")
+
+
+def check_sphere_fits(radius: float) -> None:
+    """Refuse (:class:`GeometryError`) a sphere whose construction alone needs more memory than is free."""
+    _check_fits(4.0 / 3.0 * math.pi * float(radius) ** 3.0 / VOLUME_PER_NODE if radius < 1e100 else math.inf,
+                f"a sphere of radius {radius:g}")
+
+
+def check_box_fits(n: int) -> None:
+    """Refuse (:class:`GeometryError`) a periodic box of ``n**3`` cells that does not fit in memory."""
+    _check_fits(4.0 * float(n) ** 3.0 if n < 1e100 else math.inf, f"a box of {float(n):g}^3 cells")
+
+
+def _check_fits(nodes: float, what: str) -> None:
+    """Refuse, before allocating, a network whose construction alone exceeds the memory free now."""
+    need = nodes * BUILD_BYTES_PER_NODE
+    have = available_memory()
+    if not math.isfinite(need):
+        raise GeometryError(f"{what} has more than 1e300 nodes: no machine can build it")
+    if need > have:
+        raise GeometryError(f"{what} has about {nodes:.3g} nodes: building it needs about {gib(need)}, "
+                            f"more than the {gib(have)} free on this machine (minimising it needs more)")
 
 
 def fcc_sphere(radius: float, *, fiber_length: int | None = None, dilution: float = 0.0,
@@ -267,6 +295,7 @@ def fcc_sphere(radius: float, *, fiber_length: int | None = None, dilution: floa
     if not 0 < shell_width < radius:
         raise GeometryError(f"shell_width must lie in (0, radius), got {shell_width!r}")
     _check_disorder(fiber_length, dilution)
+    check_sphere_fits(radius)
     rng = _rng(seed)
     m = int(math.ceil(radius * math.sqrt(2.0))) + 1
     ax = np.arange(-m, m + 1)
@@ -307,6 +336,7 @@ def fcc_box(n: int, *, fiber_length: int | None = None, dilution: float = 0.0,
         raise GeometryError(f"a periodic box needs n >= 2 cubic cells per side, got {n!r}")
     n = int(n)
     _check_disorder(fiber_length, dilution)
+    check_box_fits(n)
     rng = _rng(seed)
     period = 2 * n
     ax = np.arange(period)

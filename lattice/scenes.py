@@ -23,7 +23,7 @@ from nsim_theory.jsonable import jsonable
 from .bodies import BodyEnergy, BodyResult, ellipsoid_body, relax_body
 from .boundaries import contracted_ball, fixed_shell, prestrain_111, radial_guess
 from .energy import SpringEnergy
-from .geometry import Network, check_seed, fcc_sphere
+from .geometry import Network, check_box_fits, check_seed, check_sphere_fits, fcc_sphere
 from .nsim3d import log
 from .paths import affine_step
 from .probes import directions_to_center, linear_stiffness
@@ -1145,6 +1145,8 @@ def _validate(p: dict) -> None:
     for key in ("radius", "reference_radius"):
         if key in p and not p[key] >= 2:
             raise DomainError(f"{key} must be >= 2 lattice units, got {p[key]!r}")
+        if key in p:
+            check_sphere_fits(p[key])       # before a reference runs for minutes beside it
     if "cell_radius" in p:
         check_pinned_sphere(p["radius"], p["contraction"], p["cell_radius"], margin=p["margin"], probes=p["probes"])
     elif "semi_axes" in p:
@@ -1154,6 +1156,8 @@ def _validate(p: dict) -> None:
     for key in ("box", "realisations", "strains"):
         if key in p and not (math.isfinite(p[key]) and int(p[key]) == p[key] and p[key] >= (2 if key != "strains" else 8)):
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")
+    if "box" in p:
+        check_box_fits(p["box"])
     if "mu" in p and not p["mu"] > 0:
         raise DomainError(f"mu must be positive, got {p['mu']!r}")
     if "reference_target" in p and not (math.isfinite(p["reference_target"]) and p["reference_target"] >= 0):

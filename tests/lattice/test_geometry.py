@@ -101,3 +101,34 @@ def test_network_arrays_are_read_only():
     net = fcc_sphere(3.0)
     with pytest.raises(ValueError):
         net.positions[0, 0] = 1.0
+
+
+def test_a_network_too_big_for_memory_is_refused_before_allocating(monkeypatch):
+    # radius 1e9 reached np.meshgrid: "broadcast dimensions too large"; 1e4 asked for 165 TiB
+    for radius in (1e4, 1e9, 1e300):
+        with pytest.raises(GeometryError, match="nodes"):
+            fcc_sphere(radius)
+    for n in (3000, 10 ** 200):
+        with pytest.raises(GeometryError, match="nodes"):
+            fcc_box(n)
+    import lattice.geometry as geometry
+    monkeypatch.setattr(geometry, "available_memory", lambda: 10 * 2 ** 20)     # 10 MiB free
+    with pytest.raises(GeometryError, match=r"more than the 0.01 GiB free"):
+        fcc_sphere(12.0)
+    fcc_sphere(6.0)                                                            # 1.3 MB to build: fits
+
+
+def test_the_build_memory_estimate_bounds_what_the_builders_allocate():
+    import math
+    import tracemalloc
+    from lattice.geometry import BUILD_BYTES_PER_NODE, VOLUME_PER_NODE
+    for build, nodes in ((lambda: fcc_sphere(14.0, fiber_length=6, seed=1),
+                          4 / 3 * math.pi * 14.0 ** 3 / VOLUME_PER_NODE),
+                         (lambda: fcc_box(12, fiber_length=6, seed=1), 4 * 12 ** 3)):
+        tracemalloc.start()
+        try:
+            build()
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert 0.5 * nodes * BUILD_BYTES_PER_NODE < peak <= nodes * BUILD_BYTES_PER_NODE

@@ -101,6 +101,16 @@ def test_a_nan_or_infinite_count_is_refused_in_one_line(capsys):
         assert err.count("\n") == 1 and "realisations must be an integer" in err
 
 
+def test_a_scene_too_big_for_memory_is_refused_in_one_line_before_its_reference(capsys, tmp_path):
+    # radius=1e9 was numpy's "broadcast dimensions too large" traceback, after the reference ran
+    for name, param in (("pinned-sphere", "radius=1e9"), ("macro-calibration", "box=1e200"),
+                        ("reference-curve", "radius=1e5")):
+        assert main(["scene", "run", name, "--preset", "quick", "--param", param, "--cache", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 3 and err.count("nodes") == 3 and "Traceback" not in err
+    assert not list(tmp_path.iterdir())        # no reference was computed first
+
+
 def test_a_negative_seed_is_refused_in_one_line(capsys, tmp_path):
     # numpy's SeedSequence raised a bare ValueError with a traceback for both
     assert main(["scene", "run", "pinned-sphere", "--preset", "quick", "--seed", "-3", "--no-cache"]) == 2
