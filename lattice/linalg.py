@@ -220,6 +220,9 @@ class AMGPreconditioner:
         self.levels = self.ml.levels
         self.shape = matrix.shape
         self.refreshes = 0
+        #: CG iterations of the first solve with this hierarchy fresh (set by minimize's
+        #: "on-growth" refresh rule, which judges a handed-on hierarchy against it)
+        self.cg_fresh: int | None = None
         self._fine = None
         if multicolor and bsr and len(self.levels) > 1 and a.blocksize == (3, 3):
             self._fine = _MulticolorGS(a)

@@ -451,7 +451,12 @@ class _Tracer:
         if precondition == "factorization":
             fac = factorize(energy.pattern(~fixed).fill(energy.bond_blocks(self.x)))
             self.options["preconditioner"] = FactorizationPreconditioner(fac)
-        elif precondition != "amg":
+        elif precondition == "amg":
+            # one hierarchy walks up the forces, refreshed only when CG slows (minimize's
+            # "on-growth"): the weak forces' matrices hardly differ, and a setup plus a refresh
+            # per Newton step were half of each step (docs/nsim3d.md, "Weak forces without AMG setups")
+            self.options["amg_refresh"] = "on-growth"
+        else:
             raise DomainError(f"precondition must be 'amg' or 'factorization', got {precondition!r}")
         self.state, self.f_done = self.x, 0.0
         self.rows: list[dict] = []
@@ -497,6 +502,8 @@ class _Tracer:
                     scale = max(abs(row["u"]), abs(row["u_alt"]), 1e-300)
                     row["dependent"] = abs(row["u_alt"] - row["u"]) > self.path_tol * scale
                 self.state, self.f_done = np.array(res.positions), f
+            if "amg_refresh" in self.options:          # hand the hierarchy on; after a failure, a fresh one
+                self.options["preconditioner"] = res.preconditioner if res.success else None
             self.rows.append(row)
 
     def curve(self) -> "ForceDisplacementCurve":
@@ -539,8 +546,8 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations per attempt
     (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises
     the Hessian at rest once and preconditions every Newton step's CG with it (measured in
-    docs/lattice.md: it does not pay at the default forces); ``"amg"`` (default) builds AMG
-    hierarchies.
+    docs/lattice.md: it does not pay at the default forces); ``"amg"`` (default) hands one AMG
+    hierarchy from force to force, refreshed or rebuilt only when CG slows.
     """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)

@@ -606,8 +606,10 @@ def _sphere_radius(network, radius: float) -> float:
 # reaches every force, and a macro step counts as relaxed only at the 1e-6 local residual;
 # epoch 3: a stalled minimisation moves its unbalanced nodes one at a time, so steps that failed relax;
 # epoch 4: a curve's direct step may take 400 Newton iterations, not 100, so strong-regime steps that
-# went to the retries -- or failed on every path -- converge directly, to a neighbouring minimum).
-CACHE_EPOCH = 4
+# went to the retries -- or failed on every path -- converge directly, to a neighbouring minimum;
+# epoch 5: a curve and the macro box hand one AMG hierarchy from force to force, so a snap-through
+# force may land in a neighbouring minimum, 1.6e-5 apart in displacement at R = 25.5).
+CACHE_EPOCH = 5
 
 
 def _cache_key(kind: str, payload: dict) -> str:

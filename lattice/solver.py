@@ -177,7 +177,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
              callback: Callable[[IterationInfo], None] | None = None,
              preconditioner: AMGPreconditioner | None = None,
              rigid_modes: bool = False, max_extrapolation: float = 8.0,
-             amg_refresh: bool = True, tension_growth: float = 4.0,
+             amg_refresh: bool | str = True, tension_growth: float = 4.0,
              local_rtol: float | None = None) -> MinimizeResult:
     """Minimise the network energy over the free nodes, fixed nodes held at ``x0``.
 
@@ -214,7 +214,13 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         Re-target a kept AMG hierarchy to each new Newton matrix (Galerkin coarse operators,
         smoothers, coarse LU; prolongators kept) instead of preconditioning with the matrix
         it was built for. A refresh costs ~1/4 of a setup and keeps CG counts near those of
-        a fresh hierarchy.
+        a fresh hierarchy. ``"on-growth"``: only once a solve needs clearly more CG iterations
+        than the first after the last refresh (the trust phase's rule, everywhere), none at
+        the start or at the switch to the true Hessian; the CG count of a fresh hierarchy
+        travels with it (``cg_fresh``), so a hierarchy handed from solve to solve is rebuilt
+        when it has gone stale. For a sequence of nearby problems (a probe's small forces)
+        whose matrices hardly change: at R = 25.5 a weak-regime force took 2.3 s CPU against
+        4.2 s (docs/nsim3d.md, "Weak forces without AMG setups").
     tension_growth
         While the energy decides the line search, a step that multiplies the largest bond
         tension by more than this is shortened (halving, down to 1/8 of the Newton step):
@@ -236,6 +242,9 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         raise DomainError(f"hessian must be 'auto', 'psd' or 'true', got {hessian!r}")
     if not (rtol >= 0 and atol >= 0 and rtol + atol > 0):
         raise DomainError(f"rtol and atol must be >= 0 and not both 0, got {rtol}, {atol}")
+    if amg_refresh not in (True, False, "on-growth"):
+        raise DomainError(f"amg_refresh must be True, False or 'on-growth', got {amg_refresh!r}")
+    on_growth = amg_refresh == "on-growth"
     if local_rtol is None:
         local_rtol = 100.0 * rtol if rtol > 0 else np.inf
     if not local_rtol > 0:
@@ -307,7 +316,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
     slow = 0
     best_res = np.inf
     no_progress = 0
-    refresh_due = True              # a hierarchy handed in was built for another matrix
+    refresh_due = not on_growth     # a hierarchy handed in was built for another matrix
     cg_after_refresh = None
     last_true = False
     trust = False                   # sticky: the trust-region phase on the true Hessian (auto)
@@ -358,7 +367,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
             counters["amg"] += 1
             rebuild = False
             cg_after_setup = None
-        elif amg_refresh and hasattr(prec, "refresh") and (refresh_due or want_true != last_true):
+        elif amg_refresh and hasattr(prec, "refresh") and (refresh_due or (want_true != last_true and not on_growth)):
             # same aggregates; coarse operators, smoothers and coarse LU of this step's matrix.
             # Near a (stable) solution the true Hessian is positive definite and preconditions
             # itself best; in the trust-region phase it may be indefinite, and the trust-region
@@ -443,12 +452,14 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                     continue
                 return finish(2, it, str(exc))
             resolvable = -alpha * descent > 1e3 * _noise(ev)
-        if kind == "true" and trust and _TRUST_REFRESH_GROWTH > 0:
+        if (kind == "true" and trust or on_growth) and _TRUST_REFRESH_GROWTH > 0:
             # the trust-region phase preconditions with the PSD matrix, which changes little
             # from step to step: refresh (a PSD assembly plus the Galerkin products) only
             # once CG needs clearly more iterations than just after the last refresh
-            if cg_after_refresh is None or want_true != last_true or refreshed:
+            if refreshed or (not on_growth and (cg_after_refresh is None or want_true != last_true)):
                 cg_after_refresh = max(cg_its, 1)
+            elif cg_after_refresh is None:      # on-growth: a handed-in hierarchy's fresh count
+                cg_after_refresh = getattr(prec, "cg_fresh", None) or max(cg_its, 1)
             refresh_due = cg_its > _TRUST_REFRESH_GROWTH * cg_after_refresh + 4 or cg_status in ("maxiter", "breakdown")
         else:
             refresh_due = cg_its > _REFRESH_AFTER_CG or cg_status in ("maxiter", "breakdown")
@@ -457,6 +468,10 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         counters[kind] += 1
         if cg_after_setup is None:
             cg_after_setup = max(cg_its, 1)
+            if on_growth and hasattr(prec, "refresh"):
+                if prec.cg_fresh is None or counters["amg"]:
+                    prec.cg_fresh = cg_after_setup      # how fast CG was with this hierarchy fresh
+                cg_after_setup = prec.cg_fresh
         elif (cg_status == "maxiter" and near) or cg_its > max(30, 3 * cg_after_setup):
             rebuild = True
         ratio = res and _row_norm_max(ev_new.gradient[free]) / res

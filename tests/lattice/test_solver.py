@@ -80,7 +80,8 @@ def test_pinned_sphere_continuation_converges():
     assert res.max_bond_force > 100       # springs at the cell are deep in the exponential regime
 
 
-@pytest.mark.parametrize("kwargs", [dict(hessian="newton"), dict(rtol=-1.0), dict(rtol=0, atol=0)])
+@pytest.mark.parametrize("kwargs", [dict(hessian="newton"), dict(rtol=-1.0), dict(rtol=0, atol=0),
+                                    dict(amg_refresh="sometimes")])
 def test_bad_options_raise(kwargs):
     net = fcc_sphere(3.0)
     energy = SpringEnergy(net, "exponential", mu=5)
@@ -275,3 +276,52 @@ def test_a_node_on_a_saddle_of_slack_bonds_is_relaxed_not_left_stalled():
     m = macro_rheology("exp(50*x) - 1", 6, "volume-conserving", fiber_length=10, seed=2)
     assert m.success and m.converged.all() and not m.failures, m.message
     assert m.max_local_residual <= 1e-6
+
+
+def _probe_ramp(net, energy, forces, **options):
+    """Walk the node nearest the centre up ``forces`` along (111); per force (result, displacement)."""
+    free = ~net.shell
+    node = int(np.argmin(np.where(free, np.linalg.norm(net.positions, axis=1), np.inf)))
+    e = np.ones(3) / np.sqrt(3.0)
+    state, prec, out = np.array(net.positions), None, []
+    for f in forces:
+        ext = np.zeros_like(state)
+        ext[node] = f * e
+        kw = dict(options, preconditioner=prec) if options else {}
+        res = minimize(energy, state, net.shell, external=ext, rtol=1e-10, atol=1e-10 * f, max_iter=400, **kw)
+        assert res.success, res
+        state = np.array(res.positions)
+        prec = res.preconditioner if options else None
+        out.append((res, float((state[node] - net.positions[node]) @ e)))
+    return out
+
+
+def test_on_growth_hands_one_hierarchy_up_a_force_ramp_to_the_same_minima():
+    net = fcc_sphere(9.0, fiber_length=6, seed=3)
+    energy = SpringEnergy(net, "exponential", mu=50)
+    forces = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0]
+    fresh = _probe_ramp(net, energy, forces)
+    handed = _probe_ramp(net, energy, forces, amg_refresh="on-growth")
+    assert [r.amg_setups for r, _ in fresh] == [1] * len(forces)
+    # the weak forces' matrices hardly differ: no setup after the first
+    assert [r.amg_setups for r, _ in handed[:3]] == [1, 0, 0]
+    for (_, u0), (_, u1) in zip(fresh, handed):
+        assert u1 == pytest.approx(u0, rel=1e-7)
+
+
+def test_on_growth_refreshes_a_handed_hierarchy_once_cg_slows():
+    net = fcc_sphere(7.0, fiber_length=5, seed=2)
+    energy = SpringEnergy(net, "exponential", mu=50)
+    (first, _), = _probe_ramp(net, energy, [0.01], amg_refresh="on-growth")
+    prec = first.preconditioner
+    assert prec.cg_fresh is not None and prec.cg_fresh >= 1      # the fresh hierarchy's CG count
+    refreshes = prec.refreshes
+    prec.cg_fresh = 1            # pretend CG once needed a single iteration: every solve is "slow"
+    ext = np.zeros_like(net.positions)
+    node = int(np.argmin(np.where(~net.shell, np.linalg.norm(net.positions, axis=1), np.inf)))
+    ext[node] = 30.0 * np.ones(3) / np.sqrt(3.0)
+    seen = []
+    res = minimize(energy, first.positions, net.shell, external=ext, rtol=1e-10, preconditioner=prec,
+                   amg_refresh="on-growth", callback=seen.append)
+    assert res.success and max(i.cg_iterations for i in seen) > 2 * 1 + 4      # a solve the rule calls slow
+    assert res.preconditioner.refreshes > refreshes or res.amg_setups > 0
