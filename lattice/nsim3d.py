@@ -581,7 +581,7 @@ def macro_rheology(law: Law | str, n: int, geometry: str = "isotropic", *, strai
     conv = np.zeros(len(g), dtype=bool)
     x_prev, f_prev = np.array(net.positions), np.eye(3)
     worst_rel, worst_loc, failures = 0.0, 0.0, []
-    prec = None         # one AMG hierarchy up the strains, refreshed when CG slows (n = 24: 59 s, was 91 s)
+    prec = None         # one AMG hierarchy up the strains, refreshed when CG slows (24^3: 66 s CPU, was 103)
     for i, gamma in enumerate(g):
         f = np.eye(3) + gamma * unit
         energy = SpringEnergy(net, law, box=deform_box(net, f))

@@ -452,7 +452,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
                     continue
                 return finish(2, it, str(exc))
             resolvable = -alpha * descent > 1e3 * _noise(ev)
-        if (kind == "true" and trust or on_growth) and _TRUST_REFRESH_GROWTH > 0:
+        if ((kind == "true" and trust) or on_growth) and _TRUST_REFRESH_GROWTH > 0:
             # the trust-region phase preconditions with the PSD matrix, which changes little
             # from step to step: refresh (a PSD assembly plus the Galerkin products) only
             # once CG needs clearly more iterations than just after the last refresh
@@ -469,7 +469,7 @@ def minimize(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray | None = No
         if cg_after_setup is None:
             cg_after_setup = max(cg_its, 1)
             if on_growth and hasattr(prec, "refresh"):
-                if prec.cg_fresh is None or counters["amg"]:
+                if getattr(prec, "cg_fresh", None) is None or counters["amg"]:
                     prec.cg_fresh = cg_after_setup      # how fast CG was with this hierarchy fresh
                 cg_after_setup = prec.cg_fresh
         elif (cg_status == "maxiter" and near) or cg_its > max(30, 3 * cg_after_setup):
