@@ -238,9 +238,9 @@ def _finish(lattice: np.ndarray, bonds: np.ndarray, direction_index: np.ndarray,
 
 
 # --------------------------------------------------------------------------- builders
-#: bytes a builder allocates per node at its peak (measured with tracemalloc: fcc_sphere
-#: 1.6 kB at R = 12..40, fcc_box 2.0 kB at n = 10..30), rounded up
-BUILD_BYTES_PER_NODE = 2048
+#: bytes a builder allocates per node at its peak, with a margin (measured with tracemalloc:
+#: fcc_sphere 1.6 kB at R = 12..40, fcc_box 1.95 kB at n = 10..30)
+BUILD_BYTES_PER_NODE = 2560
 
 
 def check_radius(radius: float) -> None:

@@ -9,6 +9,7 @@ returns one frozen :class:`SceneResult`.
 from __future__ import annotations
 
 import math
+import os
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -685,7 +686,9 @@ class ReferenceBeside:
     :meth:`result` waits for the curve (``timings["reference_wait_s"]``). Otherwise the curve
     is read or computed at once, as before. Leaving the block on an error waits for the running
     reference so that it is cached (a rerun then starts from it; Ctrl-C stops it); on Ctrl-C, or
-    when that wait is interrupted, the pool's workers are terminated.
+    when that wait is interrupted, the pool's workers are terminated. While the workers run, this
+    process's BLAS/OpenMP/MKL pools (PARDISO's probes) are limited to the cores the workers leave,
+    at least one: MKL's default of every core would put 4 threads on 2 cores beside 2 workers.
     """
 
     def __init__(self, law, radius, fiber_length, seeds, cache_dir, timings: dict, workers: int = 1, rule=None):
@@ -693,6 +696,7 @@ class ReferenceBeside:
         self._timings = timings
         self._value = None
         self._future = None
+        self._limits = None
 
     def __enter__(self) -> "ReferenceBeside":
         import concurrent.futures as cf
@@ -700,6 +704,10 @@ class ReferenceBeside:
         _, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
         if workers > 1 and not (path is not None and path.exists()):
             self._pool = _reference_pool(workers)
+            from threadpoolctl import threadpool_limits
+            from .direct import backends
+            backends()          # loads MKL (PARDISO) now: threadpoolctl limits only what is loaded
+            self._limits = threadpool_limits(limits=max(1, (os.cpu_count() or 1) - workers))
             self._thread = cf.ThreadPoolExecutor(1, thread_name_prefix="nsim-reference")
             self._future = self._thread.submit(_cached_reference, *self._args, pool=self._pool)
             timings["reference_beside"] = True
@@ -717,7 +725,13 @@ class ReferenceBeside:
             log.info("waiting for the reference curve")
         ref = self._future.result()
         self._timings["reference_wait_s"] = round(time.perf_counter() - t0, 3)
+        self._unlimit()
         return ref
+
+    def _unlimit(self) -> None:
+        if self._limits is not None:
+            self._limits.restore_original_limits()
+            self._limits = None
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if self._future is None:
@@ -735,6 +749,7 @@ class ReferenceBeside:
                 self._terminate()
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._thread.shutdown(wait=True)
+            self._unlimit()
         return False
 
     def _terminate(self) -> None:

@@ -1,8 +1,10 @@
 """The reference curve computed on a process pool beside the scene (``workers`` > 1): the same
 numbers as computed before it, cached even when the scene fails, and stopped on Ctrl-C."""
 import multiprocessing
+import os
 
 import pytest
+from threadpoolctl import threadpool_info
 
 import lattice.scenes as scenes
 from lattice.scenes import run_scene
@@ -28,13 +30,26 @@ def test_a_reference_beside_the_scene_gives_the_numbers_of_one_computed_first(tm
     assert again.timings["reference_cached"] and "reference_beside" not in again.timings
 
 
+def _threads() -> dict:
+    """BLAS threads per library (MKL's own limit is what PARDISO obeys; its OpenMP runtime may load later)."""
+    return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["internal_api"] in ("mkl", "openblas")}
+
+
 def test_a_scene_that_fails_beside_the_reference_still_caches_it(tmp_path, monkeypatch):
+    seen = {}
+
     def boom(*args, **kwargs):
+        seen.update(_threads())
         raise RuntimeError("the scene broke")
 
+    before = _threads()
     monkeypatch.setattr(scenes, "pinned_sphere", boom)
     with pytest.raises(RuntimeError, match="the scene broke"):
         run_scene("pinned-sphere", "quick", params=QUICK, cache_dir=tmp_path, workers=2)
+    # beside 2 workers the scene's BLAS/MKL pools got the cores they leave (>= 1); restored after
+    assert seen and set(seen.values()) == {max(1, (os.cpu_count() or 1) - 2)}
+    after = _threads()
+    assert {k: after[k] for k in before} == before
     assert len(_references(tmp_path)) == 1       # waited for, and cached: a rerun starts from it
     assert not multiprocessing.active_children()
     monkeypatch.undo()
