@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import math
 import signal
+import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from typing import Any, Callable
@@ -79,28 +81,60 @@ def bounded(fn: Callable[[], Any], *, seconds: float = SYMBOLIC_SECONDS, what: s
 
 
 def _bounded_alarm(fn, seconds: float, what: str) -> Bounded:
+    limit = alarm_limit(seconds)
+    try:
+        with cpu_alarm(seconds):
+            value = fn()
+    except _OutOfTime:
+        return Bounded(None, f"{what}: skipped after {limit:.3g} s CPU")
+    except Exception as exc:  # sympy raises many kinds for what it cannot do
+        return Bounded(None, f"{what}: sympy could not ({type(exc).__name__}: {str(exc)[:120]})")
+    return Bounded(value)
+
+
+def alarm_limit(seconds: float) -> float:
+    """The limit :func:`cpu_alarm` applies: ``seconds``, or less if an enclosing alarm ends sooner."""
     outer_left, _ = signal.getitimer(TIMER)
-    limit = seconds if outer_left <= 0 else min(seconds, outer_left)
+    return seconds if outer_left <= 0 else min(seconds, outer_left)
+
+
+@contextmanager
+def cpu_alarm(seconds: float):
+    """Raise :class:`_OutOfTime` (a BaseException: sympy catches Exception) in the main thread
+    once the block has used :func:`alarm_limit` CPU seconds (:data:`TIMER`); an enclosing alarm
+    is re-armed with what is left of it. Catch it *outside* the block, where the alarm is off.
+
+    After the limit the alarm re-fires every 50 ms: one raised inside a gc callback or a
+    ``__del__`` is dropped by Python, and a one-shot timer would leave the step unbounded (seen:
+    sympy.diff of tan(x) 31 times). Those dropped ones are kept from ``sys.unraisablehook``:
+    pytest's hook, handed one, was itself interrupted by the next alarm and failed a test in CI.
+    """
+    outer_left, _ = signal.getitimer(TIMER)
+    limit = alarm_limit(seconds)
     start = time.process_time()
 
     def _raise(signum, frame):
         raise _OutOfTime()
 
-    old = signal.signal(TIMER_SIGNAL, _raise)
-    # re-fire every 50 ms after the limit: an _OutOfTime raised inside a gc callback or a
-    # __del__ is swallowed by Python ("Exception ignored in ..."), and a one-shot timer
-    # would then leave the step unbounded (seen: sympy.diff of tan(x) 31 times)
+    def _hook(unraisable, previous=sys.unraisablehook):
+        if not isinstance(unraisable.exc_value, _OutOfTime):
+            previous(unraisable)
+
+    old_handler, old_hook = signal.signal(TIMER_SIGNAL, _raise), sys.unraisablehook
+    sys.unraisablehook = _hook
     signal.setitimer(TIMER, limit, 0.05)
     try:
-        return Bounded(fn())
-    except _OutOfTime:
-        return Bounded(None, f"{what}: skipped after {limit:.3g} s CPU")
-    except Exception as exc:  # sympy raises many kinds for what it cannot do
-        return Bounded(None, f"{what}: sympy could not ({type(exc).__name__}: {str(exc)[:120]})")
+        yield
     finally:
-        signal.setitimer(TIMER, 0)
-        signal.signal(TIMER_SIGNAL, old)
-        if outer_left > 0:  # re-arm the enclosing limit with what is left of it
+        for _ in range(3):      # an alarm already delivered may still raise in here: disarm again
+            try:
+                signal.setitimer(TIMER, 0)
+                signal.signal(TIMER_SIGNAL, old_handler)
+                break
+            except _OutOfTime:
+                continue
+        sys.unraisablehook = old_hook
+        if outer_left > 0:
             signal.setitimer(TIMER, max(outer_left - (time.process_time() - start), 1e-6))
 
 

@@ -14,9 +14,7 @@
 from __future__ import annotations
 
 import math
-import signal
 import threading
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -25,7 +23,7 @@ from typing import NamedTuple
 import sympy as sp
 
 from .errors import DomainError, NotInvertibleError
-from .forms import TIMER, TIMER_SIGNAL
+from .forms import TIMER, _OutOfTime, alarm_limit, cpu_alarm
 from .laws import Law, X, as_law
 
 __all__ = [
@@ -39,39 +37,21 @@ K = sp.Symbol("k", positive=True)
 _T = sp.Symbol("t", positive=True)
 
 
-class _Alarm(BaseException):
-    """The alarm inside :func:`_time_limit` (a BaseException: sympy catches Exception)."""
-
-
 @contextmanager
 def _time_limit(seconds: float):
     """Interrupt a sympy call that runs more than ``seconds`` of CPU time (the clock of
     :data:`nsim_theory.forms.TIMER`) with TimeoutError (main thread only; elsewhere no limit).
-
-    The alarm raises a BaseException, so sympy's own ``except Exception`` cannot swallow it, and
-    re-fires every 50 ms after the limit, because one raised inside a gc callback or ``__del__``
-    is dropped by Python; an enclosing limit is re-armed with what is left of it."""
+    The alarm is :func:`nsim_theory.forms.cpu_alarm`: sympy's own ``except Exception`` cannot
+    swallow it, and an enclosing limit is re-armed with what is left of it."""
     if threading.current_thread() is not threading.main_thread() or TIMER is None:
         yield
         return
-
-    def _raise(signum, frame):
-        raise _Alarm
-
-    outer_left, _ = signal.getitimer(TIMER)
-    limit = seconds if outer_left <= 0 else min(seconds, outer_left)
-    start = time.process_time()
-    old = signal.signal(TIMER_SIGNAL, _raise)
-    signal.setitimer(TIMER, limit, 0.05)
+    limit = alarm_limit(seconds)
     try:
-        yield
-    except _Alarm:
+        with cpu_alarm(seconds):
+            yield
+    except _OutOfTime:
         raise TimeoutError(f"sympy step ran past {limit:.3g} s CPU") from None
-    finally:
-        signal.setitimer(TIMER, 0)
-        signal.signal(TIMER_SIGNAL, old)
-        if outer_left > 0:
-            signal.setitimer(TIMER, max(outer_left - (time.process_time() - start), 1e-6))
 
 
 # ---------------------------------------------------------------------------- series

@@ -187,3 +187,31 @@ def test_time_limits_count_cpu_time_not_the_wall_clock():
     assert bounded(lambda: (_time.sleep(0.5), 7)[1], seconds=0.2, what="waiting").value == 7
     spin = lambda: [sum(range(10_000)) for _ in range(10**6)]
     assert bounded(spin, seconds=0.2, what="spinning").note.endswith("skipped after 0.2 s CPU")
+
+
+def test_an_alarm_dropped_in_a_destructor_never_reaches_the_unraisable_hook(monkeypatch):
+    """An alarm that fires inside ``__del__`` is dropped by Python and handed to
+    ``sys.unraisablehook``; pytest's hook, handed one, was interrupted by the next alarm and
+    failed a test in CI. The alarm keeps its own out of the hook; other errors still reach it."""
+    import gc
+    import sys
+
+    from nsim_theory.forms import _OutOfTime, cpu_alarm
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(type(u.exc_value)))
+
+    class Dropping:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    with cpu_alarm(60.0):
+        Dropping(_OutOfTime())
+        Dropping(ValueError("a real one"))
+        gc.collect()
+    assert seen == [ValueError]
+    Dropping(_OutOfTime())                  # outside an alarm it is not ours to hide
+    gc.collect()
+    assert seen == [ValueError, _OutOfTime]
