@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.sparse.linalg import splu
 
-from lattice.memory import available_memory
+from lattice.memory import available_memory, gib
 from nsim_theory.errors import ConvergenceError, DomainError, NsimError
 
 __all__ = ["DirectSolveUnavailable", "Factorization", "FactorizationPreconditioner", "factorize", "backends",
@@ -305,8 +305,8 @@ def factorize(matrix, *, backend: str = "auto", probe_dofs: np.ndarray | None = 
         memory = 1024 * kib
         if memory > limit:
             impl.release()
-            raise DirectSolveUnavailable(f"PARDISO's factorisation needs {memory / 2 ** 30:.2f} GiB, more than "
-                                         f"the {limit / 2 ** 30:.2f} GiB allowed")
+            raise DirectSolveUnavailable(f"PARDISO's factorisation needs {gib(memory)}, more than "
+                                         f"the {gib(limit)} allowed")
         t1 = time.perf_counter()
         impl.call(22, zero, partial=sel is not None)
         timings["factor_s"] = time.perf_counter() - t1
@@ -322,8 +322,8 @@ def factorize(matrix, *, backend: str = "auto", probe_dofs: np.ndarray | None = 
     timings["factor_s"] = time.perf_counter() - t0
     memory = 12 * (lu.L.nnz + lu.U.nnz)
     if memory > limit:
-        raise DirectSolveUnavailable(f"SuperLU's factors take {memory / 2 ** 30:.2f} GiB, more than the "
-                                     f"{limit / 2 ** 30:.2f} GiB allowed")
+        raise DirectSolveUnavailable(f"SuperLU's factors take {gib(memory)}, more than the "
+                                     f"{gib(limit)} allowed")
     diag = lu.U.diagonal()
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise ConvergenceError("SuperLU left the diagonal (a zero or tiny pivot): the true Hessian is not "
