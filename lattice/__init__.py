@@ -9,22 +9,18 @@ torque balance: :func:`ellipsoid_body`, :class:`BodyEnergy`, :func:`relax_body`.
 :mod:`lattice.scenes` runs the paper's experiments end to end.
 """
 
-from .bodies import (BodyEnergy, BodyResult, RigidBody, body_guess, ellipsoid_body, relax_body,
-                     rotation_derivatives)
-from .boundaries import (Boundary, affine, axis_frame, contracted_ball, deform_box, fixed_shell,
-                         one_pinned_node, pinned_ball, prestrain_111, radial_guess)
-from .energy import Evaluation, HessianPattern, SpringEnergy
-from .geometry import (DIRECTIONS, VOLUME_PER_NODE, GeometryError, Network, PruneReport, fcc_box,
-                       fcc_sphere, prune, straight_runs)
-from .direct import DirectSolveUnavailable, Factorization, factorize
-from .paths import PathStep, affine_step, robust_step
-from .probes import (Coverage, CoveringCurve, FiniteProbe, ForceDisplacementCurve, LinearStiffness,
-                     directions_to_center, finite_displacement_stiffness, force_displacement_curve,
-                     covering_curve, linear_stiffness)
-from .solver import (STATUS_MESSAGES, ContinuationResult, IterationInfo, MinimizeResult, continuation,
-                     minimize)
-from .stress import (boundary_stress, fcc_affine_stress, fcc_elastic_constants, local_stress,
-                     macroscopic_stress, project, project_strain)
+from .measure import (Coverage, CoveringCurve, FiniteProbe, ForceDisplacementCurve, LinearStiffness,
+                      boundary_stress, covering_curve, directions_to_center, fcc_affine_stress,
+                      fcc_elastic_constants, finite_displacement_stiffness, force_displacement_curve,
+                      linear_stiffness, local_stress, macroscopic_stress, project, project_strain)
+from .network import (DIRECTIONS, VOLUME_PER_NODE, BodyEnergy, Boundary, Evaluation, GeometryError,
+                      HessianPattern, Network, PruneReport, RigidBody, SpringEnergy, affine, axis_frame,
+                      body_guess, contracted_ball, deform_box, ellipsoid_body, fcc_box, fcc_sphere, fixed_shell,
+                      one_pinned_node, pinned_ball, prestrain_111, prune, radial_guess, rotation_derivatives,
+                      straight_runs)
+from .solve import (STATUS_MESSAGES, BodyResult, ContinuationResult, DirectSolveUnavailable, Factorization,
+                    IterationInfo, MinimizeResult, PathStep, affine_step, continuation, factorize, minimize,
+                    relax_body, robust_step)
 
 __all__ = [
     # geometry

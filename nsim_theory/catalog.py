@@ -51,7 +51,7 @@ CATALOG: dict[str, CatalogEntry] = {e.name: e for e in [
     CatalogEntry("log_stiffening", "Piecewise((x + x**2 + a*x**2*log(1 + x), x >= 0), (x/(1 - x), True))",
                  {"a": 1.0},
                  description="Tension stiffening with a logarithm, buckling in compression: S(k) ~ k^2/(4 a log k) "
-                             "is not a power law (a slowly varying factor), yet F_eff/sigma -> 2, slowly (issue 12).",
+                             "is not a power law (a slowly varying factor), yet F_eff/sigma -> 2, slowly.",
                  closed_form_inverse=False),
     CatalogEntry("quintic", "x + a2/2*x**2 + a3/3*x**3 + a5/5*x**5", {"a2": 1.0, "a3": 1.0, "a5": 1.0},
                  description="Quintic polynomial: f^-1 has no closed form.", closed_form_inverse=False),

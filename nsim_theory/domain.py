@@ -1,4 +1,4 @@
-"""Where a law is defined: the natural domain of f, and derivatives that stay functions.
+"""Where a law is defined: the natural domain of f.
 
 The natural domain is the largest open interval around x = 0 on which f is real, finite
 and continuous. It is found from the expression tree, not by sympy's ``continuous_domain``
@@ -25,38 +25,16 @@ import mpmath
 import numpy as np
 import sympy as sp
 
+from .calculus import NUMPY_MODULES
 from .errors import LawError
+from .forms import bounded, mp_value
 from .parsing import X
 
-__all__ = ["NUMPY_MODULES", "NaturalDomain", "one_sided", "natural_domain", "law_domain", "classical_diff", "check_domain", "parse_domain"]
+__all__ = ["NaturalDomain", "one_sided", "natural_domain", "law_domain", "check_domain", "parse_domain",
+           "bisect_sign_change", "compiled_callable", "finite_value", "linear_root", "clear_shape_caches"]
 
 _REACH = 1e8          # guards are scanned out to |x| = _REACH (beyond it a law is taken as defined)
 _SCAN = np.logspace(-10, math.log10(_REACH), 1600)
-
-
-def classical_diff(expr: sp.Expr, n: int = 1) -> sp.Expr:
-    """The n-th derivative of expr as a function: DiracDelta terms dropped.
-
-    The derivative of Abs, sign or Heaviside has a DiracDelta at the kink, which no
-    numeric module can evaluate (lambdify leaves it undefined: a NameError). Off the
-    kink it is 0, and at the kink the classical derivative does not exist, so the
-    function that numerics need is the derivative with those terms removed.
-    """
-    d = sp.diff(expr, X, n)
-    if d.has(sp.DiracDelta):
-        d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
-    return d
-
-
-def _lambertw_real(z, k=0):
-    """LambertW for numpy: the real branch value (NaN where it is complex)."""
-    from scipy.special import lambertw
-    w = lambertw(np.asarray(z, dtype=float), int(k))
-    return np.where(np.abs(w.imag) <= 1e-14 * (1 + np.abs(w.real)), w.real, np.nan)
-
-
-#: ``modules=`` for a numpy lambdify: numpy plus the whitelisted functions numpy lacks
-NUMPY_MODULES = [{"LambertW": _lambertw_real}, "numpy"]
 
 
 def one_sided(expr: sp.Expr, side: int, values: dict | None = None) -> sp.Expr:
@@ -193,12 +171,12 @@ def natural_domain(expr: sp.Expr, params: tuple = (), values: tuple = ()) -> Nat
         return NaturalDomain(-math.inf, math.inf)
     f_mp = _mp_callable(expr, params, values)
     with mpmath.workdps(30):
-        at0 = _value(f_mp, mpmath.mpf(0))
+        at0 = finite_value(f_mp, mpmath.mpf(0))
         if at0 is None:
             raise LawError(f"f(x) = {expr} is not a finite real number at x = 0")
         for d in ("1e-30", "1e-15", "1e-8"):     # a guard whose zero is 0 itself (x**(3/2))
             for s in (+1, -1):
-                if _value(f_mp, s * mpmath.mpf(d)) is None:
+                if finite_value(f_mp, s * mpmath.mpf(d)) is None:
                     raise LawError(f"f(x) = {expr} is not a finite real number at x = {s * float(d):g}: "
                                    "a law must be defined on both sides of x = 0")
         ends = []
@@ -227,25 +205,25 @@ def _guards_of(expr: sp.Expr) -> tuple:
 
 
 @lru_cache(maxsize=2048)
-def _compiled(expr: sp.Expr, params: tuple, module: str) -> Callable:
+def compiled_callable(expr: sp.Expr, params: tuple, module: str) -> Callable:
     return sp.lambdify((X, *params), expr, modules=NUMPY_MODULES if module == "numpy" else module, dummify=True)
 
 
 def _np_callable(expr, params, values) -> Callable:
-    fn = _compiled(expr, params, "numpy")
+    fn = compiled_callable(expr, params, "numpy")
     vals = tuple(float(v) for v in values)
     return lambda x: fn(x, *vals)
 
 
 def _mp_callable(expr, params, values) -> Callable:
-    fn = _compiled(expr, params, "mpmath")
+    fn = compiled_callable(expr, params, "mpmath")
     def call(x):
         return fn(x, *(mpmath.mpf(int(v.p)) / int(v.q) if v.is_Rational else mpmath.mpmathify(str(sp.N(v, 40)))
                        for v in values))
     return call
 
 
-def _value(fn: Callable, x) -> mpmath.mpf | None:
+def finite_value(fn: Callable, x) -> mpmath.mpf | None:
     """fn(x) as a finite real mpf, or None (not real, not finite, not evaluable)."""
     try:
         v = fn(x)
@@ -261,7 +239,7 @@ def _value(fn: Callable, x) -> mpmath.mpf | None:
 
 
 @lru_cache(maxsize=512)
-def _linear_root(g: sp.Expr) -> sp.Expr | None:
+def linear_root(g: sp.Expr) -> sp.Expr | None:
     """The zero -c0/c1 of a guard linear in x (1 - x/L: L), the parameters as symbols; else None."""
     if not g.is_polynomial(X):
         return None
@@ -275,9 +253,8 @@ def _linear_root(g: sp.Expr) -> sp.Expr | None:
 def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple, values: tuple):
     """Zeros of the guard g on one side of 0 (x = side * t, t > 0), nearest first."""
     found: list[mpmath.mpf] = []
-    lin = _linear_root(g)       # solved once per shape: the values go into -c0/c1, not into nroots
+    lin = linear_root(g)       # solved once per shape: the values go into -c0/c1, not into nroots
     if lin is not None:
-        from .forms import mp_value
         r = lin.xreplace(dict(zip(params, values))) if params else lin
         if r.is_number and r.is_real and r.is_finite:
             v = mp_value(r)         # exact, at the working precision (30 digits here)
@@ -298,8 +275,9 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
         try:
             vals = np.asarray(g_np(xs.copy()), dtype=complex) * np.ones_like(xs)
         except Exception:   # numpy cannot evaluate this guard: scan it with mpmath, coarsely
-            vals = np.array([complex(_value(g_mp, mpmath.mpf(float(x)))) if _value(g_mp, mpmath.mpf(float(x)))
-                             is not None else complex(np.nan) for x in xs[::16]])
+            vals = np.array([complex(finite_value(g_mp, mpmath.mpf(float(x))))
+                             if finite_value(g_mp, mpmath.mpf(float(x))) is not None else complex(np.nan)
+                             for x in xs[::16]])
             xs = xs[::16]
     real = np.isfinite(vals) & (np.abs(vals.imag) <= 1e-12 * (1 + np.abs(vals.real)))
     v = np.where(real, vals.real, np.nan)
@@ -313,7 +291,7 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
     dips = len(found)
     prev_x, prev_v = 0.0, None
     with mpmath.workdps(30):
-        g0 = _value(g_mp, mpmath.mpf(0))
+        g0 = finite_value(g_mp, mpmath.mpf(0))
     prev_v = float(g0) if g0 is not None else None
     for x, val in zip(xs, v):
         if math.isnan(val):
@@ -323,7 +301,7 @@ def _zeros(g: sp.Expr, g_np: Callable, g_mp: Callable, side: int, params: tuple,
         if val == 0:
             found.append(mpmath.mpf(float(x)))
         elif prev_v is not None and prev_v != 0 and (val > 0) != (prev_v > 0):
-            found.append(_bisect(g_mp, prev_x, float(x)))
+            found.append(bisect_sign_change(g_mp, prev_x, float(x)))
         prev_x, prev_v = float(x), val
         if len(found) >= dips + 3:
             break
@@ -334,10 +312,10 @@ def _touch(g_mp: Callable, a: float, b: float) -> mpmath.mpf | None:
     """The minimum of |g| in [a, b] by golden-section search, if g (nearly) vanishes there."""
     a, b = mpmath.mpf(a), mpmath.mpf(b)
     r = (mpmath.sqrt(5) - 1) / 2
-    top = max(abs(_value(g_mp, a) or 0), abs(_value(g_mp, b) or 0))
+    top = max(abs(finite_value(g_mp, a) or 0), abs(finite_value(g_mp, b) or 0))
     for _ in range(150):
         c, d = b - r * (b - a), a + r * (b - a)
-        gc, gd = _value(g_mp, c), _value(g_mp, d)
+        gc, gd = finite_value(g_mp, c), finite_value(g_mp, d)
         if gc is None or gd is None:
             return c if gc is None else d
         if abs(gc) < abs(gd):
@@ -345,19 +323,19 @@ def _touch(g_mp: Callable, a: float, b: float) -> mpmath.mpf | None:
         else:
             a = c
     m = (a + b) / 2
-    gm = _value(g_mp, m)
+    gm = finite_value(g_mp, m)
     return m if gm is None or abs(gm) <= mpmath.mpf(10) ** -20 * max(top, 1) else None
 
 
-def _bisect(g_mp: Callable, a, b, rel=None) -> mpmath.mpf:
+def bisect_sign_change(g_mp: Callable, a, b, rel=None) -> mpmath.mpf:
     """A sign change of g in [a, b] (g(a) a number), to ``rel`` relative (default 1e-28; g need
     not be continuous: a pole's sign change is found too)."""
     a, b = mpmath.mpf(a), mpmath.mpf(b)
     rel = mpmath.mpf(10) ** -28 if rel is None else rel
-    ga = _value(g_mp, a)
+    ga = finite_value(g_mp, a)
     for _ in range(max(200, 4 * mpmath.mp.prec)):
         m = (a + b) / 2
-        gm = _value(g_mp, m)
+        gm = finite_value(g_mp, m)
         if gm is None or gm == 0:
             return m
         if (gm > 0) == (ga > 0):
@@ -374,7 +352,7 @@ def _bisect_defined(g_mp: Callable, a: float, b: float) -> mpmath.mpf:
     a, b = mpmath.mpf(a), mpmath.mpf(b)
     for _ in range(200):
         m = (a + b) / 2
-        if _value(g_mp, m) is None:
+        if finite_value(g_mp, m) is None:
             b = m
         else:
             a = m
@@ -389,7 +367,7 @@ def _breaks(f_mp: Callable, c: mpmath.mpf) -> bool:
     deltas = [scale * mpmath.mpf(10) ** -k for k in (6, 10, 14)]
     sides = {}
     for s in (+1, -1):
-        vals = [_value(f_mp, c + s * d) for d in deltas]
+        vals = [finite_value(f_mp, c + s * d) for d in deltas]
         if any(v is None for v in vals):
             return True
         sides[s] = vals
@@ -413,8 +391,7 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
     which nsimplify misses); one is accepted only where sympy shows g vanishes there exactly, so
     a wrong one never is. Each search is time-limited; an end not recognised stays the float.
     """
-    from .forms import bounded, mp_value
-    lin = _linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition needed)
+    lin = linear_root(g)       # 1 - x/L: the zero is L itself, exact (no recognition needed)
     if lin is not None:
         r = lin.xreplace(dict(zip(params, values))) if params else lin
         if r.is_number and r.is_finite and r.is_real:
@@ -428,7 +405,7 @@ def _exact_zero(g: sp.Expr, c: mpmath.mpf, params: tuple, values: tuple) -> sp.E
         if v == 0:
             return True
         with mpmath.workdps(60):   # a candidate off by 1e-28 is told apart here, without simplify
-            near = _value(_mp_callable(g, params, values), mp_value(cand))
+            near = finite_value(_mp_callable(g, params, values), mp_value(cand))
         return near is not None and abs(near) < mpmath.mpf(10) ** -50 and bool(sp.simplify(v) == 0)
 
     def recognise():
@@ -504,6 +481,11 @@ def law_domain(expr: sp.Expr, params: tuple, values: tuple,
         return natural.interval, natural
     try:
         check_domain(given, natural, expr)
-    except LawError:        # say it with the values put in (only then: a substitution costs ms)
+    except LawError:        # say it with the values put in (only then: the substitution is not free)
         check_domain(given, natural, expr.xreplace(dict(zip(params, values))) if params else expr)
     return given, tuple(sp.oo * (1 if v > 0 else -1) if math.isinf(v) else sp.Rational(repr(float(v))) for v in given)
+
+
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape cache (the zeros of linear guards): a cold start, for benchmarks."""
+    linear_root.cache_clear()

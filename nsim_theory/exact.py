@@ -16,8 +16,8 @@ from typing import Callable, Iterable
 import mpmath
 import sympy as sp
 
+from .calculus import classical_diff
 from .errors import ConvergenceError, DomainError, NotInvertibleError
-from .domain import classical_diff
 from .existence import knl_profile
 from .forms import mp_value
 from .kinks import refine
@@ -53,8 +53,8 @@ class EdgeUnresolved(ConvergenceError):
 
 
 _SQUARINGS = 40  # an infinite bracket grows by squaring up to 2^(2^40): beyond that, no bracket
-#: ... and never past x = 2^(2^17) ~ 1e39456: one mpmath exp(-x) there costs 0.5 s and grows
-#: with the bits of x (28 s at 2^(2^20)), so a bounded g hunted further hangs instead of failing
+#: ... and never past x = 2^(2^17) ~ 1e39456: the cost of one mpmath exp(-x) grows with the bits
+#: of x, so a bounded g hunted further hangs instead of failing
 _MAX_MAG = 2 ** 17
 
 
@@ -196,7 +196,7 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
     # digits near 0, and f~(x_eff) to about half of that: pay for it up front.
     with mpmath.workdps(20):
         s = abs(mpmath.mpmathify(sigma))
-        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mp_value(law._k0))))))
+        small = 0 if s == 0 else max(0, int(mpmath.ceil(-mpmath.log10(s / abs(mp_value(law.numeric_view.k0_exact))))))
     dps = digits + _GUARD + small
     while True:
         with mpmath.workdps(dps):
@@ -211,7 +211,7 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
                 continue
             if point.sigma == 0:
                 return point
-            gap = abs(point.k_lin - mp_value(law._k0))
+            gap = abs(point.k_lin - mp_value(law.numeric_view.k0_exact))
             # k_lin - k0 can vanish faster than sigma (like sigma^2 when the quadratic
             # coefficient is 0): a gap of 0 or at the rounding level means every digit of
             # it was lost, so the precision is at least doubled and the gap measured again
@@ -235,7 +235,7 @@ def feff_exact(law: Law | str, sigma, digits: int = 50) -> ExactPoint:
 def _excess_stiffness(law: Law):
     """f' - k0 of the tension branch as one mpmath callable (no subtraction of k0 at run time
     where sympy cancels it: an exactly linear piece gives exactly 0)."""
-    expr = classical_diff(law.branch(+1)) - law._k0
+    expr = classical_diff(law.branch(+1)) - law.numeric_view.k0_exact
     return sp.lambdify(X, expr, modules="mpmath")
 
 
@@ -254,7 +254,7 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
     if not mpmath.isfinite(sigma) or sigma < 0:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)}: NSIM infers tensile stress, sigma must be >= 0")
     zero = mpmath.mpf(0)
-    k0 = mp_value(law._k0)
+    k0 = mp_value(law.numeric_view.k0_exact)
     if sigma == 0:
         return ExactPoint(sigma, zero, k0, zero, zero, digits, dps), 0
     lo, hi = law.domain
@@ -263,7 +263,7 @@ def _chain(law: Law, sigma, digits: int, dps: int) -> tuple[ExactPoint, int]:
         raise DomainError(f"sigma = {mpmath.nstr(sigma, 8)} is beyond the largest tension of {law.name} "
                           f"(sup f = {smax:g})")
     mp = law.mp
-    top = mpmath.inf if math.isinf(hi) else mp_value(law._end_exact(hi))    # pi/2 for tan, at this precision
+    top = mpmath.inf if math.isinf(hi) else mp_value(law.exact_end("hi"))    # pi/2 for tan, at this precision
     gamma = invert_increasing(mp.f, mp.df, sigma, 0, top, what=f"f^-1({mpmath.nstr(sigma, 8)})",
                               pole=math.isinf(smax))
     edge = _edge_digits(gamma, top)
@@ -295,7 +295,7 @@ def _piece_ends(law: Law, piece) -> tuple:
         if kink:
             return refine(law, x_mp)
         if x == law.odd_domain[1]:
-            return mp_value(law._end_exact(x))
+            return mp_value(law.exact_end("odd"))
         return +x_mp if x_mp is not None else mpmath.mpf(x)
     return at(piece.a, piece.a_mp, piece.kink_a), at(piece.b, piece.b_mp, piece.kink_b)
 

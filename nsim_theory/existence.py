@@ -34,7 +34,7 @@ from .errors import ConvergenceError, DomainError, NotInvertibleError
 from .forms import abstract_numbers, mp_value
 from .kinks import odd_kinks
 
-__all__ = ["FEFF_EXISTS", "Piece", "Jump", "KnlProfile", "knl_profile"]
+__all__ = ["FEFF_EXISTS", "Piece", "Jump", "KnlProfile", "knl_profile", "clear_shape_caches"]
 
 #: The definition every route implements (docs/numeric.md, the claims that depend on it).
 FEFF_EXISTS = (
@@ -175,11 +175,12 @@ def _sign_in_two_precisions(law, xs: np.ndarray, fast: np.ndarray) -> np.ndarray
     out = np.zeros(xs.shape)
     if np.finfo(np.longdouble).eps >= np.finfo(float).eps:
         return out
-    form = law._form
+    view = law.numeric_view
+    form = view.form
     shape, consts = _wide_form(form)
     try:
         fn = form.compiled(shape, "numpy", tuple(consts))
-        args = [_wide(v) for v in (*law._exact, *consts.values())]
+        args = [_wide(v) for v in (*view.exact, *consts.values())]
         wide = np.asarray(fn(xs.astype(np.longdouble), *args))
     except Exception:
         return out
@@ -223,7 +224,7 @@ def knl_profile(law) -> KnlProfile:
     fast_sign = dict(zip(xs, decided))
     with mpmath.workdps(_DPS):
         d2, dk = law.mp.d2odd, law.mp.dodd
-        k0 = mp_value(law._k0)
+        k0 = mp_value(law.numeric_view.k0_exact)
         side = mpmath.mpf(10) ** -_SIDE
 
         def sign(x) -> int:
@@ -312,7 +313,7 @@ def _limit_at_end(law, m: float, last, dk, k0) -> mpmath.mpf:
     taken in mpmath, and where mpmath has none either the profile cannot be completed
     (ConvergenceError): a NaN is never read as a value."""
     if math.isfinite(m):
-        end = mp_value(law._end_exact(m))
+        end = mp_value(law.exact_end("odd"))    # m is the end of the odd domain
         pts = [end * (1 - mpmath.mpf(10) ** -e) for e in (20, 28, 36)]
     else:
         p1 = max(mpmath.mpf(10) ** 100, abs(last) * mpmath.mpf(10) ** 10)
@@ -344,3 +345,8 @@ def _limit_at_end(law, m: float, last, dk, k0) -> mpmath.mpf:
     if k3 == mpmath.inf or k3 > 1e300 or (k3 - k2 > 1e-9 * abs(k3) and k3 - k2 >= (k2 - k1) / 2):
         return mpmath.inf
     return k3 - k0
+
+
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape cache (f~'' with its constants as symbols): a cold start, for benchmarks."""
+    _wide_form.cache_clear()

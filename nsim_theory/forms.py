@@ -33,23 +33,22 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .domain import NUMPY_MODULES, classical_diff
+from .calculus import NUMPY_MODULES, classical_diff
 from .parsing import X
 
-__all__ = ["Form", "form_of", "bounded", "Bounded", "signed_symbols", "bind_numpy", "bind_mpmath",
-           "mp_value", "abstract_numbers", "SYMBOLIC_SECONDS"]
+__all__ = ["Form", "form_of", "bounded", "Bounded", "OutOfTime", "cpu_alarm", "alarm_limit", "signed_symbols",
+           "bind_numpy", "bind_mpmath", "mp_value", "mp_number", "is_zero", "abstract_numbers", "SYMBOLIC_SECONDS"]
 
 #: default time limit of one bounded symbolic step (CPU seconds)
 SYMBOLIC_SECONDS = 4.0
 
 #: the clock of every time limit on a symbolic step: this process's CPU time (user + system,
 #: ``ITIMER_PROF``), so what sympy is given time to find does not depend on the machine's load
-#: (a 2 s wall-clock limit, at a nice-10 share of a busy machine, cut off a 0.4 s closed form
-#: in a fresh install and crashed ``nsim verify``)
+#: (a wall-clock limit on a busy machine cuts off steps that need only a fraction of it)
 TIMER, TIMER_SIGNAL = (signal.ITIMER_PROF, signal.SIGPROF) if hasattr(signal, "SIGPROF") else (None, None)
 
 
-class _OutOfTime(BaseException):
+class OutOfTime(BaseException):
     """Raised by the alarm inside a bounded step (BaseException: sympy catches Exception)."""
 
 
@@ -85,7 +84,7 @@ def _bounded_alarm(fn, seconds: float, what: str) -> Bounded:
     try:
         with cpu_alarm(seconds):
             value = fn()
-    except _OutOfTime:
+    except OutOfTime:
         return Bounded(None, f"{what}: skipped after {limit:.3g} s CPU")
     except Exception as exc:  # sympy raises many kinds for what it cannot do
         return Bounded(None, f"{what}: sympy could not ({type(exc).__name__}: {str(exc)[:120]})")
@@ -100,24 +99,24 @@ def alarm_limit(seconds: float) -> float:
 
 @contextmanager
 def cpu_alarm(seconds: float):
-    """Raise :class:`_OutOfTime` (a BaseException: sympy catches Exception) in the main thread
+    """Raise :class:`OutOfTime` (a BaseException: sympy catches Exception) in the main thread
     once the block has used :func:`alarm_limit` CPU seconds (:data:`TIMER`); an enclosing alarm
     is re-armed with what is left of it. Catch it *outside* the block, where the alarm is off.
 
     After the limit the alarm re-fires every 50 ms: one raised inside a gc callback or a
-    ``__del__`` is dropped by Python, and a one-shot timer would leave the step unbounded (seen:
-    sympy.diff of tan(x) 31 times). Those dropped ones are kept from ``sys.unraisablehook``:
-    pytest's hook, handed one, was itself interrupted by the next alarm and failed a test in CI.
+    ``__del__`` is dropped by Python, and a one-shot timer would leave the step unbounded
+    (sympy.diff of tan(x) 31 times is such a step). Those dropped ones are kept from
+    ``sys.unraisablehook``: a hook handed one (pytest's) can itself be interrupted by the next alarm.
     """
     outer_left, _ = signal.getitimer(TIMER)
     limit = alarm_limit(seconds)
     start = time.process_time()
 
     def _raise(signum, frame):
-        raise _OutOfTime()
+        raise OutOfTime()
 
     def _hook(unraisable, previous=sys.unraisablehook):
-        if not isinstance(unraisable.exc_value, _OutOfTime):
+        if not isinstance(unraisable.exc_value, OutOfTime):
             previous(unraisable)
 
     old_handler, old_hook = signal.signal(TIMER_SIGNAL, _raise), sys.unraisablehook
@@ -131,7 +130,7 @@ def cpu_alarm(seconds: float):
                 signal.setitimer(TIMER, 0)
                 signal.signal(TIMER_SIGNAL, old_handler)
                 break
-            except _OutOfTime:
+            except OutOfTime:
                 continue
         sys.unraisablehook = old_hook
         if outer_left > 0:
@@ -209,6 +208,27 @@ def mp_value(v: sp.Expr) -> mpmath.mpf:
     return mpmath.mpmathify(str(x))
 
 
+def mp_number(value: sp.Expr):
+    """A number expression (no x) as an mpmath number at the working precision, or None."""
+    try:
+        v = mpmath.mpmathify(sp.N(value, mpmath.mp.dps + 5))
+    except (TypeError, ValueError):
+        return None
+    return v if isinstance(v, mpmath.mpf) else None
+
+
+def is_zero(value: sp.Expr) -> bool:
+    """Whether a number expression (no x) is zero: sympy within a time limit, else 50 digits."""
+    if value == 0:
+        return True
+    got = bounded(lambda: sp.simplify(value) == 0, seconds=1.0, what="zero test")
+    if got.ok:
+        return bool(got.value)
+    with mpmath.workdps(50):
+        v = mp_number(value)
+    return v is not None and abs(v) < mpmath.mpf(10) ** -45
+
+
 def signed_symbols(symbols: tuple, values: tuple) -> dict:
     """Each parameter symbol -> a symbol of the same name assumed to have its value's sign
     (or 0), so sympy can decide conditions on it; one cache entry per sign pattern."""
@@ -225,7 +245,7 @@ def signed_symbols(symbols: tuple, values: tuple) -> dict:
 class _Bound:
     """A compiled callable of x with its parameters fixed. Its docstring (the expression
     with the values put in) is formatted when read: printing a sympy expression costs more
-    than a new law's first F_eff may (issue 15)."""
+    than a new law's first F_eff may."""
 
     __slots__ = ("_call", "_doc")
 

@@ -22,8 +22,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .domain import _bisect as bisect_sign_change
-from .domain import _compiled, _linear_root, _value
+from .domain import bisect_sign_change, compiled_callable, finite_value, linear_root
 from .parsing import X
 
 __all__ = ["Kink", "switch_functions", "kinks", "odd_kinks", "first_kinks", "refine"]
@@ -71,14 +70,14 @@ def kinks(f: sp.Expr, lo: float, hi: float) -> tuple[Kink, ...]:
     found: list[Kink] = []
     for what, u in switch_functions(f):
         u_mp = _callable(u)
-        lin = _linear_root(u)
+        lin = linear_root(u)
         if lin is not None and lin.is_number:
             with mpmath.workdps(_DPS):
                 r = mpmath.mpf(str(sp.N(lin, _DPS + 5))) if lin.is_finite and lin.is_real else None
             if r is not None and r != 0 and lo < r < hi:
                 found.append(Kink(r, u, what))
             continue
-        u_np = _compiled(u, (), "numpy")
+        u_np = compiled_callable(u, (), "numpy")
         for side in (+1, -1):
             t = _T[_T < (hi if side > 0 else -lo)]
             found.extend(Kink(r, u, what) for r in _sign_changes(u_np, u_mp, side * t))
@@ -93,7 +92,7 @@ def kinks(f: sp.Expr, lo: float, hi: float) -> tuple[Kink, ...]:
 
 
 def _callable(u: sp.Expr) -> Callable:
-    fn = _compiled(u, (), "mpmath")
+    fn = compiled_callable(u, (), "mpmath")
     return lambda x: fn(x)
 
 
@@ -110,7 +109,7 @@ def _sign_changes(u_np: Callable, u_mp: Callable, xs: np.ndarray) -> list[mpmath
     s = np.sign(v)
     with mpmath.workdps(30):          # where float64 has no number (0 * inf, overflow to NaN): mpmath
         for i in np.flatnonzero(np.isnan(s) | (s == 0)):
-            got = _value(u_mp, mpmath.mpf(float(xs[i])))
+            got = finite_value(u_mp, mpmath.mpf(float(xs[i])))
             s[i] = np.nan if got is None else float(mpmath.sign(got))
     out = []
     prev = None                      # (x, sign) of the last point with a nonzero sign
@@ -172,7 +171,7 @@ def refine(law, x: mpmath.mpf) -> mpmath.mpf:
 
 def _bisect(u_mp: Callable, a: mpmath.mpf, b: mpmath.mpf) -> mpmath.mpf | None:
     """The sign change of u in [a, b] to the working precision (None: no sign change there)."""
-    ua, ub = _value(u_mp, a), _value(u_mp, b)
+    ua, ub = finite_value(u_mp, a), finite_value(u_mp, b)
     if ua is None or ub is None or ua == 0 or ub == 0 or (ua > 0) == (ub > 0):
         return None
     return bisect_sign_change(u_mp, a, b, rel=mpmath.mpf(2) ** (4 - mpmath.mp.prec))

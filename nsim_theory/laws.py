@@ -18,12 +18,14 @@ import numpy as np
 import sympy as sp
 
 from .catalog import CATALOG, polynomial_expression
-from .domain import classical_diff, law_domain, one_sided
+from .calculus import classical_diff
+from .domain import law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
-from .forms import Form, bind_mpmath, bind_numpy, bounded, form_of, signed_symbols, sup_numeric
+from .forms import (Form, bind_mpmath, bind_numpy, bounded, form_of, is_zero, mp_number, mp_value, signed_symbols,
+                    sup_numeric)
 from .parsing import X, parse_law_expression
 
-__all__ = ["Law", "X", "as_law"]
+__all__ = ["Law", "NumericView", "X", "as_law", "clear_shape_caches"]
 
 _parse = lru_cache(maxsize=1024)(parse_law_expression)   # parsing is pure: once per string
 _CALLABLES = ("f", "df", "d2f", "odd", "dodd", "d2odd", "energy")
@@ -38,27 +40,6 @@ def _exact(value: float | int | str | sp.Expr) -> sp.Expr:
     if isinstance(value, float) and not math.isfinite(value):
         raise LawError(f"parameter values must be finite, got {value!r}")
     return sp.Rational(str(value)) if not isinstance(value, int) else sp.Integer(value)
-
-
-def _mp_number(value: sp.Expr):
-    """A number expression (no x) as an mpmath number at the working precision, or None."""
-    try:
-        v = mpmath.mpmathify(sp.N(value, mpmath.mp.dps + 5))
-    except (TypeError, ValueError):
-        return None
-    return v if isinstance(v, mpmath.mpf) else None
-
-
-def _is_zero(value: sp.Expr) -> bool:
-    """Whether a number expression (no x) is zero: sympy within a time limit, else 50 digits."""
-    if value == 0:
-        return True
-    got = bounded(lambda: sp.simplify(value) == 0, seconds=1.0, what="zero test")
-    if got.ok:
-        return bool(got.value)
-    with mpmath.workdps(50):
-        v = _mp_number(value)
-    return v is not None and abs(v) < mpmath.mpf(10) ** -45
 
 
 @lru_cache(maxsize=256)
@@ -105,6 +86,40 @@ class ValidationReport:
     def stable(self) -> bool:
         """f' > 0 on the whole domain: required of a spring in a network."""
         return self.compression_monotonic
+
+
+@dataclass(frozen=True, eq=False)
+class NumericView:
+    """A law as the numeric side works on it: its shape (the expression with the parameters as
+    symbols, shared by every law of a family) and the parameter values that make it this law.
+
+    :mod:`nsim_theory.numeric`, :mod:`nsim_theory.exact` and :mod:`nsim_theory.existence` read a
+    law through this record (:attr:`Law.numeric_view`) and the law's public attributes.
+    """
+
+    key: tuple                       # (f, domain): equal for equal laws, the key of every cache over laws
+    form: Form                       # the symbolic side of f with the parameters as symbols
+    symbols: tuple[sp.Symbol, ...]   # the parameters as symbols, sorted by name
+    exact: tuple[sp.Expr, ...]       # their values, exact as typed (0.1 is 1/10)
+    floats: tuple[float, ...]        # their values as floats
+    signs: tuple                     # per parameter a symbol of its value's sign (or 0), for sympy
+    right: sp.Expr                   # the branch of f just right of x = 0, parameters as symbols
+    left: sp.Expr                    # the branch just left of x = 0
+    k0: sp.Expr                      # f'(0) of the right branch, parameters as symbols
+    k0_exact: sp.Expr                # f'(0) with the values put in
+
+    @property
+    def values(self) -> dict:
+        """Parameter symbol -> exact value."""
+        return dict(zip(self.symbols, self.exact))
+
+    def branch(self, side: int) -> sp.Expr:
+        """The branch just right (``side=+1``) or left (``-1``) of x = 0, parameters as symbols."""
+        return self.right if side > 0 else self.left
+
+    def substitute(self, expr: sp.Expr) -> sp.Expr:
+        """A parameter-symbolic expression with the exact values put in."""
+        return expr.xreplace(self.values) if self.symbols else expr
 
 
 class Law:
@@ -319,7 +334,6 @@ class Law:
 
     def mp_end(self, which: str = "hi") -> mpmath.mpf:
         """:meth:`exact_end` as an mpmath number at the working precision (+-inf where unbounded)."""
-        from .forms import mp_value
         v = self.exact_end(which)
         if v.is_infinite:
             return mpmath.inf if v.is_extended_positive else mpmath.ninf
@@ -386,6 +400,12 @@ class Law:
         got = _sup_limit(mirrored, end, self._symbols, self._signs)
         return self._sup_value(got, "sup -f", lambda: sup_numeric(lambda y: -self.mp.f(-y), -lo))
 
+    @cached_property
+    def numeric_view(self) -> NumericView:
+        """The law as the numeric side works on it: shape and values (:class:`NumericView`)."""
+        return NumericView(self._key(), self._form, self._symbols, self._exact, self._floats, self._signs,
+                           self._branch_symbolic(+1), self._branch_symbolic(-1), self._k0_symbolic, self._k0)
+
     # ----------------------------------------------------------------- callables
     @cached_property
     def np(self) -> "_Callables":
@@ -433,23 +453,23 @@ class Law:
     def _validate(self) -> ValidationReport:
         for side in (+1, -1):
             f0 = self._branch_symbolic(side).subs(X, 0)
-            if f0 != 0 and not _is_zero(self._num(f0)):
+            if f0 != 0 and not is_zero(self._num(f0)):
                 raise LawError(f"f(0) = {self._num(f0)} for f(x) = {self.f}: a force-extension law has "
                                "f(0) = 0 (subtract the constant)")
         slopes_sym = [form_of(self._branch_symbolic(s), self._symbols).df0 for s in (+1, -1)]
         slopes = [self._num(s) for s in slopes_sym]
         with mpmath.workdps(30):
-            vals = [_mp_number(s) for s in slopes]
+            vals = [mp_number(s) for s in slopes]
         if not all(v is not None and mpmath.isfinite(v) for v in vals) or not vals[0] > 0:
             raise LawError(f"f'(0) = {slopes[0]} for f(x) = {self.f}: the unstressed stiffness must be "
                            "positive and finite")
-        if slopes_sym[0] != slopes_sym[1] and not _is_zero(slopes[0] - slopes[1]):
+        if slopes_sym[0] != slopes_sym[1] and not is_zero(slopes[0] - slopes[1]):
             raise LawError(f"f' jumps at x = 0 (f'(0+) = {slopes[0]}, f'(0-) = {slopes[1]}): "
                            "k_lin and k0 would start from different k0")
         if self.f.has(sp.Abs, sp.Min, sp.Max, sp.sign, sp.Heaviside):
             # a Min, Max or Abs switching at 0 hides a jump of f' inside one branch (sympy's f'(0) is the mean)
             sides = [classical_diff(one_sided(self.branch(s), s)).subs(X, 0) for s in (+1, -1)]
-            if sides[0] != sides[1] and not _is_zero(sides[0] - sides[1]):
+            if sides[0] != sides[1] and not is_zero(sides[0] - sides[1]):
                 raise LawError(f"f' jumps at x = 0 (f'(0+) = {sides[0]}, f'(0-) = {sides[1]}): "
                                "k_lin and k0 would start from different k0")
         if all(map(math.isinf, self.domain)) and not self.symbolic.has(sp.Piecewise):
@@ -554,3 +574,9 @@ def as_law(law: "Law | str | sp.Expr", **params: float) -> Law:
     if isinstance(law, Law):
         return law.with_params(**params) if params else law
     return Law(law, **params)
+
+
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape caches (parsed strings, limits of sup f): a cold start, for benchmarks."""
+    _parse.cache_clear()
+    _sup_limit.cache_clear()

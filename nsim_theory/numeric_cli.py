@@ -1,7 +1,7 @@
 """Face of the numeric side: ``nsim stability``, and the F_eff charts.
 
-The benchmark moved to the ``feff`` suite of ``nsim bench`` (:mod:`nsim_theory.bench.feff`),
-which draws its stability map and speed-vs-accuracy chart with :func:`plot_stability` and
+The benchmark is the ``feff`` suite of ``nsim bench`` (:mod:`nsim_theory.bench.feff`), which
+draws its stability map and speed-vs-accuracy chart with :func:`plot_stability` and
 :func:`plot_speed_accuracy` below.
 """
 
@@ -19,7 +19,7 @@ from .errors import NsimError
 
 __all__ = ["register_stability", "plot_stability", "plot_speed_accuracy", "TARGET_ERROR"]
 
-TARGET_ERROR = 1e-12     # issue 3: the accuracy target drawn on the charts
+TARGET_ERROR = 1e-12     # the accuracy target drawn on the charts
 SERIES_RANGE = 1e-4      # the speed chart judges truncated series on sigma <= this
 _DEFAULT_LAWS = [n for n in CATALOG if n != "linear"]
 

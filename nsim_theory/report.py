@@ -134,7 +134,7 @@ def ratio_figure(path: str | os.PathLike, curves: dict[str, dict]) -> Path:
     return write_atomic(path, buf.getvalue())
 
 
-# ---------------------------------------------------------------------------- strong-regime rate (issue 12)
+# ---------------------------------------------------------------------------- strong-regime rate
 RATE_LAWS = ("exponential", "wlc", "powerlaw_buckling", "polynomial", "quintic", "log_stiffening")
 
 
@@ -151,7 +151,7 @@ def strong_rates(names: Iterable[str] = RATE_LAWS, decades: Iterable[int] = rang
     """
     import mpmath
 
-    from .claims._tools import chain
+    from .claims import chain
     from .errors import NsimError
     from .exact import feff_exact
     from .symbolic import strong_regime

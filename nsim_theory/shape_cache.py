@@ -2,8 +2,7 @@
 
 The symbolic steps done once per shape (kernel rewrites, the closed-form tree inversion,
 the proof that f' > 0, antiderivatives, sup f, the Taylor program) are most of what the
-first law of a family costs (measured: about three quarters of it; compiling with
-lambdify is the rest). Their results are sympy expressions, so they are pickled to
+first law of a family costs (compiling with lambdify is most of the rest). Their results are sympy expressions, so they are pickled to
 ``$NSIM_CACHE_DIR`` (default ``$XDG_CACHE_HOME/nsim`` or ``~/.cache/nsim``) under a key made
 of the step, its arguments (``srepr``) and a fingerprint of the library: the sources of
 the package's modules and the sympy version, so any change of either starts afresh.

@@ -31,6 +31,11 @@ from . import numeric as N
 from .errors import ConvergenceError, DomainError, NsimError
 from .exact import feff_exact, feff_fixed_precision
 from .laws import Law, X, as_law
+from .numeric.closed import SIGMA
+from .numeric.codes import EPS
+from .numeric.kernels import Kernel, float64_callable
+from .numeric.root import root_route
+from .numeric.series import eval_tau_series
 
 __all__ = ["FAILURES", "MethodResult", "StabilityMap", "stability_map", "reference", "default_methods",
            "trusted_intervals"]
@@ -111,7 +116,7 @@ def _reference_cached(key, law: Law, sigma: tuple, digits: int) -> tuple:
 def reference(law: Law | str, sigma: Sequence[float], digits: int = 50) -> np.ndarray:
     """F_eff at ``digits`` significant digits (NaN where it does not exist), cached."""
     law = as_law(law)
-    return np.array(_reference_cached(law._key(), law, tuple(float(s) for s in sigma), digits))
+    return np.array(_reference_cached(law.numeric_view.key, law, tuple(float(s) for s in sigma), digits))
 
 
 # ---------------------------------------------------------------------------- methods
@@ -149,7 +154,7 @@ def _series(order: int) -> Method:
         nz = np.flatnonzero(c)
         c[nz[order:]] = 0.0
         with np.errstate(all="ignore"):
-            f = N._eval_tau_series(c, ws.p, s)
+            f = eval_tau_series(c, ws.p, s)
         fail = np.where(np.isfinite(f), OK_, OVERFLOWS).astype(np.int8)
         return np.where(fail == 0, f, np.nan), fail
     return run
@@ -163,12 +168,12 @@ def _naive_root(law: Law, s: np.ndarray):
         "f": law.np.f, "d2f": law.np.d2f, "odd": law.np.odd, "d2odd": law.np.d2odd,
         "D": lambda x: law.np.df(x) - k0, "G": lambda x: law.np.dodd(x) - k0,
     }
-    kernels = {k: N._Kernel(k, fn, None, 0.0, N.EPS) for k, fn in raw.items()}
-    naive = replace(plan, k=kernels, sigma_edge=math.inf, dk_edge=math.inf, _series=None,
+    kernels = {k: Kernel(k, fn, None, 0.0, EPS) for k, fn in raw.items()}
+    naive = replace(plan, k=kernels, sigma_edge=math.inf, dk_edge=math.inf, lazy_series=None,
                     series_bound=0.0, closed=None)
     naive.gamma_table, naive.x_table = plan.gamma_table, plan.x_table
     with np.errstate(all="ignore"):
-        f_, k_, x_, st, _, _ = N._root(naive, s, False)
+        f_, k_, x_, st, _, _ = root_route(naive, s, False)
     fail = _failure_codes(st)
     fail[(st == N.OK) & ~np.isfinite(f_)] = OVERFLOWS
     return np.where(fail == 0, f_, np.nan), fail
@@ -180,7 +185,7 @@ def _closed_symbolic(law: Law, s: np.ndarray):
     cf = chain(law, seconds=8.0).feff if chain is not None else symbolic.closed_form(law, seconds=8.0)
     if cf is None:
         raise NsimError("sympy.solve found no closed form")
-    fn = N._lambdify(sp.sympify(cf).subs(N.SIGMA, X))
+    fn = float64_callable(sp.sympify(cf).subs(SIGMA, X))
     with np.errstate(all="ignore"):
         f = np.real_if_close(np.asarray(fn(s.astype(float)), dtype=complex if np.iscomplexobj(fn(s[:1])) else float))
     f = np.asarray(f, dtype=float) if not np.iscomplexobj(f) else np.full(s.shape, np.nan)

@@ -49,7 +49,7 @@ FAMILIES: dict[str, str] = {
     "piecewise": "exponential (mu) or polynomial (a2, a3) tension branch, cubic or buckling (fb) "
                  "compression branch; with buckling, mu or a2 >= 2/fb (so k_nl rises from k0)",
     "log_stiffening": "k0 (x + x^2 + x^2 log(1 + x)) in tension, k0 x/(1 - x) in compression: S(k) ~ "
-                      "k^2/(4 log k) has a slowly varying factor, F_eff/sigma -> 2 slowly (issue 12)",
+                      "k^2/(4 log k) has a slowly varying factor, F_eff/sigma -> 2 slowly",
 }
 
 # round values, drawn as explicit examples beside the continuous ranges below
@@ -151,7 +151,7 @@ def laws(*, families: Iterable[str] | None = None, k0: Any = None, a2: Any = Non
         Tension exponent and compression (buckling) force (``powerlaw_buckling``;
         fb also ``piecewise``). Draws where k_nl of ``powerlaw_buckling`` would not rise
         everywhere are rejected (:func:`buckling_knl_rises`: fb < 2/(n - 1) dips below k0
-        first; n near 1 with a large fb falls again); two such fixed values are refused now.
+        first; n near 1 with a large fb falls again); two such fixed values raise InvalidArgument at once.
     """
     names = list(FAMILIES) if families is None else list(families)
     if isinstance(families, str):

@@ -23,11 +23,11 @@ from typing import NamedTuple
 import sympy as sp
 
 from .errors import DomainError, NotInvertibleError
-from .forms import TIMER, _OutOfTime, alarm_limit, cpu_alarm
+from .forms import TIMER, OutOfTime, alarm_limit, cpu_alarm
 from .laws import Law, X, as_law
 
 __all__ = [
-    "SIGMA", "K", "general_law_expression", "taylor_coefficients", "weak_series",
+    "SIGMA", "K", "general_law_expression", "taylor_coefficients", "revert_series", "weak_series",
     "series_expression", "ClosedForm", "closed_form", "closed_chain", "StrongRegime", "strong_regime",
     "SeriesTerm",
 ]
@@ -50,7 +50,7 @@ def _time_limit(seconds: float):
     try:
         with cpu_alarm(seconds):
             yield
-    except _OutOfTime:
+    except OutOfTime:
         raise TimeoutError(f"sympy step ran past {limit:.3g} s CPU") from None
 
 
@@ -91,7 +91,7 @@ def _compose(coeffs: list, s: list, n: int) -> list:
     return [sp.expand(c) for c in out]
 
 
-def _revert(coeffs: list, n: int) -> list:
+def revert_series(coeffs: list, n: int) -> list:
     """Coefficients of g with f(g(u)) = u, given f's coefficients (f(0) = 0, f'(0) != 0)."""
     g = [sp.S.Zero, 1 / coeffs[1]] + [sp.S.Zero] * (n - 1)
     for order in range(2, n + 1):
@@ -156,7 +156,7 @@ def _leading_orders(f_plus: sp.Expr, odd: sp.Expr):
         c = taylor_coefficients(f_plus, n)
         d = taylor_coefficients(odd, n + 1)
         dk = [sp.expand((i + 1) * d[i + 1]) for i in range(n + 1)]
-        klin = _compose([sp.expand((i + 1) * c[i + 1]) for i in range(n)], _revert(c, n), n)
+        klin = _compose([sp.expand((i + 1) * c[i + 1]) for i in range(n)], revert_series(c, n), n)
         try:
             two_m = _first_nonzero(dk, 1, "")
             p = _first_nonzero(klin, 1, "")
@@ -193,7 +193,7 @@ def _weak_series_cached(f_plus_s: str, f_minus_s: str, order: sp.Rational) -> li
     c = taylor_coefficients(f_plus, n)
     d = taylor_coefficients(odd, n + 1)
     dk = [sp.expand((i + 1) * d[i + 1]) for i in range(n + 1)]
-    ginv = _revert(c, n)
+    ginv = revert_series(c, n)
     klin = _compose([sp.expand((i + 1) * c[i + 1]) for i in range(n)], ginv, n)
     y0 = sp.root(alpha_p / beta, two_m)
     # sigma = t^(2m), x = t^p y: sum_j dk[j] t^(p j) y^j = klin(t^(2m)); divide by t^(2m p)

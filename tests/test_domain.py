@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from sympy.calculus.util import continuous_domain
 
 from nsim_theory import Law
-from nsim_theory.domain import classical_diff, natural_domain, parse_domain
+from nsim_theory.calculus import classical_diff
+from nsim_theory.domain import natural_domain, parse_domain
 from nsim_theory.errors import LawError
 from nsim_theory.parsing import X, parse_law_expression
 

@@ -3,6 +3,8 @@ prepared on its own, and what each law now skips is decided by an independent ro
 
 from __future__ import annotations
 
+import math
+
 import mpmath
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 
 from nsim_theory import Law, existence, shape_cache
 from nsim_theory import numeric as N
+from nsim_theory.numeric import kernels, preparation
 from nsim_theory.bench.laws import FAMILY_DRAWS, clear_shape_caches, property_test
 from nsim_theory.strategies import law_from_family, laws
 
@@ -40,13 +43,13 @@ def test_a_law_served_from_the_family_plan_on_disk_gives_the_values_of_a_law_pre
         N.evaluate(law_from_family(family, **first), [1.0])
         assert list(tmp_path.rglob("rewrites-*.pickle"))
         clear_shape_caches()
-        real = N.kernels._rewrites
+        real = kernels.rewrites
 
         def rewrites(expr):
             stored = tmp_path / shape_cache._fingerprint() / f"rewrites-{shape_cache._key('rewrites', (expr,))}.pickle"
             assert not stored.is_file(), f"kernel rewrites of {expr} computed again although on disk"
             return real(expr)       # not stored: its first run was cut by a time limit
-        monkeypatch.setattr(N.kernels, "_rewrites", rewrites)
+        monkeypatch.setattr(kernels, "rewrites", rewrites)
         served = N.evaluate(law_from_family(family, **second), SIGMA, errors="flag", estimate_error=True)
     clear_shape_caches()
     _agree(served, own)
@@ -60,14 +63,14 @@ _SERIES_LAWS = ["cubic", "exponential", "wlc", "powerlaw_buckling", "log_stiffen
 
 def _fresh_plan(law: Law) -> N.Plan:
     with np.errstate(all="ignore"):
-        return N.plan._build_plan(law, "none")    # not the cached one: its series must be unbuilt
+        return preparation.build_plan(law, "none")    # not the cached one: its series must be unbuilt
 
 
 @pytest.mark.parametrize("expr", _SERIES_LAWS)
 def test_the_float64_series_bound_is_above_the_radius_of_the_40_digit_series(expr):
     """The weak series is built only below the bound: the bound must not cut into its radius."""
     plan = _fresh_plan(Law(expr))
-    if plan._series_input is None:
+    if plan.lazy_series is None:
         pytest.skip("no weak series input (not invertible)")
     assert plan.series_bound >= plan.trusted_series_radius()
 
@@ -82,12 +85,14 @@ def test_the_float64_series_bound_is_above_the_radius_for_drawn_laws(law):
 @pytest.mark.parametrize("expr", _SERIES_LAWS)
 def test_the_limit_of_feff_over_sigma_at_0_needs_no_series_and_is_the_series_limit(expr):
     plan = _fresh_plan(Law(expr))
-    if plan._series_input is None:
+    if plan.lazy_series is None:
         pytest.skip("no weak series input (not invertible)")
-    assert plan._series == "unbuilt"
+    assert not plan.lazy_series.built
     cheap = plan.ratio_at_zero
-    assert plan._series == "unbuilt"            # it did not build the series to say so
-    assert cheap == N.series._ratio_at_zero(plan.series)
+    assert not plan.lazy_series.built            # it did not build the series to say so
+    ws = plan.series
+    assert cheap == (ws.ratio_at_zero if ws is not None else math.inf)
+    assert plan.ratio_at_zero == cheap          # and the plan says the same once the series is built
 
 
 def _knl_grid(law: Law) -> np.ndarray:

@@ -159,8 +159,8 @@ def test_no_antiderivative_falls_back_to_quadrature_with_a_note():
 def test_parameters_stay_symbols_in_the_shared_form():
     """Two laws of one expression share one Form; their numbers differ only where evaluated."""
     a, b = Law("exp(mu*x) - 1", mu=13.629), Law("exp(mu*x) - 1", mu=2.5)
-    assert a._form is b._form
-    assert a._form.df.has(sp.Symbol("mu", real=True))
+    assert a.numeric_view.form is b.numeric_view.form
+    assert a.numeric_view.form.df.has(sp.Symbol("mu", real=True))
     assert a.f == sp.exp(sp.Rational(13629, 1000) * X) - 1          # exact as typed
     assert float(a.np.df(np.array([0.1]))[0]) == pytest.approx(13.629 * math.exp(1.3629), rel=1e-15)
     with mpmath.workdps(60):   # the exact value at the working precision, not the float

@@ -14,6 +14,7 @@ from nsim_theory import CATALOG, ConvergenceError, DomainError, Law, NotInvertib
 from nsim_theory.exact import feff_exact
 from nsim_theory import symbolic
 from nsim_theory import numeric as N
+from nsim_theory.numeric import newton, root
 from nsim_theory.numeric import (CLOSED, LOW_ACCURACY, OK, SERIES, STATUS_MESSAGES, ROUTE_NAMES,
                                  FeffArrays, evaluate, prepare)
 from nsim_theory.strategies import law_from_family, laws, stresses
@@ -72,7 +73,7 @@ def test_feff_is_increasing_in_sigma(law):
 
 def _weak_prefactor(law: Law) -> float:
     """sqrt(k0 a2 / a3) for f = k0 (x + a2/2 x^2 + a3/3 x^3 + ...): a2 = f''(0)/k0, a3 = f'''(0)/(2 k0)."""
-    k0 = law._k0
+    k0 = law.numeric_view.k0_exact
     a2 = sp.diff(law.f, X, 2).subs(X, 0) / k0
     a3 = sp.diff(law.f, X, 3).subs(X, 0) / (2 * k0)
     return float(sp.sqrt(k0 * a2 / a3))
@@ -168,9 +169,9 @@ def test_beyond_sup_f_is_flagged():
 
 def test_non_convergence_is_a_convergence_error(monkeypatch):
     plan = prepare("quintic")
-    monkeypatch.setattr(N.newton, "_safeguarded", lambda *a, **k: (a[3], np.zeros(a[2].size, bool),
+    monkeypatch.setattr(newton, "_safeguarded", lambda *a, **k: (a[3], np.zeros(a[2].size, bool),
                                                                    np.full(a[2].size, np.inf)))
-    monkeypatch.setattr(N.root, "_newton", _never_converges)
+    monkeypatch.setattr(root, "newton_solve", _never_converges)
     with pytest.raises(ConvergenceError):
         evaluate(plan.law, [5.0], method="root")
     res = evaluate(plan.law, [5.0], method="root", errors="flag")

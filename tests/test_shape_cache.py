@@ -11,6 +11,7 @@ import sympy as sp
 from nsim_theory import numeric as N
 from nsim_theory import shape_cache
 from nsim_theory.laws import X
+from nsim_theory.numeric import kernels
 
 
 @pytest.fixture
@@ -25,39 +26,39 @@ def cache(tmp_path, monkeypatch):
 def test_a_step_is_stored_and_then_read_instead_of_computed(cache, monkeypatch):
     mu = sp.Symbol("mu", real=True)
     expr = sp.exp(mu * X) - 1 + X ** 3          # a shape no other test uses
-    first = N._candidates(expr)
+    first = kernels.candidate_forms(expr)
     files = list(cache.rglob("rewrites-*.pickle"))
     assert len(files) == 1 and pickle.loads(files[0].read_bytes()) == first
 
     def fail(_):
         raise AssertionError("computed again although stored")
-    monkeypatch.setattr(N.kernels, "_rewrites", fail)
-    assert N._candidates(expr) == first
+    monkeypatch.setattr(kernels, "rewrites", fail)
+    assert kernels.candidate_forms(expr) == first
     assert any("expm1" in str(e) for e in first[0])
 
 
 def test_a_changed_library_or_an_empty_dir_setting_starts_afresh(cache, monkeypatch):
     expr = sp.sinh(sp.Symbol("a", positive=True) * X) + X
-    N._candidates(expr)
+    kernels.candidate_forms(expr)
     assert list(cache.rglob("rewrites-*.pickle"))
     monkeypatch.setattr(shape_cache, "_fingerprint", lambda: "another-version")
     calls = []
-    real = N._rewrites
-    monkeypatch.setattr(N.kernels, "_rewrites", lambda e: calls.append(e) or real(e))
-    N._candidates(expr)
+    real = kernels.rewrites
+    monkeypatch.setattr(kernels, "rewrites", lambda e: calls.append(e) or real(e))
+    kernels.candidate_forms(expr)
     assert calls == [expr] and (cache / "another-version").is_dir()
     monkeypatch.setenv("NSIM_CACHE_DIR", "")
     assert not shape_cache.enabled() and shape_cache.cache_dir() is None
-    N._candidates(expr)
+    kernels.candidate_forms(expr)
     assert len(calls) == 2
 
 
 def test_an_unreadable_entry_is_recomputed(cache):
     expr = sp.cosh(sp.Symbol("b", positive=True) * X) - 1 + X
-    first = N._candidates(expr)
+    first = kernels.candidate_forms(expr)
     (path,) = cache.rglob("rewrites-*.pickle")
     path.write_bytes(b"not a pickle")
-    assert N._candidates(expr) == first
+    assert kernels.candidate_forms(expr) == first
 
 
 def test_laws_prepared_from_the_disk_cache_give_the_same_values(cache):

@@ -134,7 +134,7 @@ def test_kink_at_zero_gives_a_linear_weak_regime():
 
 
 def test_closed_form_S_and_S_odd_match_root_finding():
-    from nsim_theory.claims import _S
+    from nsim_theory.claims._tools import S as _S
     from nsim_theory.symbolic import K
     law = Law("exponential", mu=50)
     st = strong_regime(law)
@@ -196,7 +196,7 @@ def test_an_alarm_dropped_in_a_destructor_never_reaches_the_unraisable_hook(monk
     import gc
     import sys
 
-    from nsim_theory.forms import _OutOfTime, cpu_alarm
+    from nsim_theory.forms import OutOfTime, cpu_alarm
     seen = []
     monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(type(u.exc_value)))
 
@@ -208,10 +208,10 @@ def test_an_alarm_dropped_in_a_destructor_never_reaches_the_unraisable_hook(monk
             raise self.exc
 
     with cpu_alarm(60.0):
-        Dropping(_OutOfTime())
+        Dropping(OutOfTime())
         Dropping(ValueError("a real one"))
         gc.collect()
     assert seen == [ValueError]
-    Dropping(_OutOfTime())                  # outside an alarm it is not ours to hide
+    Dropping(OutOfTime())                  # outside an alarm it is not ours to hide
     gc.collect()
-    assert seen == [ValueError, _OutOfTime]
+    assert seen == [ValueError, OutOfTime]

@@ -21,7 +21,7 @@ from . import Suite, table
 
 __all__ = ["SUITE", "run", "render", "TARGETS", "TARGET_ERROR"]
 
-# issue 3: stresses/s on one core at max relative error <= 1e-12 over sigma in [1e-12, 1e6]
+# the targets: stresses/s on one core at max relative error <= 1e-12 over sigma in [1e-12, 1e6]
 TARGETS = {"quintic": 2e6, "exponential": 2e7}
 TARGET_ERROR = 1e-12
 LAWS = [n for n in CATALOG if n != "linear"]
@@ -129,7 +129,7 @@ def render(res: dict, out: Path) -> str:
         f"error of F_eff against 50-digit mpmath (`feff_exact`) on {cfg['accuracy_points']} stresses.", "",
         table(rows, ["law", "auto (stresses/s)", "root only (stresses/s)", "max rel. error", "at sigma",
                      "max error estimate", "estimate bounds error", "routes (auto)", "prepare (s)"]),
-        "", "## Targets (issue 3)", "",
+        "", "## Targets", "",
         table([[v["law"], f"{v['target_per_s']:.0e}", f"{v['measured_per_s']:.3g}", f"{v['speed_ratio']:.2f}×",
                 f"{v['max_rel_error']:.2e}", "yes" if v["met"] else "NO"] for v in res["targets"]],
               ["law", "target (stresses/s)", "measured", "ratio", "max rel. error (target 1e-12)", "met"]),

@@ -16,7 +16,7 @@ __all__ = ["SUITE", "run", "render"]
 
 
 def run(quick: bool = False) -> dict:
-    from ..inference._coverage import measure_coverage
+    from ..inference import measure_coverage
     laws = ("exponential", "wlc") if quick else ("exponential", "powerlaw_buckling", "cubic", "wlc")
     opts = (dict(seeds=[0], points=8, synthetic_options={"n_remote": 6}, trace_options={"n_bins": 100})
             if quick else dict(seeds=2, points=16))

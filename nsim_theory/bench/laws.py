@@ -1,15 +1,14 @@
-"""What a new law costs: construction to its first float64 F_eff, per family (issue 15).
+"""What a new law costs: construction to its first float64 F_eff, per family.
 
 ``run(quick=...)`` returns a dict (the tables of docs/numeric.md); ``nsim bench laws`` runs it
 as a suite. Per family, on the same full-precision parameter draws, side by side:
 
-* ``own_ms`` (*before*) — each law prepared on its own: every per-shape cache cleared and the
-  disk cache off, so it pays its shape's symbolic work (what every law paid before laws of a
-  family shared it);
-* ``disk_ms`` (*after*, new process) — no shape in memory, the shape's symbolic results found
-  in the disk cache (:mod:`nsim_theory.shape_cache`);
-* ``new_law_ms`` (*after*, family known) — another law of a family whose shape this process has
-  prepared (forms, compiled kernels and the choice of forms shared);
+* ``own_ms`` (*before*: without the family's plan) — each law prepared on its own: every
+  per-shape cache cleared and the disk cache off, so it pays its shape's symbolic work;
+* ``disk_ms`` (*after*: with the family's plan, new process) — no shape in memory, the shape's
+  symbolic results found in the disk cache (:mod:`nsim_theory.shape_cache`);
+* ``new_law_ms`` (*after*: with the family's plan, family known) — another law of a family whose
+  shape this process has prepared (forms, compiled kernels and the choice of forms shared);
 * ``max_rel_error`` — of the shared-shape first F_eff values against 30-digit mpmath.
 
 ``property`` times :func:`property_test` (100 laws from :func:`nsim_theory.strategies.laws`,
@@ -52,21 +51,22 @@ FAMILY_DRAWS: dict[str, Callable[[np.random.Generator], dict[str, float]]] = {
 
 def clear_law_caches() -> None:
     """Forget every law and its plan, keep what is shared per shape (a new law of a known family)."""
-    from .. import existence, numeric, strategies
+    from .. import existence, strategies
+    from ..numeric import evaluator, preparation
     strategies.law_from_family.cache_clear()
     existence.knl_profile.cache_clear()
-    numeric._PLANS.clear()
-    numeric._STRING_LAWS.clear()
+    preparation.clear_plans()
+    evaluator.clear_string_laws()
 
 
 def clear_shape_caches() -> None:
     """Forget every per-shape cache (forms, kernels, plans, parsed strings) and every law: a cold start."""
-    from .. import domain, existence, forms, laws, numeric
-    for fn in (forms.form_of, laws._parse, laws._sup_limit, numeric._kernel_forms, numeric._kernel_exprs,
-               numeric._tree_closed_form, numeric._taylor_program, numeric.kernels._in_distance_to,
-               numeric.kernels._edge_kernel_forms, numeric.edge.stable_near_zero,
-               domain._linear_root, existence._wide_form):
-        fn.cache_clear()
+    from .. import domain, existence, forms, laws
+    from ..numeric import closed, edge, kernels, series
+    forms.form_of.cache_clear()
+    edge.stable_near_zero.cache_clear()
+    for module in (laws, kernels, closed, series, domain, existence):
+        module.clear_shape_caches()
     clear_law_caches()
 
 
@@ -200,6 +200,6 @@ def render(res: dict, out: Path) -> str:
         table(prow, ["state", "seconds", "ms per example", "runs (s)"])])
 
 
-SUITE = Suite("laws", "New-law cost (issue 15)", run, render,
+SUITE = Suite("laws", "New-law cost", run, render,
               "new law to first F_eff per family, before (on its own) and after (plan shared or on disk); "
               "the 100-example property test")

@@ -14,15 +14,13 @@ never saw). The verdict is computed from them by :func:`verdict_from`:
 * ``corrected`` — one failed, and a derived correct form (``correct_form``) passed all its checks;
 * ``fails``     — one failed and no correct form survived;
 * ``undecided`` — no check could run (the evidence says why).
+
+:func:`chain` is that independent route through the NSIM chain at one stress.
 """
 
 from ._core import REGISTRY, VERDICTS, Check, Claim, Outcome, Verdict, claim, verdict_from, verify
 from . import model, formulation, conditions, weak, strong, power, main_text  # noqa: E402,F401  (registration order)
-from ._tools import S as _S_independent
+from ._tools import chain
 
-__all__ = ["Check", "Claim", "Outcome", "Verdict", "REGISTRY", "VERDICTS", "verify", "verdict_from", "claim"]
+__all__ = ["Check", "Claim", "Outcome", "Verdict", "REGISTRY", "VERDICTS", "verify", "verdict_from", "claim", "chain"]
 
-
-def _S(law, k, odd: bool = False):
-    """S(k) or S~(k) with the abscissa, by the independent route (kept for older callers)."""
-    return _S_independent(law, k, odd)

@@ -12,7 +12,7 @@ from ..exact import feff_exact
 from ..laws import X
 from ..symbolic import SIGMA
 from . import model
-from ._core import Outcome, claim, numeric, symbolic
+from ._core import REGISTRY, Outcome, claim, numeric, symbolic
 from ._tools import DPS, STRONG, chain, chain_points, fmt, law, rel
 
 
@@ -118,7 +118,7 @@ def _eq12() -> Outcome:
 
 @claim("si.eq13", "SI §4.2 Eq. 13", r"F_{ref}(x) = [f(x) - f(-x)]/2 = \tilde f(x)")
 def _eq13() -> Outcome:
-    five = model._eq5()
+    five = REGISTRY["si.eq5"].check()
     return _restatement("5", five.checks)
 
 

@@ -36,8 +36,8 @@ def log_periodic_law(period: float):
 
     S(k) ~ k^(3/2) phi(log k) with phi of period ``period`` in log k (w = 4 pi / period);
     q = 1/2, so F_eff/sigma -> sqrt(2) iff the period divides log 2. Evaluated by the
-    independent route (mpmath callables, no Law: sympy's integration of its energy costs
-    10-20 s, which the claims need not pay).
+    independent route (mpmath callables, no Law: sympy's integration of its energy is slow,
+    and the claims need not pay for it).
     """
     w = 4 * mpmath.pi / mpmath.mpf(period)
 

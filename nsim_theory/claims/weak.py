@@ -81,7 +81,7 @@ def _eq20() -> Outcome:
 
 @claim("si.eq21", "SI §4.3.1 Eq. 21", r"f^{-1}(t) = t - a_2/2\, t^2")
 def _eq21() -> Outcome:
-    inv = sym._revert(sym.taylor_coefficients(_gen, 3), 2)
+    inv = sym.revert_series(sym.taylor_coefficients(_gen, 3), 2)
     derived = sum(c * X**i for i, c in enumerate(inv))
     errs = []
     with mpmath.workdps(DPS):

@@ -18,7 +18,13 @@ MODULES = (
     ("nsim_theory.inference", "NSIM on measured data"),
     ("nsim_theory.reference", "reference data for other implementations"),
     ("nsim_theory.bench", "the benchmark suite protocol"),
-    ("lattice", "3D spring networks"),
+    ("lattice", "3D spring networks: the public API in one namespace"),
+    ("lattice.network", "the model: networks, boundaries, energy, equilibrium, rigid bodies"),
+    ("lattice.solve", "Newton-Krylov minimisation, load paths, linear algebra, the direct factorisation"),
+    ("lattice.measure", "probe stiffness, force-displacement curves, local stress"),
+    ("lattice.nsim", "NSIM in 3D: reference curve, macro box, inference on probes, metrics, Lame"),
+    ("lattice.scenes", "the paper's experiments: builders, presets, cache, runners, registry"),
+    ("lattice.run", "faces: the scene command, sweeps, VTK export, the reference-data provider"),
 )
 
 

@@ -24,7 +24,7 @@ STEPS = {
 }
 _LAWS = [n for n in CATALOG if n != "linear"]
 #: time limit of sympy's closed forms here: generous, so that what a page shows does not depend on
-#: the machine's speed (wlc takes ~25 s on a loaded 2-core machine to conclude there is none)
+#: the machine's speed (concluding that wlc has none takes sympy many seconds)
 _SYMPY_SECONDS = 300.0
 
 

@@ -175,7 +175,7 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     That term alone under-covers: where a(R) drifts (``powerlaw_buckling``, ``wlc``: a
     rises by 30-40 % over R = 2.6-30), the noise of the macro ramp moves the picked range
     by more than the tolerance spread (on synthetic data the range R = 4.5-18 of the
-    exact curves became 1.6-4.0, a −19 %, reported ±12 %). So the whole calibration is
+    exact curves becomes 1.6-4.0 with noise: a −19 %, reported ±12 %). So the whole calibration is
     also redone on ``n_boot`` bootstrap replicates: the macro ramp with its log residuals
     about the spline resampled, and k0 and K0 redrawn within their errors; each replicate
     picks its own range. The shift-and-range part of the error is the larger of the

@@ -1,4 +1,4 @@
-"""How often the reported stress intervals cover the truth: the acceptance measurement of issue 4.
+"""How often the reported stress intervals cover the truth: the acceptance measurement of the pipeline.
 
 For each law × QPD noise level × seed, :func:`measure_coverage` generates a synthetic
 experiment (:func:`make_synthetic`) whose near-cell locations have stiffening ratios
@@ -41,7 +41,7 @@ from ..laws import Law, as_law
 from ._calibration import calibrate, macro_modulus
 from ._reference import combine_remote
 from ._stress import infer_stress
-from ._synthetic import _bracket, _solve_increasing, make_synthetic
+from ._synthetic import bracket_increasing, make_synthetic, solve_increasing
 from ._traces import process_traces
 
 __all__ = ["CoverageRun", "CoverageCell", "CoverageResult", "measure_coverage", "DEFAULT_LAWS"]
@@ -193,8 +193,8 @@ class CoverageResult:
 def _stress_for_ratios(law: Law, ratios: np.ndarray, stress_scale_Pa: float) -> np.ndarray:
     """The tension σ with f'(f⁻¹(σ / S)) = q k0 for each stiffening ratio q (S = stress scale)."""
     target = np.asarray(ratios, dtype=float) * law.k0
-    hi = _bracket(law.np.df, target, +1.0, law.domain[1])
-    x0 = _solve_increasing(law.np.df, target, np.zeros(target.size), hi, iters=80)
+    hi = bracket_increasing(law.np.df, target, +1.0, law.domain[1])
+    x0 = solve_increasing(law.np.df, target, np.zeros(target.size), hi, iters=80)
     return stress_scale_Pa * law.np.f(x0)
 
 

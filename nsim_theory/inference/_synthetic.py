@@ -27,7 +27,7 @@ from ._traces import TraceSetup
 __all__ = ["SyntheticData", "make_synthetic", "effective_force_law", "power_law_field", "model_a", "strong_regime_a"]
 
 
-def _solve_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, lo: np.ndarray,
+def solve_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, lo: np.ndarray,
                       hi: np.ndarray, iters: int = 64) -> np.ndarray:
     """Vectorised bisection of g(u) = target for g increasing on [lo, hi]."""
     lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
@@ -40,7 +40,8 @@ def _solve_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray,
     return 0.5 * (lo + hi)
 
 
-def _bracket(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, sign: float, limit: float) -> np.ndarray:
+def bracket_increasing(g: Callable[[np.ndarray], np.ndarray], target: np.ndarray, sign: float,
+                       limit: float) -> np.ndarray:
     """An end u (same sign as ``sign``) with g(u) beyond target, doubling from ±1 inside ``limit``."""
     u = np.full(np.shape(target), sign * min(1.0, 0.5 * abs(limit)))
     with np.errstate(all="ignore"):
@@ -61,13 +62,13 @@ def _finv(law: Law, sigma: np.ndarray) -> np.ndarray:
     out = np.zeros_like(s)
     pos, neg = s > 0, s < 0
     if pos.any():
-        hi = _bracket(law.np.f, s[pos], +1.0, hi_dom)
-        out[pos] = _solve_increasing(law.np.f, s[pos], np.zeros(pos.sum()), hi)
+        hi = bracket_increasing(law.np.f, s[pos], +1.0, hi_dom)
+        out[pos] = solve_increasing(law.np.f, s[pos], np.zeros(pos.sum()), hi)
     if neg.any():
-        lo = _bracket(law.np.f, s[neg], -1.0, lo_dom)
+        lo = bracket_increasing(law.np.f, s[neg], -1.0, lo_dom)
         if np.any(law.np.f(lo) > s[neg]):
             raise DomainError(f"stress {s[neg].min():g} is below the law's smallest tension")
-        out[neg] = _solve_increasing(law.np.f, s[neg], lo, np.zeros(neg.sum()))
+        out[neg] = solve_increasing(law.np.f, s[neg], lo, np.zeros(neg.sum()))
     return out
 
 
@@ -80,8 +81,8 @@ def effective_force_law(law: Law, sigma: np.ndarray) -> np.ndarray:
     ok = k > law.k0 * (1 + 1e-12)
     if ok.any():
         m = min(-law.domain[0], law.domain[1])
-        y_hi = _bracket(law.np.dodd, k[ok], +1.0, m)
-        y = _solve_increasing(law.np.dodd, k[ok], np.zeros(ok.sum()), y_hi)
+        y_hi = bracket_increasing(law.np.dodd, k[ok], +1.0, m)
+        y = solve_increasing(law.np.dodd, k[ok], np.zeros(ok.sum()), y_hi)
         out[ok] = law.np.odd(y)
     return out
 
@@ -98,8 +99,8 @@ def model_a(law: Law, ratio, force_scale_pN: float, stress_scale_Pa: float) -> n
     """
     k = np.atleast_1d(np.asarray(ratio, dtype=float)) * law.k0
     m_odd = min(-law.domain[0], law.domain[1])
-    x = _solve_increasing(law.np.df, k, np.zeros(k.size), _bracket(law.np.df, k, 1.0, law.domain[1]), iters=200)
-    y = _solve_increasing(law.np.dodd, k, np.zeros(k.size), _bracket(law.np.dodd, k, 1.0, m_odd), iters=200)
+    x = solve_increasing(law.np.df, k, np.zeros(k.size), bracket_increasing(law.np.df, k, 1.0, law.domain[1]), iters=200)
+    y = solve_increasing(law.np.dodd, k, np.zeros(k.size), bracket_increasing(law.np.dodd, k, 1.0, m_odd), iters=200)
     return stress_scale_Pa / force_scale_pN * np.asarray(law.np.f(x), float) / np.asarray(law.np.odd(y), float)
 
 
@@ -200,8 +201,8 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
     Ls = Fs * law.k0 / k0_pN_per_um
     m_odd = min(-law.domain[0], law.domain[1])
     if force_target_pN is None:
-        y = _solve_increasing(law.np.dodd, np.array([stiffening_target * law.k0]), np.zeros(1),
-                              _bracket(law.np.dodd, np.array([stiffening_target * law.k0]), 1.0, m_odd))
+        y = solve_increasing(law.np.dodd, np.array([stiffening_target * law.k0]), np.zeros(1),
+                              bracket_increasing(law.np.dodd, np.array([stiffening_target * law.k0]), 1.0, m_odd))
         force_target_pN = float(Fs * law.np.odd(y)[0])
     Ft = float(force_target_pN)
     traces: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -215,13 +216,13 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
         def Flaw(u):
             return 0.5 * (law.np.f(x0 + u) - law.np.f(x0 - u))
 
-        u_end = float(_solve_increasing(Flaw, np.array([Ft / Fs]), np.zeros(1),
-                                        _bracket(Flaw, np.array([Ft / Fs]), 1.0, umax))[0])
+        u_end = float(solve_increasing(Flaw, np.array([Ft / Fs]), np.zeros(1),
+                                        bracket_increasing(Flaw, np.array([Ft / Fs]), 1.0, umax))[0])
         t_end = (Ls * h * u_end + Ft / kt) / vs
         t = np.linspace(0.0, t_end, samples)
         # solve Ls h u + Fs Flaw(u) / k = v t for u on [0, u_end]
         g = lambda u: Ls * h * u + Fs * Flaw(u) / kt
-        u = _solve_increasing(g, vs * t, np.zeros(samples), np.full(samples, u_end * (1 + 1e-9)))
+        u = solve_increasing(g, vs * t, np.zeros(samples), np.full(samples, u_end * (1 + 1e-9)))
         D = Fs * Flaw(u) / kt
         V = D / beta
         V = V + gen.standard_normal(samples) * noise * float(np.max(np.abs(V)))
@@ -244,11 +245,11 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
     locations = {"location_id": np.array(loc_id, dtype=object), "role": np.array(role, dtype=object),
                  "trace_id": np.array(trace_id, dtype=object), "r_um": np.array(rr)}
     # bulk ramp up to the same stiffening ratio as the micro curves reach
-    R_top = float(law.np.dodd(_solve_increasing(
+    R_top = float(law.np.dodd(solve_increasing(
         lambda y: Fs * law.np.odd(y), np.array([Ft]), np.zeros(1),
-        _bracket(lambda y: Fs * law.np.odd(y), np.array([Ft]), 1.0, m_odd)))[0] / law.k0)
-    x_top = float(_solve_increasing(law.np.df, np.array([R_top * law.k0]), np.zeros(1),
-                                    _bracket(law.np.df, np.array([R_top * law.k0]), 1.0, law.domain[1]))[0])
+        bracket_increasing(lambda y: Fs * law.np.odd(y), np.array([Ft]), 1.0, m_odd)))[0] / law.k0)
+    x_top = float(solve_increasing(law.np.df, np.array([R_top * law.k0]), np.zeros(1),
+                                    bracket_increasing(law.np.df, np.array([R_top * law.k0]), 1.0, law.domain[1]))[0])
     x_lin = float(_finv(law, np.array([1e-3]))[0])
     strain = np.geomspace(x_lin, x_top, macro_points) * strain_scale
     stress = S * law.np.f(strain / strain_scale)
@@ -275,5 +276,5 @@ def make_synthetic(law: Law | str, r_um: Sequence[float], stress_Pa: Sequence[fl
 
 def u_top(law: Law, target: float, m_odd: float) -> float:
     """The extension where the odd part f̃ reaches ``target``."""
-    return float(_solve_increasing(law.np.odd, np.array([target]), np.zeros(1),
-                                   _bracket(law.np.odd, np.array([target]), 1.0, m_odd))[0])
+    return float(solve_increasing(law.np.odd, np.array([target]), np.zeros(1),
+                                   bracket_increasing(law.np.odd, np.array([target]), 1.0, m_odd))[0])

@@ -143,18 +143,18 @@ def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa
     the previous window scaled to a bias ~ w^(2·terms) (the first neglected odd term).
     Returns (slope, error, window_s, [(slope, error, window_s) for every window]).
 
-    Measured on 672 synthetic traces (4 laws, stiffening ratios 1-20, QPD noise 0.2 % and
-    0.5 %): the earlier choice (odd cubics, ``kappa`` = 1) stopped at small windows by
-    chance, with a median relative k_lin error of 5.5 % / 14 %; odd quintics with
-    ``kappa`` = 2 give 0.9 % / 1.9 %, and |k_lin − truth| > 1.96 errors in 5.7 % / 7.1 %
-    of the traces (a normal error would give 5 %).
+    Why odd quintics and ``kappa`` = 2: on 672 synthetic traces (4 laws, stiffening ratios
+    1-20, QPD noise 0.2 % and 0.5 %) they give a median relative k_lin error of 0.9 % / 1.9 %,
+    and |k_lin − truth| > 1.96 errors in 5.7 % / 7.1 % of the traces (a normal error would
+    give 5 %); odd cubics with ``kappa`` = 1 stop at small windows by chance, with 5.5 % / 14 %.
 
     ``max_outliers`` = 1: the gross-failure check of :func:`lepski` (a plain stop caused by
     one outlying window is overruled when leaving that window out reaches two or more
     windows further). On the 288 stressed near-cell traces of the documented coverage
-    run (4 laws × 2 noise levels × 3 seeds, 2-20 k0): median reported relative error of
-    k_lin 0.55 % / 1.21 % -> 0.37 % / 0.71 % at 0.2 % / 0.5 % noise, the largest 31 % / 78 % ->
-    11 % / 25 %, |k_lin − truth| > 1.96 errors in 13.2 % / 10.4 % -> 12.5 % / 11.8 %.
+    run (4 laws × 2 noise levels × 3 seeds, 2-20 k0), without -> with the check: median
+    reported relative error of k_lin 0.55 % / 1.21 % -> 0.37 % / 0.71 % at 0.2 % / 0.5 % noise,
+    the largest 31 % / 78 % -> 11 % / 25 %, |k_lin − truth| > 1.96 errors in 13.2 % / 10.4 % ->
+    12.5 % / 11.8 %.
     """
     ests = []
     for w in np.geomspace(first, 1.0, n_windows) * T:
@@ -180,9 +180,9 @@ def lepski(ests, *, kappa: float = 2.0, bias_order: int = 6,
 
     ``max_outliers`` (0 or 1): a check for gross failure. With the all-pairs test a single
     window off by more than ``kappa`` errors, typically one of the smallest and noisiest,
-    blocks every larger window, and the drift from it inflates the error (synthetic traces
-    at 0.5 % noise, 14-18 k0: the rule stopped at the 2nd window with k_lin errors of
-    20-80 % while the larger windows agree to 1 %, and the points were flagged
+    blocks every larger window, and the drift from it inflates the error (on synthetic traces
+    at 0.5 % noise, 14-18 k0, the plain rule can stop at the 2nd window with k_lin errors of
+    20-80 % while the larger windows agree to 1 %, and the points get flagged
     ``beyond_reference``). So the rule is rerun with each window left out in turn (out of
     the comparisons and the drift). A real bias grows with the window (~w^bias_order, a
     factor rho^bias_order per window) and conflicts with several precise smaller windows,

@@ -11,10 +11,12 @@ import numpy as np
 
 from ..errors import LawError
 from ..forms import bind_mpmath
-from .codes import EPS
 from ..shape_cache import cached_step
-from .kernels import _bind, _Kernel, _KernelForms
-from .series import _horner
+from .codes import EPS
+from .horner import horner
+from .kernels import Kernel, KernelForms, bind
+
+__all__ = ["calibrate"]
 
 _KERNEL_SAFETY = 8.0         # measured kernel error (max over the grid) times this enters the estimate
 
@@ -95,8 +97,8 @@ def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np
         return None, 0.0
     xl = grid.astype(np.longdouble)
     with np.errstate(all="ignore"):
-        P = _horner(tl, xl.copy())
-        absP = _horner(np.abs(tl), xl.copy())
+        P = horner(tl, xl.copy())
+        absP = horner(np.abs(tl), xl.copy())
         if nz[-1] < len(taylor) - 3:    # exact zeros at the end: a polynomial, nothing truncated
             trunc = np.zeros_like(xl)
         else:                           # the tail is about the size of the last two terms kept
@@ -119,7 +121,7 @@ def _taylor_switch(direct: Callable, taylor: list, grid: np.ndarray) -> tuple[np
     return None, 0.0
 
 
-def _choice(kf: _KernelForms, floats: tuple, grid: np.ndarray, ref: Callable[[], np.ndarray]) -> int:
+def _choice(kf: KernelForms, floats: tuple, grid: np.ndarray, ref: Callable[[], np.ndarray]) -> int:
     """The index of the candidate form with the smallest error against mpmath at this (the
     shape's first) law, -1 if none can be evaluated; kept on disk with the shape's other
     symbolic results (:mod:`nsim_theory.shape_cache`), so a new process compiles only that form."""
@@ -130,15 +132,15 @@ def _choice(kf: _KernelForms, floats: tuple, grid: np.ndarray, ref: Callable[[],
             if fn is None:      # numpy cannot print it: not a candidate
                 continue
             try:
-                scores[i] = _score(_rel_error(np.asarray(_bind(fn, floats)(grid.copy()), dtype=float), ref()))
+                scores[i] = _score(_rel_error(np.asarray(bind(fn, floats)(grid.copy()), dtype=float), ref()))
             except Exception:  # a form numpy cannot evaluate scores last
                 scores[i] = (grid.size + 1, math.inf)
         return (min(scores, key=scores.__getitem__) if scores else -1), True
     return cached_step("form-choice", (kf.expr, kf.params, *kf.forms), compute)
 
 
-def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylor: list | None,
-               grid: np.ndarray) -> _Kernel:
+def calibrate(name: str, kf: "KernelForms", floats: tuple, exact: tuple, taylor: list | None,
+               grid: np.ndarray) -> Kernel:
     """One kernel of a law: its float64 form, chosen once per law shape (the first law of the
     family measures every candidate against 90-digit mpmath), and its Taylor switch point,
     chosen per law without mpmath (:func:`_taylor_switch`). Its error is measured against
@@ -149,7 +151,7 @@ def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylo
         if "ref" not in ref_box:
             first = kf.candidate(0)
             ref_box["ref"] = _reference(bind_mpmath(kf.mp, exact), grid,
-                                        _overflows(_bind(first, floats), grid) if first is not None else None)
+                                        _overflows(bind(first, floats), grid) if first is not None else None)
         return ref_box["ref"]
 
     with kf.lock:
@@ -158,14 +160,14 @@ def _calibrate(name: str, kf: "_KernelForms", floats: tuple, exact: tuple, taylo
     fn = kf.candidate(kf.best) if kf.best >= 0 else None
     if fn is None:
         raise LawError(f"the kernel {name} = {kf.expr} cannot be evaluated in float64")
-    source, direct = kf.source(kf.best), _bind(fn, floats)
+    source, direct = kf.source(kf.best), bind(fn, floats)
     tc, switch = _taylor_switch(direct, taylor, grid) if taylor is not None else (None, 0.0)
 
-    def measure(kernel: _Kernel) -> tuple[float, np.ndarray]:
+    def measure(kernel: Kernel) -> tuple[float, np.ndarray]:
         e = _rel_error(np.asarray(kernel(grid.copy()), dtype=float), ref())
         # the grid samples the error; between its points a kernel with cancellation can do a few
         # times worse, so the estimate carries a safety factor (inf where it was not finite)
         local = np.maximum(_KERNEL_SAFETY * e, EPS)
         finite = local[np.isfinite(local)]
         return (float(np.max(finite)) if finite.size else math.inf), local
-    return _Kernel(name, direct, tc, switch, None, source, measure, grid)
+    return Kernel(name, direct, tc, switch, None, source, measure, grid)

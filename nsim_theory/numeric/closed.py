@@ -1,5 +1,6 @@
-"""The ``closed`` route: a closed form of the whole chain (by inverting single-occurrence
-expressions, or from :mod:`nsim_theory.symbolic`), trusted only where it matched the root route."""
+"""Closed forms of the whole chain (by inverting single-occurrence expressions, or from
+:mod:`nsim_theory.symbolic`), each trusted only where it matches the root route; the ``closed``
+route of :mod:`.evaluator` evaluates the one kept."""
 
 from __future__ import annotations
 
@@ -16,18 +17,23 @@ from ..errors import NsimError
 from ..forms import bounded
 from ..laws import X
 from ..shape_cache import cached_step
-from .codes import CLOSED, EPS, OK
-from .kernels import _bind, _lambdify
-from .root import _root
+from .codes import EPS, OK
+from .kernels import bind, float64_callable
+from .plan import Deferred
+from .root import root_route
 
 if TYPE_CHECKING:
+    from ..laws import Law
     from .plan import Plan
+
+__all__ = ["SIGMA", "stable_rewrite", "tree_closed_form", "build_closed", "closed_error_vs_mpmath",
+           "clear_shape_caches"]
 
 _CLOSED_MATCH = 64 * EPS     # a closed form must match the root route this well where it is used
 SIGMA = sp.Symbol("sigma", positive=True)   # the same symbol as nsim_theory.symbolic.SIGMA
 
 
-def _stable_rewrite(e: sp.Expr) -> sp.Expr:
+def stable_rewrite(e: sp.Expr) -> sp.Expr:
     """acosh(1 + t) -> log1p(t + sqrt(t (t + 2))), then expm1/log1p rewriting."""
     def fix(a):
         t = sp.expand(a.args[0] - 1)
@@ -72,7 +78,7 @@ def _invert_tree(expr: sp.Expr, target: sp.Expr) -> sp.Expr | None:
 
 
 @lru_cache(maxsize=256)
-def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> tuple[dict | None, str]:
+def tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> tuple[dict | None, str]:
     """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve),
     with the parameters as symbols of their values' signs; compiled as functions of
     (sigma, *params). Returns (forms or None, note)."""
@@ -98,7 +104,7 @@ def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> 
         oddf = sp.simplify(odd.rewrite(sp.sinh)) if odd.has(sp.exp) else odd
         feff = sp.simplify(oddf.subs(X, x_eff))
         exprs = {"feff": feff, "k_lin": k_lin, "x_eff": sp.simplify(x_eff)}
-        return {k: (v.xreplace(back), _stable_rewrite(v).subs(SIGMA, X).xreplace(back)) for k, v in exprs.items()}
+        return {k: (v.xreplace(back), stable_rewrite(v).subs(SIGMA, X).xreplace(back)) for k, v in exprs.items()}
 
     def compute():
         got = bounded(derive, what="closed form (tree inversion)")
@@ -106,18 +112,19 @@ def _tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> 
     exprs, note = cached_step("closed", (fR, fL, params, signs), compute)
     if exprs is None:
         return None, note
-    return {k: (str(text), _lambdify(form, params)) for k, (text, form) in exprs.items()}, note
+    return {k: (str(text), float64_callable(form, params)) for k, (text, form) in exprs.items()}, note
 
 
-def _build_closed(plan: Plan, symbolic: bool = False) -> None:
+def build_closed(plan: Plan, symbolic: bool = False) -> None:
     """Closed forms (ours, then the symbolic module's), each trusted where it was checked."""
     law = plan.law
+    view = law.numeric_view
     cands: list[tuple[str, dict, dict]] = []
-    mine, note = _tree_closed_form(law._branch_symbolic(+1), law._branch_symbolic(-1), law._symbols, law._signs)
+    mine, note = tree_closed_form(view.right, view.left, view.symbols, view.signs)
     if note:
         plan.notes.append(note)
     if mine:
-        cands.append(("tree inversion", {k: _bind(fn, law._floats) for k, (_, fn) in mine.items()},
+        cands.append(("tree inversion", {k: bind(fn, view.floats) for k, (_, fn) in mine.items()},
                       {k: s for k, (s, _) in mine.items()}))
     if symbolic:
         try:
@@ -126,7 +133,7 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
             cf = chain(law, seconds=8.0)
             if cf is not None and not isinstance(cf, sp.Basic) and cf.feff is not None and cf.k_lin is not None and cf.x_eff is not None:
                 exprs = {"feff": cf.feff, "k_lin": cf.k_lin, "x_eff": cf.x_eff}
-                fns = {k: _lambdify(_stable_rewrite(e).subs(SIGMA, X)) for k, e in exprs.items()}
+                fns = {k: float64_callable(stable_rewrite(e).subs(SIGMA, X)) for k, e in exprs.items()}
                 cands.append(("nsim_theory.symbolic.closed_form", fns, {k: str(v) for k, v in exprs.items()}))
         except Exception as exc:
             plan.notes.append(f"closed form (symbolic) failed: {exc}")
@@ -138,7 +145,7 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
     if math.isfinite(plan.sigma_max):
         sg = sg[sg < plan.sigma_max * (1 - 1e-9)]
     with np.errstate(all="ignore"):
-        f_, k_, x_, st, _, _ = _root(plan, sg, False)
+        f_, k_, x_, st, _, _ = root_route(plan, sg, False)
     # a closed form is trusted where it matches the root route to _CLOSED_MATCH (its own error
     # against mpmath is measured when an error estimate first asks for it: Plan.closed_error)
     keep = st == OK
@@ -174,16 +181,17 @@ def _build_closed(plan: Plan, symbolic: bool = False) -> None:
         plan.closed = fns
         plan.closed_source = texts | {"source": source}
         plan.closed_trust = (lo_t, hi_t)
+        plan.lazy_closed_error = Deferred(lambda fns=fns, lo=lo_t, hi=hi_t: closed_error_vs_mpmath(law, fns, lo, hi))
         return
 
 
-def _closed_error_vs_mpmath(plan: Plan, fns: dict, lo: float, hi: float, points: int = 16) -> float:
+def closed_error_vs_mpmath(law: Law, fns: dict, lo: float, hi: float, points: int = 16) -> float:
     """Max relative error of the closed forms against 20-digit mpmath inside [lo, hi]."""
     from ..exact import feff_exact
     worst = EPS
     for s in np.logspace(math.log10(max(lo, 1e-14)), math.log10(hi), points):
         try:
-            p = feff_exact(plan.law, float(s), digits=20)
+            p = feff_exact(law, float(s), digits=20)
         except NsimError:
             continue
         arr = np.array([s])
@@ -194,13 +202,6 @@ def _closed_error_vs_mpmath(plan: Plan, fns: dict, lo: float, hi: float, points:
     return worst
 
 
-def _closed(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
-    c = plan.closed
-    feff[:] = c["feff"](s)
-    k_lin[:] = c["k_lin"](s)
-    x_eff[:] = c["x_eff"](s)
-    route.fill(CLOSED)
-    if est is not None:
-        lo_t, hi_t = plan.closed_trust
-        inside = (s >= lo_t) & (s <= hi_t)
-        est[:] = np.where(inside, 4 * plan.closed_error, np.inf)
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape cache (the tree-inverted closed forms): a cold start, for benchmarks."""
+    tree_closed_form.cache_clear()

@@ -6,6 +6,10 @@ import numpy as np
 
 from ..errors import ConvergenceError, DomainError, NotInvertibleError, NsimError
 
+__all__ = ["EPS", "TARGET_RTOL", "OK", "NEGATIVE", "BEYOND_RANGE", "SOFTENED", "BEYOND_KNL", "NOT_INVERTIBLE",
+           "NOT_CONVERGED", "NOT_A_NUMBER", "OVERFLOW", "LOW_ACCURACY", "IN_JUMP", "STATUS_MESSAGES", "STATUS_ERRORS",
+           "NONE", "ZERO", "SERIES", "CLOSED", "ROOT", "EDGE", "EXTENDED", "ROUTE_NAMES", "METHODS"]
+
 EPS = float(np.finfo(float).eps)
 TARGET_RTOL = 1e-12          # the accuracy the auto route promises (flagged LOW_ACCURACY above)
 
@@ -32,7 +36,8 @@ STATUS_MESSAGES: dict[int, str] = {
     IN_JUMP: "k_lin is inside a jump of k_nl = f~' at a kink of f and reached nowhere else: no probe "
              "displacement has this stiffness, so F_eff does not exist",
 }
-_STATUS_ERROR: dict[int, type[NsimError]] = {
+#: the exception an invalid point of each status raises under errors="raise"
+STATUS_ERRORS: dict[int, type[NsimError]] = {
     NEGATIVE: DomainError, BEYOND_RANGE: DomainError, SOFTENED: DomainError, BEYOND_KNL: DomainError,
     NOT_INVERTIBLE: NotInvertibleError, NOT_CONVERGED: ConvergenceError, NOT_A_NUMBER: DomainError,
     OVERFLOW: DomainError, IN_JUMP: DomainError,

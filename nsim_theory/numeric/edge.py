@@ -5,8 +5,8 @@ Near a finite end x_e of the domain f breaks because some subexpression vanishes
 ``2 - x**2`` at x = sqrt(2), ``cos(exp(x) - 1)`` at x = log(1 + pi/2). Written in y, such a
 subexpression is a difference of numbers of order 1 that agree to ~log10(1/y) digits
 (``2 - (sqrt(2) - y)**2``), so in float64 it keeps only ~16 - log10(1/y) of them, and the
-pole of f amplifies that loss into F_eff (measured before this rewrite: relative errors
-up to 1.3e-4 at points flagged ok for ``x/sqrt(2 - x**2)`` at sigma = 1e8). Here each such
+pole of f amplifies that loss into F_eff (for ``x/sqrt(2 - x**2)`` at sigma = 1e8, relative
+errors up to 1.3e-4 with the difference as written). Here each such
 subexpression is rewritten with the cancellation done by sympy, exactly:
 
 * a sum that vanishes at y = 0: expanded, every term that depends on y replaced by

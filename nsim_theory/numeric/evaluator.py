@@ -1,4 +1,5 @@
-"""The entry point :func:`evaluate`: per point, the route (zero, closed, series, root), in blocks."""
+"""The entry point :func:`evaluate`: per point, the route (zero, closed, series, root), in blocks;
+the ``closed`` and ``series`` routes themselves (the ``root`` route is :mod:`.root`)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,17 @@ import sympy as sp
 
 from ..errors import NotInvertibleError
 from ..laws import Law, as_law
-from .closed import _closed
-from .codes import (_STATUS_ERROR, IN_JUMP, BEYOND_KNL, BEYOND_RANGE, LOW_ACCURACY, METHODS, NEGATIVE, NONE, NOT_A_NUMBER,
-                    NOT_INVERTIBLE, OK, OVERFLOW, STATUS_MESSAGES, TARGET_RTOL, ZERO)
-from .plan import Plan, prepare
+from .codes import (BEYOND_KNL, BEYOND_RANGE, CLOSED, EPS, IN_JUMP, LOW_ACCURACY, METHODS, NEGATIVE, NONE,
+                    NOT_A_NUMBER, NOT_INVERTIBLE, OK, OVERFLOW, SERIES, STATUS_ERRORS, STATUS_MESSAGES, TARGET_RTOL,
+                    ZERO)
+from .horner import horner
+from .plan import Plan
+from .preparation import prepare
 from .result import FeffArrays
-from .root import _root
-from .series import _series
+from .root import root_route
+from .series import eval_tau_series
+
+__all__ = ["evaluate", "clear_string_laws"]
 
 _CHUNK = 16384               # points per block (keeps the working set in cache)
 
@@ -83,6 +88,11 @@ def evaluate(law: Law | str, sigma: Any, *, errors: str = "raise", estimate_erro
 _STRING_LAWS: dict[str, Law] = {}
 
 
+def clear_string_laws() -> None:
+    """Forget the laws built from catalog names and expression strings."""
+    _STRING_LAWS.clear()
+
+
 def _as_law_cached(law: Law | str | sp.Expr) -> Law:
     """as_law, but a catalog name or expression string is built once."""
     if isinstance(law, str):
@@ -103,7 +113,7 @@ def _raise_first(res: FeffArrays, law: Law) -> None:
     count = int(bad.sum())
     s = float(res.sigma.ravel()[i])
     more = f" ({count - 1} more invalid point(s); pass errors='flag' to get them flagged)" if count > 1 else ""
-    raise _STATUS_ERROR[code](f"{law.name}: sigma = {s:.6g} (index {i}): {STATUS_MESSAGES[code]}{more}")
+    raise STATUS_ERRORS[code](f"{law.name}: sigma = {s:.6g} (index {i}): {STATUS_MESSAGES[code]}{more}")
 
 
 def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, method) -> None:
@@ -144,14 +154,14 @@ def _evaluate_block(plan: Plan, s, feff, k_lin, x_eff, status, route, est, metho
         use_closed = valid if method == "closed" else np.zeros_like(valid)
         use_root = valid if method == "root" else np.zeros_like(valid)
     if use_closed.all():      # the fast path: one closed form over the whole block
-        _closed(plan, s, feff, k_lin, x_eff, route, est)
+        _closed_route(plan, s, feff, k_lin, x_eff, route, est)
     elif use_closed.any():
-        _scatter(plan, _closed, s, use_closed, feff, k_lin, x_eff, route, est)
+        _scatter(plan, _closed_route, s, use_closed, feff, k_lin, x_eff, route, est)
     if use_series.any():
-        _scatter(plan, _series, s, use_series, feff, k_lin, x_eff, route, est)
+        _scatter(plan, _series_route, s, use_series, feff, k_lin, x_eff, route, est)
     if use_root.any():
         idx = np.flatnonzero(use_root)
-        out = _root(plan, s[idx], est is not None)
+        out = root_route(plan, s[idx], est is not None)
         f_, k_, x_, st_, r_, e_ = out
         feff[idx], k_lin[idx], x_eff[idx], status[idx], route[idx] = f_, k_, x_, st_, r_
         if est is not None:
@@ -185,3 +195,29 @@ def _scatter(plan, fn, s, mask, feff, k_lin, x_eff, route, est) -> None:
     feff[idx], k_lin[idx], x_eff[idx], route[idx] = f_, k_, x_, r_
     if est is not None:
         est[idx] = e_
+
+
+def _closed_route(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
+    c = plan.closed
+    feff[:] = c["feff"](s)
+    k_lin[:] = c["k_lin"](s)
+    x_eff[:] = c["x_eff"](s)
+    route.fill(CLOSED)
+    if est is not None:
+        lo_t, hi_t = plan.closed_trust
+        inside = (s >= lo_t) & (s <= hi_t)
+        est[:] = np.where(inside, 4 * plan.closed_error, np.inf)
+
+
+def _series_route(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
+    ws = plan.series
+    feff[:] = eval_tau_series(ws.feff, ws.p, s)
+    x_eff[:] = eval_tau_series(ws.x_eff, ws.p, s)
+    k_lin[:] = plan.k0 + horner(ws.dk, s)
+    route.fill(SERIES)
+    if est is not None:
+        nz = np.flatnonzero(ws.feff)
+        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
+        tau = s ** (1.0 / ws.p)
+        trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
+        est[:] = trunc / np.abs(feff) + 8 * EPS

@@ -13,17 +13,20 @@ import numpy as np
 import sympy as sp
 from sympy.codegen.rewriting import optimize, optims_c99
 
-from ..domain import NUMPY_MODULES, classical_diff
+from ..calculus import NUMPY_MODULES, classical_diff
 from ..forms import abstract_numbers, bounded
 from ..kinks import first_kinks
 from ..laws import Law, X
 from ..shape_cache import cached_step
 from .edge import stable_near_zero
-from .series import _horner
+from .horner import horner
+
+__all__ = ["Kernel", "KernelForms", "float64_callable", "bind", "candidate_forms", "rewrites", "kernel_forms",
+           "edge_kernel_forms", "kernel_exprs", "side_exprs", "edge_exprs", "clear_shape_caches"]
 
 
 @dataclass
-class _Kernel:
+class Kernel:
     """A float64 kernel with its Taylor blend: taylor(x) below ``switch``, direct above.
 
     ``error`` (max relative error against 90-digit mpmath on the calibration grid, times a
@@ -36,7 +39,7 @@ class _Kernel:
     switch: float
     _error: float | None = None       # given, or measured by ``measure`` on first use
     source: str = ""
-    measure: Callable[["_Kernel"], float] | None = None
+    measure: Callable[["Kernel"], float] | None = None
 
     grid: np.ndarray | None = None    # where the error was measured, and the error there
     _local: np.ndarray | None = None
@@ -64,11 +67,11 @@ class _Kernel:
         out = self.direct(x)
         small = x < self.switch
         if np.any(small):
-            out[small] = _horner(self.taylor, x[small])
+            out[small] = horner(self.taylor, x[small])
         return out
 
 
-def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
+def float64_callable(expr: sp.Expr, params: tuple = ()) -> Callable:
     """A float64 callable ``fn(x, *params)`` of expr (arrays in, arrays out)."""
     fn = sp.lambdify((X, *params), expr, modules=NUMPY_MODULES, dummify=True)
     if not expr.has(X):
@@ -82,22 +85,22 @@ def _lambdify(expr: sp.Expr, params: tuple = ()) -> Callable:
     return wrapped
 
 
-def _bind(fn: Callable, values: tuple) -> Callable:
+def bind(fn: Callable, values: tuple) -> Callable:
     """fn(x, *params) with the parameters fixed."""
     if not values:
         return fn
     return lambda x, _fn=fn, _v=values: _fn(x, *_v)
 
 
-def _candidates(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
-    """:func:`_rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
+def candidate_forms(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+    """:func:`rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
     def compute():
-        forms, notes = _rewrites(expr)
+        forms, notes = rewrites(expr)
         return (forms, notes), not notes
     return cached_step("rewrites", (expr,), compute)
 
 
-def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
+def rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
     """Algebraically equal forms of expr, cheapest first, to be tried against mpmath; and
     notes on the rewrites skipped.
 
@@ -139,7 +142,7 @@ def _rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
 
 
 @dataclass
-class _KernelForms:
+class KernelForms:
     """One kernel of a law shape: its candidate forms as functions of (x, *parameters), each
     compiled (float64) on first use, and its mpmath reference, compiled on first use: a
     shape whose choice of form comes from the disk cache compiles only the chosen form."""
@@ -167,34 +170,34 @@ class _KernelForms:
         """Form i compiled for numpy, None where numpy cannot print it (not a candidate)."""
         if i not in self._fns:
             try:
-                self._fns[i] = _lambdify(self.forms[i], self.params)
+                self._fns[i] = float64_callable(self.forms[i], self.params)
             except Exception:
                 self._fns[i] = None
         return self._fns[i]
 
 
 @lru_cache(maxsize=512)
-def _kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
-    forms, notes = _candidates(expr)
-    return _KernelForms(expr, params, list(forms), notes)
+def kernel_forms(expr: sp.Expr, params: tuple) -> KernelForms:
+    forms, notes = candidate_forms(expr)
+    return KernelForms(expr, params, list(forms), notes)
 
 
 @lru_cache(maxsize=512)
-def _edge_kernel_forms(expr: sp.Expr, params: tuple) -> _KernelForms:
+def edge_kernel_forms(expr: sp.Expr, params: tuple) -> KernelForms:
     """The forms of an edge kernel (in y = end - x): those of its rewrite without cancellation
     at y = 0 (:func:`.edge.stable_near_zero`) first, then those of expr as written; the mpmath
     reference is expr as written (90 digits absorb its cancellation on the grid)."""
     stable = stable_near_zero(expr)
     if stable == expr:
-        return _kernel_forms(expr, params)
-    forms, notes = _candidates(stable)
-    plain, more = _candidates(expr)
+        return kernel_forms(expr, params)
+    forms, notes = candidate_forms(stable)
+    plain, more = candidate_forms(expr)
     forms = list(forms) + [f for f in plain if all(f != g for g in forms)]
-    return _KernelForms(expr, params, forms, list(notes) + [n for n in more if n not in notes])
+    return KernelForms(expr, params, forms, list(notes) + [n for n in more if n not in notes])
 
 
 @lru_cache(maxsize=256)
-def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
+def kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
     """The six kernels of the chain from the two branches (parameters as symbols)."""
     odd = (fR - fL.subs(X, -X)) / 2
     return {
@@ -203,22 +206,18 @@ def _kernel_exprs(fR: sp.Expr, fL: sp.Expr, k0: sp.Expr) -> dict[str, sp.Expr]:
     }
 
 
-def _odd_plus(law: Law) -> sp.Expr:
-    return (law.branch(+1) - law.branch(-1).subs(X, -X)) / 2
-
-
-def _side_exprs(law: Law) -> tuple[sp.Expr, sp.Expr, float, float]:
+def side_exprs(law: Law) -> tuple[sp.Expr, sp.Expr, float, float]:
     """The expressions the kernels use right and left of 0 (parameters as symbols), and how
     far from 0 the law's branches there are f (inf: on the whole domain).
 
     A Piecewise law is worked on through its branches at 0 (sympy rewrites and inverts a
     branch, not a Piecewise), which are f itself only where their pieces are selected:
     ``x + Piecewise((x, x >= 1), (1, True))`` switches at x = 1, and its branch at 0 used
-    beyond gave F_eff(3) = 4.486 flagged ok (the truth is 5.565). Where a branch stops before
+    beyond would give F_eff(3) = 4.486 (the truth is 5.565). Where a branch stops before
     the end of the domain the kernels take the whole f; the Taylor blends, which describe the
     branches, are used only below where they stop (the caller caps them), the weak series not.
     """
-    fR, fL = law._branch_symbolic(+1), law._branch_symbolic(-1)
+    fR, fL = law.numeric_view.right, law.numeric_view.left
     lo, hi = law.domain
     # Min, Max, Abs, sign, Heaviside (and Piecewise) switching away from 0 (nsim_theory.kinks)
     right, left = first_kinks(law)
@@ -273,24 +272,34 @@ def _condition_set(cond) -> sp.Set:
     return cond.as_set()
 
 
-def _edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float) -> tuple[dict, tuple, tuple, tuple]:
-    """The kernels ``names`` in y = end - x, with the parameters they take.
+def edge_exprs(law: Law, exprs: dict[str, sp.Expr], names: tuple, end: float,
+               which: str) -> tuple[dict, tuple, tuple, tuple]:
+    """The kernels ``names`` in y = end - x, with the parameters they take; ``end`` is the
+    float of the law's end ``which`` (``"hi"`` or ``"odd"``, as :meth:`~nsim_theory.laws.Law.exact_end`).
 
     Near a pole the cancellation in ``end - (end - y)`` must happen symbolically: when the
     end is a parameter's value (the worm-like chain's L) it is that symbol; for a law without
     parameters the exact end; otherwise the kernels get the law's exact values first (one
     set of forms per law).
     """
-    sym = next((s for s, v in zip(law._symbols, law._floats) if v == end), None)
+    view = law.numeric_view
+    sym = next((s for s, v in zip(view.symbols, view.floats) if v == end), None)
     if sym is not None:   # the same for every law of the shape: substituted once
-        return ({k + "_e": _in_distance_to(exprs[k], sym) for k in names}, law._symbols, law._floats, law._exact)
-    e_end = law._end_exact(end)    # pi/2 for tan: tan(pi/2 - y) is cot(y), no cancellation left
-    if not law._symbols:
+        return ({k + "_e": _in_distance_to(exprs[k], sym) for k in names}, view.symbols, view.floats, view.exact)
+    e_end = law.exact_end(which)    # pi/2 for tan: tan(pi/2 - y) is cot(y), no cancellation left
+    if not view.symbols:
         return {k + "_e": exprs[k].subs(X, e_end - X) for k in names}, (), (), ()
-    return {k + "_e": law._num(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
+    return {k + "_e": view.substitute(exprs[k]).subs(X, e_end - X) for k in names}, (), (), ()
 
 
 @lru_cache(maxsize=512)
 def _in_distance_to(expr: sp.Expr, end: sp.Symbol) -> sp.Expr:
     """expr in y = end - x, the end a parameter symbol."""
     return expr.subs(X, end - X)
+
+
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape caches (forms, kernel expressions, edge forms): a cold start,
+    for benchmarks."""
+    for cached in (kernel_forms, kernel_exprs, edge_kernel_forms, _in_distance_to):
+        cached.cache_clear()

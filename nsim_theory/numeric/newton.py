@@ -7,8 +7,10 @@ from typing import Callable
 
 import numpy as np
 
+__all__ = ["newton_solve"]
 
-def _newton(fun: Callable, dfun: Callable, target: np.ndarray, x0: np.ndarray,
+
+def newton_solve(fun: Callable, dfun: Callable, target: np.ndarray, x0: np.ndarray,
             lo_end: float, hi_end: float, fast_steps: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Solve fun(x) = target for x in (lo_end, hi_end), fun increasing; arrays at once.
 

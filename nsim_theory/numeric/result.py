@@ -9,6 +9,8 @@ import numpy as np
 
 from .codes import LOW_ACCURACY, OK, ROUTE_NAMES, STATUS_MESSAGES
 
+__all__ = ["FeffArrays"]
+
 
 @dataclass(frozen=True, repr=False)
 class FeffArrays:

@@ -11,15 +11,17 @@ import numpy as np
 
 from .codes import (BEYOND_KNL, EDGE, EXTENDED, IN_JUMP, NONE, NOT_CONVERGED, NOT_INVERTIBLE, OK, OVERFLOW, ROOT,
                     SOFTENED)
-from .newton import _newton
+from .newton import newton_solve
 
 if TYPE_CHECKING:
     from .plan import Plan
 
+__all__ = ["root_route"]
+
 _WIDE = np.longdouble        # condition numbers of the error estimate (range, not digits)
 
 
-def _root(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
+def root_route(plan: Plan, s: np.ndarray, want_est: bool, dtype=float):
     """The map-by-map route for stresses s (all valid, > 0); long double retry on overflow."""
     out = _root_typed(plan, s.astype(dtype), want_est)
     f_, k_, x_, st, r_, e_ = out[:6]
@@ -56,8 +58,8 @@ def _invert(fun, slope, target, v0, end: float, edge: bool):
     finite end (``edge``) in the distance v = end - x, where fun and slope are the edge kernels
     (fun decreasing in v) and -fun(v) = -target is solved. Returns (v, converged, error)."""
     if edge:
-        return _newton(lambda v: -fun(v), slope, -target, v0, 0.0, end)
-    return _newton(fun, slope, target, v0, 0.0, end)
+        return newton_solve(lambda v: -fun(v), slope, -target, v0, 0.0, end)
+    return newton_solve(fun, slope, target, v0, 0.0, end)
 
 
 def _inverse_map(plan: Plan, sel, edge, target, lt, tables, fallback, end: float, fun: str, slope, then: str,
@@ -106,7 +108,7 @@ def _root_typed(plan: Plan, s: np.ndarray, want_est: bool):
     status[_below_range(~conv, edge, gvar)] = OVERFLOW
     k_lin = plan.k0 + dk
     # k_lin - k0 below the normal range of this dtype (f' - k0 ~ gamma^8 at tiny stress):
-    # not a softened spring, an unresolved one; _root retries it in long double
+    # not a softened spring, an unresolved one; root_route retries it in long double
     # (a gap of exactly 0 at a gamma no power gamma^ell with ell < 16 underflows is a linear piece)
     under = (status == OK) & (dk >= 0) & (dk < np.finfo(s.dtype).tiny) & ((dk > 0) | (gamma < 1e-20))
     status[under] = NOT_CONVERGED
@@ -170,9 +172,9 @@ def _solve_on_pieces(plan: Plan, dk: np.ndarray, x0: np.ndarray, k_lin: np.ndarr
         start = np.clip(x0[sel], a + 0.25 * (min(b, 4 * a + 1) - a), None)
         start = np.minimum(start, a + 0.75 * (b - a)) if math.isfinite(b) else start
         if piece.rising:
-            xs, cs, es = _newton(G, dG, dk[sel], start, a, b)
+            xs, cs, es = newton_solve(G, dG, dk[sel], start, a, b)
         else:
-            xs, cs, es = _newton(lambda x: -G(x), lambda x: -dG(x), -dk[sel], start, a, b)
+            xs, cs, es = newton_solve(lambda x: -G(x), lambda x: -dG(x), -dk[sel], start, a, b)
         x[sel], conv[sel], err[sel] = xs, cs, es
     conv[which < 0] = True     # flagged by the caller, not a convergence failure
     return x, conv, np.where(which < 0, 0.0, err)

@@ -1,26 +1,27 @@
 """The weak regime near sigma = 0: Taylor coefficients of the law at 0, the Puiseux series
-of the chain built from them (mpmath series algebra), and the ``series`` route."""
+of the chain built from them (mpmath series algebra), its radius, and the evaluation of its
+sums that the ``series`` route of :mod:`.evaluator` runs."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import mpmath
 import numpy as np
 import sympy as sp
 
-from ..domain import classical_diff
+from ..calculus import classical_diff
 from ..forms import bind_mpmath, bounded, mp_value
 from ..laws import Law, X
 from ..shape_cache import cached_step
-from .codes import EPS, SERIES
+from .codes import EPS
+from .horner import horner
 
-if TYPE_CHECKING:
-    from .plan import Plan
-
+__all__ = ["taylor_of", "WeakSeries", "weak_series", "leading_ratio", "series_bound", "eval_tau_series",
+           "clear_shape_caches"]
 
 # ---------------------------------------------------------------------------- Taylor coefficients at 0
 def _taylor(fn: Callable, n: int) -> list | None:
@@ -65,18 +66,19 @@ def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | No
     return sp.lambdify(params, coeffs, modules="mpmath", dummify=True), note
 
 
-def _taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
+def taylor_of(expr: sp.Expr, law: Law, n: int) -> list | None:
     """Taylor coefficients at 0 of a branch of the law (40 digits): from its shape's symbolic
     program, else by mpmath's numerical differentiation."""
-    program, _ = _taylor_program(expr, law._symbols, n)
+    view = law.numeric_view
+    program, _ = _taylor_program(expr, view.symbols, n)
     if program is not None:
         with mpmath.workdps(40):
             try:
-                c = [mpmath.mpmathify(v) for v in program(*[mp_value(v) for v in law._exact])]
+                c = [mpmath.mpmathify(v) for v in program(*[mp_value(v) for v in view.exact])]
             except (ZeroDivisionError, ValueError, TypeError, OverflowError):
                 return None
             return c if all(isinstance(v, mpmath.mpf) and mpmath.isfinite(v) for v in c) else None
-    fn = bind_mpmath(sp.lambdify((X, *law._symbols), expr, modules="mpmath", dummify=True), law._exact)
+    fn = bind_mpmath(sp.lambdify((X, *view.symbols), expr, modules="mpmath", dummify=True), view.exact)
     return _taylor(fn, n - 1)
 
 
@@ -155,6 +157,13 @@ class WeakSeries:
     leading_power: float    # F_eff ~ c sigma^leading_power
     leading_coefficient: float
 
+    @property
+    def ratio_at_zero(self) -> float:
+        """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
+        if self.leading_power < 1:
+            return math.inf
+        return float(self.leading_coefficient) if self.leading_power == 1 else 0.0
+
     def terms(self, order: int | None = None) -> np.ndarray:
         """Coefficients truncated to tau^order."""
         c = self.feff.copy()
@@ -163,7 +172,7 @@ class WeakSeries:
         return c
 
 
-def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
+def weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
     """Puiseux series of the chain from the Taylor coefficients of the two branches."""
     n = len(aR)
     o = [(aR[i] - (-1) ** i * aL[i]) / 2 for i in range(n)]           # f~ on x > 0
@@ -214,8 +223,8 @@ def _weak_series(aR: list, aL: list, k0, M: int) -> WeakSeries | None:
                       np.array(dk_sigma), radius, j0 / p, float(F[j0]))
 
 
-def _leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
-    """lim F_eff/sigma at sigma -> 0 (as :func:`_ratio_at_zero` of :func:`_weak_series`) from
+def leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
+    """lim F_eff/sigma at sigma -> 0 (as :attr:`WeakSeries.ratio_at_zero` of :func:`weak_series`) from
     the leading Taylor terms alone, without the series algebra: F_eff ~ k0 x_eff with
     g_p x_eff^p ~ d_l (sigma/k0)^l. None where only the series can tell (rounding noise
     below the leading term of f' - k0)."""
@@ -232,7 +241,7 @@ def _leading_ratio(aR: list, aL: list, k0, M: int) -> float | None:
         p = _lead(g, 1, k0)
         ell = _lead(d, 1, k0)
         if p is None or g[p] <= 0 or ell is None or len(aR) < ell + M // p + 3:
-            return math.inf                   # _weak_series gives no series: no finite limit
+            return math.inf                   # weak_series gives no series: no finite limit
         if any(d[j] != 0 for j in range(1, ell)):
             return None
         if d[ell] <= 0:
@@ -289,10 +298,10 @@ def _f64_radius(c: np.ndarray, p: int, noise: float = 1e-13) -> float:
     return tau ** p if math.isfinite(tau) else math.inf
 
 
-def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
+def series_bound(aR: list, aL: list, k0: float, M: int) -> float:
     """An upper bound (with a factor 4 to spare) of the weak series' radius, in float64.
 
-    The series of :func:`_weak_series` done in float64 numpy (a millisecond, not the 40-digit
+    The series of :func:`weak_series` done in float64 numpy (cheap, unlike the 40-digit
     series algebra), so the series is built only when a stress below this bound is asked
     for; never above 4 times the radius of the k_lin - k0 series alone. inf where the
     float64 series cannot tell (then the series is built whenever it may serve).
@@ -314,7 +323,7 @@ def _series_bound(aR: list, aL: list, k0: float, M: int) -> float:
     if not np.all(np.isfinite(dk)):
         return math.inf
     bound = 4 * _radius(list(dk), 1)
-    # the whole chain, as _weak_series: dk -> w = (dk / g_p)^(1/p) -> x_eff -> F_eff
+    # the whole chain, as weak_series: dk -> w = (dk / g_p)^(1/p) -> x_eff -> F_eff
     ell0 = lead(d)
     if ell0 is None:
         return bound
@@ -356,15 +365,7 @@ def _radius(c: list, p: int) -> float:
 
 
 # ---------------------------------------------------------------------------- evaluation
-def _horner(c: np.ndarray, t: np.ndarray) -> np.ndarray:
-    out = np.full_like(t, c[-1])
-    for ci in c[-2::-1]:
-        out *= t
-        out += ci
-    return out
-
-
-def _eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
+def eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
     """sum_j c_j sigma^(j/p), using Horner in sigma when only one residue class occurs."""
     nz = np.flatnonzero(c)
     if nz.size == 0:
@@ -372,30 +373,14 @@ def _eval_tau_series(c: np.ndarray, p: int, sigma: np.ndarray) -> np.ndarray:
     j0 = int(nz[0])
     if np.all((nz - j0) % p == 0):
         sub = c[j0::p]
-        base = _horner(sub, sigma)
+        base = horner(sub, sigma)
         if j0 == 0:
             return base
         return base * (np.sqrt(sigma) if 2 * j0 == p else sigma ** (j0 / p))
     tau = np.sqrt(sigma) if p == 2 else sigma ** (1.0 / p)
-    return _horner(c, tau)
+    return horner(c, tau)
 
 
-def _series(plan: Plan, s, feff, k_lin, x_eff, route, est) -> None:
-    ws = plan.series
-    feff[:] = _eval_tau_series(ws.feff, ws.p, s)
-    x_eff[:] = _eval_tau_series(ws.x_eff, ws.p, s)
-    k_lin[:] = plan.k0 + _horner(ws.dk, s)
-    route.fill(SERIES)
-    if est is not None:
-        nz = np.flatnonzero(ws.feff)
-        tail = nz[1:][-2:]      # the last two terms after the leading one (none: the series terminates)
-        tau = s ** (1.0 / ws.p)
-        trunc = sum(np.abs(ws.feff[j]) * tau ** j for j in tail)
-        est[:] = trunc / np.abs(feff) + 8 * EPS
-
-
-def _ratio_at_zero(ws: "WeakSeries | None") -> float:
-    """lim F_eff/sigma at 0 from F_eff ~ c sigma^p: inf (p < 1), c (p = 1), 0 (p > 1)."""
-    if ws is None or ws.leading_power < 1:
-        return math.inf
-    return float(ws.leading_coefficient) if ws.leading_power == 1 else 0.0
+def clear_shape_caches() -> None:
+    """Forget this module's per-shape cache (the Taylor programs): a cold start, for benchmarks."""
+    _taylor_program.cache_clear()

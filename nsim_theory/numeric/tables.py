@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .kernels import _Kernel
-    from .plan import Plan
+__all__ = ["Table", "make_table", "edge_table", "LazyTable"]
 
 
 @dataclass
-class _Table:
+class Table:
     """ln(target) -> ln(unknown) on a uniform grid, for Newton's starting points."""
 
     u0: float
@@ -23,7 +20,7 @@ class _Table:
     s: np.ndarray
     lo_slope: float
     hi_slope: float
-    outer: "_Table | None" = None
+    outer: "Table | None" = None
 
     def __call__(self, lt: np.ndarray) -> np.ndarray:
         t = (lt - self.u0) / self.h
@@ -42,7 +39,7 @@ class _Table:
         return out
 
 
-def _make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None = 1e24) -> _Table | None:
+def make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None = 1e24) -> Table | None:
     """Table of ln x against ln y from samples of a monotonic map x -> y > 0.
 
     The fine table spans y in [1/clip, clip] (where the curvature of ln x(ln y) is); a
@@ -50,7 +47,7 @@ def _make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None 
     """
     ok = np.isfinite(y) & (y > 0) & np.isfinite(x) & (x > 0)
     x, y = x[ok], y[ok]
-    outer = _make_table(x, y, 2048, None) if clip is not None else None
+    outer = make_table(x, y, 2048, None) if clip is not None else None
     if clip is not None:
         inner = (y > 1 / clip) & (y < clip)
         x, y = x[inner], y[inner]
@@ -68,37 +65,20 @@ def _make_table(x: np.ndarray, y: np.ndarray, n: int = 8192, clip: float | None 
     s = np.append(np.diff(v), 0.0)
     lo_slope = float((lx[1] - lx[0]) / (ly[1] - ly[0]))
     hi_slope = float((lx[-1] - lx[-2]) / (ly[-1] - ly[-2]))
-    return _Table(float(u[0]), h, v, s, lo_slope, hi_slope, outer)
+    return Table(float(u[0]), h, v, s, lo_slope, hi_slope, outer)
 
 
-def _build_tables(plan: Plan) -> None:
-    k = plan.k
-    top = plan.hi / 2 if math.isfinite(plan.hi) else 1e6
-    xs = np.logspace(-9, np.log10(top), 20000) if top > 1e-9 else np.array([])
-    with np.errstate(all="ignore"):
-        plan.gamma_table = _make_table(xs, k["f"](xs))
-        mt = plan.m / 2 if math.isfinite(plan.m) else 1e6
-        xm = np.logspace(-9, np.log10(mt), 20000)
-        g = k["G"](xm)
-        plan.x_table = _make_table(xm, g)
-        if math.isfinite(plan.hi):
-            plan.sigma_edge = float(k["f"](np.array([plan.hi / 2]))[0])
-            plan.gamma_edge_table = _Lazy(lambda: _edge_table(k["f_e"], plan.hi))
-        if math.isfinite(plan.m):
-            plan.dk_edge = float(k["G"](np.array([plan.m / 2]))[0])
-            plan.x_edge_table = _Lazy(lambda: _edge_table(k["G_e"], plan.m))
-
-
-def _edge_table(kernel: _Kernel, end: float) -> _Table | None:
+def edge_table(kernel: Callable[[np.ndarray], np.ndarray], end: float) -> Table | None:
+    """The table of an edge kernel: ln y = ln(end - x) against ln kernel(y), y from 1e-40 to end/2."""
     ys = np.logspace(-40, np.log10(end / 2), 20000)
-    return _make_table(ys, kernel(ys))
+    return make_table(ys, kernel(ys))
 
 
-class _Lazy:
+class LazyTable:
     """A table built on its first call: the edge tables serve only stresses near a finite
-    end, which a law's first F_eff need not ask for (issue 15)."""
+    end, which a law's first F_eff need not ask for."""
 
-    def __init__(self, build: Callable[[], _Table | None]) -> None:
+    def __init__(self, build: Callable[[], Table | None]) -> None:
         self._build, self._table = build, None
 
     def __call__(self, lt: np.ndarray) -> np.ndarray:

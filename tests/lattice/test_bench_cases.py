@@ -1,10 +1,10 @@
-"""The lattice bench suite's cases: the linear-spring variant and the recorded cost (issue 14)."""
+"""The lattice bench suite's cases: the linear-spring variant and the recorded cost."""
 
 import inspect
 
 import pytest
 
-from lattice import bench
+from lattice.bench import suites as bench
 from lattice.scenes import pinned_sphere
 
 
@@ -45,7 +45,8 @@ def test_bench_keeps_freed_memory_unless_told_not_to(env, expect, kept):
     import os
     import subprocess
     import sys
-    code = "from lattice import bench, linalg; print(bench.malloc_policy()); print(linalg.freed_memory_kept())"
+    code = ("from lattice.bench.suites import malloc_policy; from lattice._lib.memory import freed_memory_kept; "
+            "print(malloc_policy()); print(freed_memory_kept())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**os.environ, "NSIM_KEEP_FREED_MEMORY": env}).stdout.splitlines()
     assert out == [expect, kept]

@@ -1,4 +1,4 @@
-"""The decay-against-R study (issue 14) at a small size: records, the table, the figure."""
+"""The decay-against-R study at a small size: records, the table, the figure."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nsim_theory.errors import DomainError
-from lattice import decay_study as ds
+from lattice.bench import decay as ds
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def test_record_converges_and_fits(records):
     assert lin["lame"]["p_power_plus_constant"] == pytest.approx(3.0, abs=2e-2)   # bin means, not point values
     assert 1.5 < lin["lame"]["p"] < 3.0
     assert lin["lame"]["p"] == exp["lame"]["p"]          # same geometry, same k0 = 50
-    # linear springs near the Lamé shape; the exponential network decays more slowly (issue 14)
+    # linear springs near the Lamé shape; the exponential network decays more slowly
     assert 2.0 < lin["decay"]["p"] < 3.6
     assert exp["decay"]["p"] < lin["decay"]["p"]
 
@@ -72,8 +72,8 @@ def test_bad_input():
 def test_sweep_records_give_the_spread_over_seeds(records, tmp_path):
     """Records of a sweep through the executor (one task file per seed, in a subfolder) are read
     beside the folder's own, and the table gives the exponent over seeds."""
-    from lattice.sweep import run_sweep
-    res = run_sweep("lattice.decay_study:decay_record", seeds=[0, 1], workers=1, out=tmp_path / "sweep",
+    from lattice.run.sweep import run_sweep
+    res = run_sweep("lattice.bench.decay:decay_record", seeds=[0, 1], workers=1, out=tmp_path / "sweep",
                     params={"radius": 12.0, "law": "linear", "contraction": 0.3, "cell_radius": 2.4,
                             "fiber_length": 10, "margin": 2.4, "n_boot": 20}, keep_freed_memory=True)
     assert res.success and res.counts["computed"] == 2

@@ -3,7 +3,7 @@ import pytest
 
 from nsim_theory.errors import NsimError
 from lattice import GeometryError, fcc_box, fcc_sphere, prune, straight_runs
-from lattice.geometry import Network
+from lattice.network.geometry import Network
 
 
 def test_fcc_sphere_counts_and_neighbour_distance():
@@ -111,7 +111,7 @@ def test_a_network_too_big_for_memory_is_refused_before_allocating(monkeypatch):
     for n in (3000, 10 ** 200):
         with pytest.raises(GeometryError, match="nodes"):
             fcc_box(n)
-    import lattice.geometry as geometry
+    import lattice.network.geometry as geometry
     monkeypatch.setattr(geometry, "available_memory", lambda: 10 * 2 ** 20)     # 10 MiB free
     with pytest.raises(GeometryError, match=r"more than the 0.01 GiB free"):
         fcc_sphere(12.0)
@@ -121,7 +121,7 @@ def test_a_network_too_big_for_memory_is_refused_before_allocating(monkeypatch):
 def test_the_build_memory_estimate_bounds_what_the_builders_allocate():
     import math
     import tracemalloc
-    from lattice.geometry import BUILD_BYTES_PER_NODE, VOLUME_PER_NODE
+    from lattice.network.geometry import BUILD_BYTES_PER_NODE, VOLUME_PER_NODE
     for build, nodes in ((lambda: fcc_sphere(14.0, fiber_length=6, seed=1),
                           4 / 3 * math.pi * 14.0 ** 3 / VOLUME_PER_NODE),
                          (lambda: fcc_box(12, fiber_length=6, seed=1), 4 * 12 ** 3)):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lattice import SpringEnergy, linear_stiffness, local_stress, minimize
-from lattice.reference import CASES, generate, network_from_case
+from lattice.run.provider import CASES, generate, network_from_case
 from nsim_theory.reference import check, load
 from nsim_theory.reference.theory import law_from_spec
 

@@ -1,4 +1,4 @@
-"""NSIM checked in 3D (lattice.nsim3d, lattice.scenes.run_scene) at the quick preset: checks that
+"""NSIM checked in 3D (lattice.nsim, lattice.scenes.run_scene) at the quick preset: checks that
 would catch wrong physics, each by a route other than the code under test."""
 
 import math
@@ -9,11 +9,11 @@ import pytest
 from nsim_theory import as_law
 from nsim_theory.errors import DomainError, NsimError
 from lattice import SpringEnergy, fcc_sphere
-from lattice.nsim3d import (GEOMETRIES, binned_decay, isotropic_moduli, lame_sphere, log_pearson,
-                            log_regression, macro_rheology, max_local_residual, reference_curve, strain_tensor,
-                            theory_feff, theory_reference, within_factor)
+from lattice.nsim import (GEOMETRIES, binned_decay, isotropic_moduli, lame_sphere, log_pearson, log_regression,
+                          macro_rheology, max_local_residual, reference_curve, strain_tensor, theory_feff,
+                          theory_reference, within_factor)
 from lattice.scenes import pinned_sphere, preset_params, run_scene
-from lattice.stress import fcc_affine_stress, fcc_elastic_constants, project_strain
+from lattice.measure.stress import fcc_affine_stress, fcc_elastic_constants, project_strain
 
 EXP = as_law("exponential", mu=50)
 
@@ -89,8 +89,8 @@ def test_undiluted_box_relaxes_to_the_affine_fcc_stress(geometry):
 def test_a_step_that_does_not_relax_is_recorded_with_the_reason_and_the_ramp_goes_on():
     """Springs that cannot stretch by 30 % (a pole at x = 0.3) under 46 % dilation: the last
     step cannot be relaxed; the box says where and why, keeps the strains before, and
-    round-trips. (The volume-conserving μ = 50 step this test used before relaxes now:
-    test_solver's saddle test.)"""
+    round-trips. (The volume-conserving μ = 50 box relaxes at every strain: test_solver's
+    saddle test.)"""
     g = np.array([0.01, 0.1, 0.46])
     mac = macro_rheology("x/(1 - x/0.3)", 3, "isotropic", strains=g, fiber_length=5)
     assert not mac.success and mac.converged[:-1].all() and not mac.converged[-1]
@@ -192,10 +192,10 @@ def test_homogeneous_prestrain_nsim_proportional_at_large_stress(cache):
 
 def test_a_cache_from_older_code_is_recomputed_not_reused(tmp_path, monkeypatch):
     """Results cached by a minimiser that has since changed must not be served to new code."""
-    import lattice.scenes as scenes
+    from lattice.scenes import cache as scene_cache
     first = run_scene("homogeneous-prestrain", "quick", cache_dir=tmp_path)
     assert not first.timings["reference_cached"]
-    monkeypatch.setattr(scenes, "CACHE_EPOCH", scenes.CACHE_EPOCH + 1)
+    monkeypatch.setattr(scene_cache, "CACHE_EPOCH", scene_cache.CACHE_EPOCH + 1)
     later = run_scene("homogeneous-prestrain", "quick", cache_dir=tmp_path)
     assert not later.timings["reference_cached"] and not later.timings["macro_cached"]
 
@@ -228,8 +228,8 @@ def test_presets_and_bad_input():
 
 
 def test_a_softening_law_is_refused_before_the_reference_runs(tmp_path):
-    # tanh's bonds soften: NSIM reads stress from stiffening, so every probe would be outside it; this
-    # used to run the whole reference (minutes of failing steps), then fail in the theory route
+    # tanh's bonds soften: NSIM reads stress from stiffening, so every probe would be outside it; the
+    # refusal comes before the reference, which would spend minutes on failing steps
     for scene in ("pinned-sphere", "reference-curve", "macro-calibration"):
         with pytest.raises(DomainError, match="softens"):
             run_scene(scene, "quick", law="tanh(x)", cache_dir=tmp_path)

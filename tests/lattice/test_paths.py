@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-import lattice.scenes as scenes
+from lattice.scenes import builders
 from lattice import SpringEnergy, fcc_sphere, minimize, prestrain_111
-from lattice.paths import affine_step, robust_step
-from lattice.solver import minimize as solver_minimize
+from lattice.solve.paths import affine_step, robust_step
+from lattice.solve.newton import minimize as solver_minimize
 from nsim_theory.errors import DomainError
 
 
@@ -51,8 +51,8 @@ def test_prestrain_series_retries_a_failed_strain(sphere, monkeypatch):
     def few_iterations(*args, **kwargs):        # the scene's own minimisation gets 3 iterations
         return solver_minimize(*args, **{**kwargs, "max_iter": 3})
 
-    monkeypatch.setattr(scenes, "minimize", few_iterations)
-    out = scenes.homogeneous_prestrain_series([0.02, 0.12], radius=5.0, network=net, mu=20, probes=2,
+    monkeypatch.setattr(builders, "minimize", few_iterations)
+    out = builders.homogeneous_prestrain_series([0.02, 0.12], radius=5.0, network=net, mu=20, probes=2,
                                               fiber_length=4, rtol=1e-9, margin=1.0)
     assert all(r.success for r in out)
     assert out[1].params.get("path") in ("substeps", "rest")
@@ -70,9 +70,9 @@ def test_prestrain_series_goes_on_past_a_strain_no_path_reaches(sphere, monkeypa
     def hopeless_retry(*args, **kwargs):          # every retry gets one Newton iteration per attempt
         return affine_step(*args, **{**kwargs, "max_iter": 1})
 
-    monkeypatch.setattr(scenes, "minimize", few_iterations)
-    monkeypatch.setattr(scenes, "affine_step", hopeless_retry)
-    out = scenes.homogeneous_prestrain_series([0.02, 0.12, 0.03], radius=5.0, network=net, mu=20, probes=2,
+    monkeypatch.setattr(builders, "minimize", few_iterations)
+    monkeypatch.setattr(builders, "affine_step", hopeless_retry)
+    out = builders.homogeneous_prestrain_series([0.02, 0.12, 0.03], radius=5.0, network=net, mu=20, probes=2,
                                               fiber_length=4, rtol=1e-9, margin=1.0)
     assert [r.success for r in out] == [True, False, True]
     assert out[1].params["path"] == "failed"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lattice.probe_bench import center_probe, curve_suite, probes_suite
+from lattice.bench.probes import center_probe, curve_suite, probes_suite
 from lattice import fcc_sphere
 
 

@@ -5,9 +5,9 @@ import scipy.sparse as sps
 from nsim_theory.errors import ConvergenceError, DomainError
 from lattice import (BodyEnergy, SpringEnergy, ellipsoid_body, fcc_sphere, finite_displacement_stiffness,
                      force_displacement_curve, linear_stiffness, minimize, relax_body)
-from lattice import direct
-from lattice.direct import DirectSolveUnavailable, factorize
-from lattice.probes import covering_curve
+from lattice.solve import direct
+from lattice.solve.direct import DirectSolveUnavailable, factorize
+from lattice.measure import covering_curve
 
 HAVE_PARDISO = "pardiso" in direct.backends()
 BACKENDS = ["splu"] + (["pardiso"] if HAVE_PARDISO else [])
@@ -25,7 +25,7 @@ def _interior(bnd, positions, rmax=2.5):
 
 
 def _dense_k(energy, x, fixed, nodes, dirs):
-    """k = 1/(e.H^-1.e) from numpy's dense inverse: a route that shares no code with lattice.direct."""
+    """k = 1/(e.H^-1.e) from numpy's dense inverse: a route that shares no code with lattice.solve.direct."""
     pattern = energy.pattern(~np.asarray(fixed))
     hinv = np.linalg.inv(pattern.fill(energy.bond_blocks(x)).toarray())
     f = pattern.free_index[nodes]
@@ -155,7 +155,7 @@ def test_direct_solver_falls_back_to_amg_when_it_would_not_fit(prestrained, monk
         factorize(energy.hessian(res.positions, ~bnd.fixed))
     with pytest.raises(DirectSolveUnavailable):
         linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
-    import lattice.probes as probes
+    import lattice.measure.stiffness as probes
     monkeypatch.setattr(probes, "CG_MAX_PROBES", 0)      # the rule for many probes
     auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="auto")
     assert auto.method == "amg-cg" and auto.note.startswith("AMG-CG:") and "GiB" in auto.note
@@ -170,9 +170,9 @@ def test_direct_backend_not_installed(prestrained, monkeypatch):
     with pytest.raises(DomainError):
         factorize(energy.hessian(res.positions, ~bnd.fixed), backend="cholesky")
     # without PARDISO, auto keeps SuperLU to small systems and says why it ran AMG-CG
-    import lattice.probes as probes
+    import lattice.measure.stiffness as probes
     monkeypatch.setattr(probes, "backends", lambda: ("splu",))
-    monkeypatch.setattr(probes, "_DIRECT_MAX_DOF", 10)
+    monkeypatch.setattr(probes, "DIRECT_MAX_DOF", 10)
     monkeypatch.setattr(probes, "CG_MAX_PROBES", 0)
     nodes = _interior(bnd, res.positions)
     auto = linear_stiffness(energy, res.positions, bnd.fixed, nodes)
@@ -181,11 +181,11 @@ def test_direct_backend_not_installed(prestrained, monkeypatch):
 
 def test_auto_solves_a_few_probes_of_a_large_system_by_cg_and_falls_back_to_a_factorisation(
         prestrained, monkeypatch):
-    # one probe at R = 25.5: PARDISO's factorisation 70 s CPU, AMG-CG 3.7 s (docs/lattice.md)
-    import lattice.probes as probes
+    # a few probes of a large system cost less by CG than by a factorisation (docs/lattice.md)
+    import lattice.measure.stiffness as probes
     energy, bnd, res = prestrained
     nodes = _interior(bnd, res.positions)
-    monkeypatch.setattr(probes, "_DIRECT_MAX_DOF", 10)
+    monkeypatch.setattr(probes, "DIRECT_MAX_DOF", 10)
     d = linear_stiffness(energy, res.positions, bnd.fixed, nodes, method="direct")
     few = linear_stiffness(energy, res.positions, bnd.fixed, nodes[:2])
     assert few.method == "amg-cg" and "CG_MAX_PROBES" in few.note and few.cg_iterations > 0
@@ -367,8 +367,8 @@ def test_curve_preconditioned_by_the_rest_factorisation_reaches_the_same_minima(
 
 def test_factorisation_preconditioned_retries_run(small_curve_setup):
     # three Newton iterations per attempt send the larger forces to the halved-increment and
-    # from-rest retries, which run lattice.solver.continuation with the rest factorisation as
-    # its first preconditioner (a TypeError, "multiple values for 'preconditioner'", before)
+    # from-rest retries, which run lattice.solve.continuation with the rest factorisation as its
+    # first preconditioner: the option must reach the first load step once, not twice
     energy, x, fixed, node = small_curve_setup
     forces = np.logspace(-3, 1.5, 6)
     fac = force_displacement_curve(energy, x, fixed, node, [1, 1, 1], forces=forces, max_iter=3,
@@ -394,7 +394,7 @@ def test_diagonal_blocks_of_the_inverse(prestrained, backend):
 
 
 def test_coverage_counts():
-    from lattice.probes import coverage
+    from lattice.measure import coverage
     c = coverage([3.0, np.nan, 1.0, 10.0], [0.5, 1.0, 5.0, 10.0, 11.0, np.nan])
     assert (c.k_min, c.k_max, c.probes, c.inside, c.below, c.above) == (1.0, 10.0, 5, 3, 1, 1)
     assert c.fraction == pytest.approx(0.6)
@@ -404,7 +404,7 @@ def test_coverage_counts():
 
 def test_forces_beyond_what_a_bounded_law_can_hold_are_skipped_at_once():
     # tanh bonds hold at most 1 each: a node of z bonds cannot balance F > z, so there is no minimum to
-    # look for; every path of the retries used to burn its iteration budget on each such force
+    # look for, and a retry would only burn its iteration budget on each such force
     net = fcc_sphere(4.5, fiber_length=4, seed=3)
     energy = SpringEnergy(net, "tanh(x)")
     node = int(np.argmin(np.linalg.norm(net.positions, axis=1)))

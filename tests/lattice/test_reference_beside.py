@@ -6,8 +6,7 @@ import os
 import pytest
 from threadpoolctl import threadpool_info
 
-import lattice.scenes as scenes
-from lattice.scenes import run_scene
+from lattice.scenes import run_scene, runners
 
 QUICK = dict(radius=6.0, probes=20, linear_control=False)        # the quick pinned sphere, smaller
 
@@ -43,7 +42,7 @@ def test_a_scene_that_fails_beside_the_reference_still_caches_it(tmp_path, monke
         raise RuntimeError("the scene broke")
 
     before = _threads()
-    monkeypatch.setattr(scenes, "pinned_sphere", boom)
+    monkeypatch.setattr(runners, "pinned_sphere", boom)
     with pytest.raises(RuntimeError, match="the scene broke"):
         run_scene("pinned-sphere", "quick", params=QUICK, cache_dir=tmp_path, workers=2)
     # beside 2 workers the scene's BLAS/MKL pools got the cores they leave (>= 1); restored after
@@ -61,7 +60,7 @@ def test_ctrl_c_in_the_scene_stops_the_reference_workers(tmp_path, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(scenes, "pinned_sphere", interrupted)
+    monkeypatch.setattr(runners, "pinned_sphere", interrupted)
     # a reference that takes a while (R = 10 realisations), so that it is still running at the interrupt
     with pytest.raises(KeyboardInterrupt):
         run_scene("pinned-sphere", "quick", params=dict(QUICK, reference_radius=10.0, realisations=4),

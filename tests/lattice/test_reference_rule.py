@@ -1,4 +1,4 @@
-"""The adaptive reference (lattice.nsim3d.RealisationRule): realisations are added at a force
+"""The adaptive reference (lattice.nsim.reference.RealisationRule): realisations are added at a force
 only while the standard error of ln k_nl is above the target -- it must stop early where the
 realisations agree (large forces) and go on where they do not (small forces)."""
 
@@ -7,7 +7,8 @@ import pytest
 from scipy import stats
 
 from nsim_theory.errors import DomainError
-from lattice.nsim3d import DEFAULT_FORCES, RealisationRule, reference_realisation
+from lattice.measure import DEFAULT_FORCES
+from lattice.nsim import RealisationRule, reference_realisation
 from lattice.scenes import run_scene
 
 
@@ -123,7 +124,7 @@ class _Recorder:
 def test_batches_keep_every_worker_busy():
     """With 2 workers the rule's minimum of 3 runs as 4 at once (a lone third full curve would
     leave a worker idle), then 2 at a time; serially 3, then 1 at a time."""
-    from lattice.nsim3d import reference_curve
+    from lattice.nsim import reference_curve
     forces = DEFAULT_FORCES[::6]
     rule = RealisationRule(target_sem=1e-6)           # never met: every seed runs
     sizes = {}
@@ -138,23 +139,23 @@ def test_batches_keep_every_worker_busy():
 
 
 def test_a_realisation_that_raises_is_recorded_and_the_others_kept(monkeypatch, tmp_path):
-    """One seed's realisation raising (as a solver bug once did at R = 25.5, losing an hour of
-    both cores) leaves the others: the reference says which seed failed and why, its k0 and
+    """One seed's realisation raising (a solver error hours into a reference at R = 25.5)
+    leaves the others: the reference says which seed failed and why, its k0 and
     k_nl come from the rest, and the failure survives the cache round trip."""
-    import lattice.nsim3d as nsim3d
-    real = nsim3d.reference_realisation
+    import lattice.nsim.reference as reference     # reference_curve's jobs look the name up there
+    real = reference.reference_realisation
 
     def flaky(law, radius, fiber_length, seed, **kw):
         if seed == 1:
             raise ValueError("the preconditioner is not positive definite")
         return real(law, radius, fiber_length, seed, **kw)
-    monkeypatch.setattr(nsim3d, "reference_realisation", flaky)
+    monkeypatch.setattr(reference, "reference_realisation", flaky)
     forces = DEFAULT_FORCES[:12:2]                    # 1e-2 ... 46: every one reached at R = 3
-    ref = nsim3d.reference_curve("exponential", 3.0, 3, [0, 1, 2], forces=forces, mu=50.0)
+    ref = reference.reference_curve("exponential", 3.0, 3, [0, 1, 2], forces=forces, mu=50.0)
     assert ref.params["failed_realisations"] == [{"seed": 1, "error": "ValueError: the preconditioner is not "
                                                                        "positive definite"}]
     assert "1 realisation failed (seed 1: ValueError" in ref.message
     assert np.all(np.isnan(ref.k_nl_each[1])) and np.all(ref.n_curves == 2) and ref.success
     assert np.isfinite(ref.k0) and ref.k0 == pytest.approx(np.mean(ref.k0_each[[0, 2]]))
-    back = nsim3d.Reference3D.from_arrays(ref.arrays(), {"law": "x"})
+    back = reference.Reference3D.from_arrays(ref.arrays(), {"law": "x"})
     assert back.params["failed_realisations"] == ref.params["failed_realisations"] and back.k0 == ref.k0

@@ -76,7 +76,7 @@ def test_cli_pinned_sphere_json_and_results_file(capsys, tmp_path):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o666 & ~umask
     assert any((tmp_path / "cache").iterdir())          # reference and calibration cached
     assert (tmp_path / "pinned-sphere.vtu").exists() and obj["vtk"].endswith("pinned-sphere.vtu")
-    t = obj["timings"]                                  # issue 9: probes beside the minimisation
+    t = obj["timings"]                                  # the probes timed beside the minimisation
     assert t["minimize_s"] > 0 and t["probes_s"] > 0 and t["probes_method"] in ("pardiso", "splu", "amg-cg")
 
 
@@ -102,7 +102,7 @@ def test_a_nan_or_infinite_count_is_refused_in_one_line(capsys):
 
 
 def test_a_scene_too_big_for_memory_is_refused_in_one_line_before_its_reference(capsys, tmp_path):
-    # radius=1e9 was numpy's "broadcast dimensions too large" traceback, after the reference ran
+    # a network too big for memory: one line naming the limit, not a numpy traceback after the reference
     for name, param in (("pinned-sphere", "radius=1e9"), ("macro-calibration", "box=1e200"),
                         ("reference-curve", "radius=1e5")):
         assert main(["scene", "run", name, "--preset", "quick", "--param", param, "--cache", str(tmp_path)]) == 2
@@ -121,7 +121,7 @@ def test_a_negative_seed_is_refused_in_one_line(capsys, tmp_path):
 
 
 def test_domain_reaches_the_scene_law_and_a_bad_one_is_refused(capsys):
-    from lattice.scenes import _scene_law
+    from lattice.scenes.registry import _scene_law
     law = _scene_law("wlc", 50.0, {}, (-np.inf, 0.9))
     assert law.domain == (-np.inf, 0.9)
     assert _scene_law(None, 20.0, {}, (-1.0, 2.0)).domain == (-1.0, 2.0)
@@ -130,8 +130,8 @@ def test_domain_reaches_the_scene_law_and_a_bad_one_is_refused(capsys):
     assert err.count("\n") == 1 and "domain" in err
 
 
-def test_cli_scene_options_as_flags_issue_command_at_small_radius(capsys, tmp_path):
-    # the issue's `nsim scene run pinned-sphere --radius 40 --contraction 0.55 --probes 0 --json`, at R = 8
+def test_cli_scene_options_as_flags_at_small_radius(capsys, tmp_path):
+    # `nsim scene run pinned-sphere --radius 40 --contraction 0.55 --probes 0 --json`, at R = 8
     rc = main(["scene", "run", "pinned-sphere", "--preset", "quick", "--radius", "8.5", "--contraction", "0.25",
                "--probes", "0", "--no-linear-control", "--json", "--out", str(tmp_path)])
     obj = json.loads(capsys.readouterr().out)
@@ -143,7 +143,7 @@ def test_cli_scene_options_as_flags_issue_command_at_small_radius(capsys, tmp_pa
 
 
 def test_cli_flags_and_param_are_one_route(capsys):
-    from lattice.cli import preset_options
+    from lattice.run.cli import preset_options
     from lattice.scenes import PRESETS
     for scene, presets in PRESETS.items():      # every preset key of every scene is a flag
         assert set(preset_options(scene)) == {k for v in presets.values() for k in v}
@@ -168,7 +168,7 @@ def test_cli_reference_on_two_workers_matches_a_serial_realisation_and_shows_pro
     """``--workers 2`` spreads the realisations over a spawn pool: each realisation equals the one
     computed here in-process (the same seed, serially); progress lines go to stderr, not into
     the JSON, and ``--quiet`` silences them."""
-    from lattice.nsim3d import reference_realisation
+    from lattice.nsim import reference_realisation
     args = ["scene", "run", "reference-curve", "--preset", "quick", "--radius", "4", "--realisations", "2",
             "--no-cache", "--json", "--out", str(tmp_path)]
     assert main(args + ["--workers", "2"]) == 0

@@ -1,5 +1,5 @@
 """A cell that does not fit its sphere is refused; a non-physical relaxed scene never reports success;
-one definition of the local residual (issue 8)."""
+one definition of the local residual."""
 
 import json
 import math
@@ -9,10 +9,10 @@ import pytest
 
 from nsim_theory.cli import main
 from nsim_theory.errors import DomainError, NsimError
-from lattice import scene_checks
-from lattice.energy import SpringEnergy
-from lattice.geometry import GeometryError, fcc_sphere
-from lattice.scene_checks import SceneGeometryError, cell_strain, check_scene, physical_flags
+from lattice.scenes import checks as scene_checks
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import GeometryError, fcc_sphere
+from lattice.scenes import SceneGeometryError, cell_strain, check_scene, physical_flags
 from lattice.scenes import PRESETS, ellipsoid_cell, homogeneous_prestrain, pinned_sphere, run_scene
 
 
@@ -40,7 +40,7 @@ def test_library_scenes_refuse_a_geometry_that_cannot_work(call):
 
 
 @pytest.mark.parametrize("call", [
-    lambda: pinned_sphere(-3.0, 0.55, cell_radius=2.0),            # was "does not fit ... e.g. radius -1.43"
+    lambda: pinned_sphere(-3.0, 0.55, cell_radius=2.0),            # the sphere's own radius check, first
     lambda: ellipsoid_cell(float("nan"), 0.5, semi_axes=(3.0, 1.2, 1.2)),
     lambda: homogeneous_prestrain(1.0, 0.1),
 ])
@@ -107,7 +107,7 @@ def test_run_scene_refuses_an_ellipsoid_that_does_not_fit(tmp_path):
 def test_the_leads_case_is_flagged_when_the_refusal_is_bypassed(monkeypatch):
     """R = 8 with the default 5.1 cell: the minimiser 'converges' with bond forces ~1e30; without
     the geometry check the result must still not report success."""
-    monkeypatch.setattr("lattice.scenes.check_pinned_sphere", lambda *a, **k: None)
+    monkeypatch.setattr("lattice.scenes.builders.check_pinned_sphere", lambda *a, **k: None)
     res = pinned_sphere(8.0, probes=0)
     s = res.summary()
     assert s["max_bond_force"] > 1e20 and res.max_bond_strain > 1.0
@@ -158,7 +158,7 @@ def test_a_fitting_scene_reports_its_bond_strain_and_succeeds():
 
 
 def test_most_probes_beyond_the_reference_is_no_success():
-    from lattice.scenes import _coverage_flag
+    from lattice.scenes.runners import _coverage_flag
     assert _coverage_flag(np.array(["ok"] * 6 + ["beyond_reference"] * 4)) is None
     msg = _coverage_flag(np.array(["ok"] * 4 + ["beyond_reference"] * 6))
     assert msg and "6 of 10" in msg
@@ -182,12 +182,14 @@ def _local_by_loops(energy, x, free, floor=0.0):
 
 
 def test_one_local_residual_for_the_minimiser_and_the_scenes():
-    from lattice import equilibrium, nsim3d, solver
+    from lattice.network import equilibrium
+    from lattice.nsim import metrics
+    from lattice.solve import newton as solver
     assert not hasattr(solver, "_local_residual_function")          # the copy is gone
     res = pinned_sphere(8.0, 0.3, cell_radius=2.6, fiber_length=6, seed=1, probes=0, rtol=1e-6)
     net = res.network
     energy = SpringEnergy(net, "exponential", mu=50.0)
-    from lattice.boundaries import contracted_ball
+    from lattice.network.boundaries import contracted_ball
     fixed = contracted_ball(net, 2.6, 0.3).fixed
     x = np.asarray(res.positions)
     out = res.solve.result
@@ -195,9 +197,9 @@ def test_one_local_residual_for_the_minimiser_and_the_scenes():
     assert out.max_local_residual == pytest.approx(_local_by_loops(energy, x, ~fixed, 1e-12 / out.local_rtol),
                                                    rel=1e-12)
     # ... and the scenes' is the same function at the minimiser's default floor (1e-12 / 1e-6)
-    assert nsim3d.max_local_residual(energy, x, fixed) == pytest.approx(_local_by_loops(energy, x, ~fixed, 1e-6),
-                                                                        rel=1e-12)
-    assert equilibrium.max_local_residual(energy, x, fixed) == nsim3d.max_local_residual(energy, x, fixed)
+    assert metrics.max_local_residual(energy, x, fixed) == pytest.approx(_local_by_loops(energy, x, ~fixed, 1e-6),
+                                                                         rel=1e-12)
+    assert equilibrium.max_local_residual(energy, x, fixed) == metrics.max_local_residual(energy, x, fixed)
     # a node whose bonds carry (next to) no force but which feels a net force is far from equilibrium
     ext = np.zeros_like(x)
     free = np.nonzero(~fixed)[0]

@@ -182,7 +182,7 @@ def test_steihaug_against_dense_linear_algebra():
     trust radius in the preconditioner norm (computed densely here, not by CG's recurrences);
     negative curvature gives a step of lower model value than the radius-limited SPD case."""
     import scipy.sparse as sps
-    from lattice.linalg import steihaug
+    from lattice.solve.linalg import steihaug
     n = 40
     a, b, d = _spd_system(n, seed=3, shift=0.05)
     mnorm = lambda v: float(np.sqrt(v @ (d * v)))            # M = diag(a); precondition = M^-1
@@ -209,7 +209,7 @@ def test_steihaug_returns_its_iterate_when_the_preconditioner_loses_definiteness
     CG step, computed densely here -- comes back as "breakdown", a descent step of the model;
     indefinite on the very first residual it still raises (there is no step)."""
     import scipy.sparse as sps
-    from lattice.linalg import steihaug
+    from lattice.solve.linalg import steihaug
     a, b, d = _spd_system(12, seed=5, shift=0.1)
     calls = []
 
@@ -227,27 +227,27 @@ def test_steihaug_returns_its_iterate_when_the_preconditioner_loses_definiteness
 
 
 def test_minimize_returns_a_typed_failure_when_no_trust_region_step_can_be_formed(monkeypatch):
-    """Where even the PSD matrix's hierarchy is not positive definite, minimize reports status 2
-    with the reason (it raised ValueError out of minimize before)."""
-    import lattice.solver as solver
+    """Where even the PSD matrix's hierarchy is not positive definite, minimize reports status
+    NO_STEP with the reason instead of raising ValueError."""
+    from lattice.solve import NO_STEP, newton
     net = fcc_sphere(4.0, fiber_length=3, seed=1)
     energy = SpringEnergy(net, "exponential", mu=20)
     bnd = fixed_shell(net, prestrain_111(0.05))
 
     def indefinite(*args, **kwargs):
         raise ValueError("the preconditioner is not positive definite (r.M^-1 r <= 0)")
-    monkeypatch.setattr(solver, "_trust_region_step", indefinite)
+    monkeypatch.setattr(newton, "trust_region_step", indefinite)       # where minimize looks it up
     res = minimize(energy, bnd.positions, bnd.fixed, hessian="true")
-    assert not res.success and res.status == 2 and "not positive definite" in res.message
+    assert not res.success and res.status == NO_STEP == 2 and "not positive definite" in res.message
 
 
 def test_node_energy_against_the_network_and_finite_differences():
     """``SpringEnergy.node_energy``: its gradient is the node's row of the network's gradient
     (another route: the incidence matrix), its Hessian the finite differences of that
     gradient, its energy change the network's energy change -- in a sheared periodic box."""
-    from lattice.boundaries import deform_box
-    from lattice.geometry import fcc_box
-    from lattice.nsim3d import strain_tensor
+    from lattice.network.boundaries import deform_box
+    from lattice.network.geometry import fcc_box
+    from lattice.nsim.macro import strain_tensor
     net = fcc_box(3, fiber_length=3, seed=4)
     energy = SpringEnergy(net, "exp(20*x) - 1", box=deform_box(net, np.eye(3) + 0.05 * strain_tensor("uniaxial")))
     rng = np.random.default_rng(0)
@@ -268,11 +268,10 @@ def test_node_energy_against_the_network_and_finite_differences():
 
 def test_a_node_on_a_saddle_of_slack_bonds_is_relaxed_not_left_stalled():
     """The volume-conserving box's last strain (gamma = 0.46, mu = 50): bond tensions span
-    1e6 to slack compressed bonds at -1, and a node held only by those sat on a saddle the
-    global trust region could not leave (before: 29 of 30 strains relaxed, "the trust region
-    shrank to nothing"; the 8^3 box stalled at a local residual of 7e-4). Now every strain
-    relaxes, each node against its own bonds to 1e-6."""
-    from lattice.nsim3d import macro_rheology
+    1e6 to slack compressed bonds at -1, and a node held only by those sits on a saddle the
+    global trust region cannot leave (it ends "the trust region shrank to nothing") until the
+    node is relaxed alone. Every strain relaxes, each node against its own bonds to 1e-6."""
+    from lattice.nsim.macro import macro_rheology
     m = macro_rheology("exp(50*x) - 1", 6, "volume-conserving", fiber_length=10, seed=2)
     assert m.success and m.converged.all() and not m.failures, m.message
     assert m.max_local_residual <= 1e-6

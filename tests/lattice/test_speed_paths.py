@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sps
 
-from lattice.boundaries import fixed_shell, prestrain_111
-from lattice.energy import SpringEnergy
-from lattice.geometry import fcc_sphere
-from lattice.linalg import AMGPreconditioner, _MulticolorGS, greedy_colors, pcg
-from lattice.solver import minimize
+from lattice.network.boundaries import fixed_shell, prestrain_111
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import fcc_sphere
+from lattice.solve.linalg import AMGPreconditioner, MulticolorGS, greedy_colors, pcg
+from lattice.solve.newton import minimize
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def test_greedy_colors_is_a_colouring(system):
 def test_multicolor_sweep_is_block_gauss_seidel(system):
     # a forward colour sweep equals lexicographic block GS on the colour-permuted matrix
     *_, h, _ = system
-    mc = _MulticolorGS(h)
+    mc = MulticolorGS(h)
     b = np.random.default_rng(0).standard_normal(h.shape[0])
     x = np.zeros_like(b)
     mc.forward(x, b, x_is_zero=True)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from lattice.sweep import (SweepError, Task, aggregate, expand_tasks, run_sweep, scalars, scene_parameters)
+from lattice.run.sweep import SweepError, Task, aggregate, expand_tasks, run_sweep, scalars, scene_parameters
 from nsim_theory import __version__
 
 #: a tiny pinned sphere (767 nodes, well under a second a task)
@@ -271,9 +271,9 @@ def test_cli_refuses_bad_input_in_one_line(tmp_path, extra, message):
 @pytest.mark.parametrize("flag, malloc", [([], "heap, freed memory kept"), (["--no-keep-freed-memory"], "default")])
 def test_cli_sweeps_a_module_function_and_sets_the_malloc_policy_in_each_worker(tmp_path, flag, malloc):
     """MODULE:FUNCTION scenes (here the decay study's record) through the CLI; freed memory is
-    kept in each worker by default (lattice.linalg.keep_freed_memory), not with the flag."""
+    kept in each worker by default (lattice._lib.memory.keep_freed_memory), not with the flag."""
     from nsim_theory.cli import main
-    rc = main(["scene", "sweep", "lattice.decay_study:decay_record", "--radius", "8", "--cell-radius", "2",
+    rc = main(["scene", "sweep", "lattice.bench.decay:decay_record", "--radius", "8", "--cell-radius", "2",
                "--contraction", "0.3", "--fiber-length", "5", "--margin", "1.5", "--n-boot", "10", "--law", "linear",
                "--seeds", "3", "--workers", "1", "--out", str(tmp_path), *flag])
     assert rc == 0

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lattice.scenes import ellipsoid_cell, pinned_sphere
-from lattice.vtk import write_scene_vtk, write_vtk
+from lattice.run.vtk import write_scene_vtk, write_vtk
 from nsim_theory.errors import DomainError
 
 MU = 50.0

@@ -12,7 +12,8 @@ import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from lattice.nsim3d import DEFAULT_FORCES, reference_realisation
+from lattice.measure import DEFAULT_FORCES
+from lattice.nsim import reference_realisation
 
 
 def job(args):

@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from lattice.energy import SpringEnergy
-from lattice.geometry import fcc_sphere
-from lattice.solver import minimize
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import fcc_sphere
+from lattice.solve.newton import minimize
 
 here = pathlib.Path(__file__).parent
 ap = argparse.ArgumentParser(description="one direct minimisation from a state saved by steps.py")

@@ -14,11 +14,12 @@ import time
 
 import numpy as np
 
-from lattice.energy import SpringEnergy
-from lattice.geometry import fcc_sphere
-from lattice.nsim3d import AXIS_111, DEFAULT_FORCES
-from lattice.probes import CURVE_MAX_ITER
-from lattice.solver import minimize
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import fcc_sphere
+from lattice.measure import DEFAULT_FORCES
+from lattice.network import AXIS_111
+from lattice.measure import CURVE_MAX_ITER
+from lattice.solve.newton import minimize
 
 
 def main():

@@ -10,10 +10,10 @@ import time
 
 import numpy as np
 
-from lattice.energy import SpringEnergy
-from lattice.geometry import fcc_sphere
-from lattice.nsim3d import AXIS_111
-from lattice.probes import linear_stiffness
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import fcc_sphere
+from lattice.network import AXIS_111
+from lattice.measure import linear_stiffness
 
 
 def main():

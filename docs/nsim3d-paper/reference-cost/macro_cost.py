@@ -9,7 +9,7 @@ import argparse
 import time
 
 import lattice
-from lattice.nsim3d import macro_rheology
+from lattice.nsim import macro_rheology
 
 
 def main():

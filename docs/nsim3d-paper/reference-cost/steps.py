@@ -1,5 +1,5 @@
 """One reference realisation force by force: path, Newton iterations and CPU seconds per force
-(lattice.probes.force_displacement_curve, the SI §2 probe: R, L_f = 10, mu = 50, the central
+(lattice.measure.force_displacement_curve, the SI §2 probe: R, L_f = 10, mu = 50, the central
 node along (111), the 22 default forces), each converged state saved to states_R<R>_s<seed>.npz
 here (for direct.py).
 
@@ -14,10 +14,11 @@ import time
 
 import numpy as np
 
-import lattice.probes as P
-from lattice.energy import SpringEnergy
-from lattice.geometry import fcc_sphere
-from lattice.nsim3d import AXIS_111, DEFAULT_FORCES
+import lattice.measure.curves as C
+from lattice.network.energy import SpringEnergy
+from lattice.network.geometry import fcc_sphere
+from lattice.measure import DEFAULT_FORCES
+from lattice.network import AXIS_111
 
 here = pathlib.Path(__file__).parent
 ap = argparse.ArgumentParser(description="one reference realisation force by force")
@@ -32,8 +33,8 @@ net = fcc_sphere(R, fiber_length=10, seed=seed)
 energy = SpringEnergy(net, "exponential", mu=50.0)
 fixed, x = net.shell, net.positions
 node = int(np.argmin(np.where(fixed, np.inf, np.linalg.norm(x, axis=1))))
-e = P._directions(x, np.array([node]), AXIS_111)[0]
-tracer = P._Tracer(energy, x, fixed, node, e, rtol=1e-8, retry=True, cross_check=args.cross_check)
+e = C.unit_directions(x, np.array([node]), AXIS_111)[0]
+tracer = C.CurveTracer(energy, x, fixed, node, e, rtol=1e-8, retry=True, cross_check=args.cross_check)
 states, total = {}, 0.0
 for f in DEFAULT_FORCES:
     c0 = time.process_time()

@@ -8,7 +8,7 @@ import pathlib
 
 import numpy as np
 
-from lattice.nsim3d import Reference3D, calibrate_3d, macro_rheology
+from lattice.nsim import Reference3D, calibrate_3d, macro_rheology
 
 here = pathlib.Path(__file__).parent
 records = {float(p.stem.removeprefix("reference-R")): json.loads(p.read_text()) for p in here.glob("reference-R*.json")}

@@ -11,7 +11,7 @@ import resource
 import sys
 import time
 
-from lattice.nsim3d import reference_curve
+from lattice.nsim import reference_curve
 
 here = pathlib.Path(__file__).parent
 for arg in sys.argv[1:]:

@@ -1,0 +1,3 @@
+"""Plumbing shared by every layer of lattice: memory limits, worker processes, progress logging.
+"""
+
