@@ -8,6 +8,8 @@ solve per probe. :func:`finite_displacement_stiffness` checks it by a real, smal
 
 from __future__ import annotations
 
+import logging
+import platform
 import time
 from dataclasses import dataclass, field
 
@@ -19,7 +21,7 @@ from ..network import SpringEnergy
 from ..solve import (AMGPreconditioner, DirectSolveUnavailable, Factorization, MinimizeResult, backends,
                      factorize, pcg, robust_step)
 
-__all__ = ["LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displacement_stiffness",
+__all__ = ["PARDISO_INSTALL", "LinearStiffness", "linear_stiffness", "FiniteProbe", "finite_displacement_stiffness",
            "directions_to_center", "unit_directions", "check_nodes", "DIRECT_MAX_DOF", "CG_MAX_PROBES"]
 
 #: ``linear_stiffness(method="auto")`` factorises systems up to this many unknowns whatever the
@@ -30,6 +32,23 @@ DIRECT_MAX_DOF = 6000
 #: only from tens of probes on (docs/lattice.md)
 CG_MAX_PROBES = 4
 
+#: how to install the fast probe solver, where a wheel of MKL exists (x86-64 Linux and Windows)
+PARDISO_INSTALL = "pip install pypardiso"
+
+_log = logging.getLogger("lattice.install")
+_ANNOUNCED: set[str] = set()
+
+
+def _pardiso_missing(n_probes: int, ndof: int) -> str:
+    """Why the probes run by AMG-CG, and what would make them fast, for a note and the warning."""
+    machine = platform.machine().lower()
+    if machine in ("x86_64", "amd64"):
+        fix = f"one factorisation would serve them all: {PARDISO_INSTALL}"
+    else:
+        fix = f"MKL PARDISO has no wheel for {machine or 'this machine'}, so AMG-CG is the fastest solver here"
+    return (f"MKL PARDISO (pypardiso) is not installed: {n_probes} probes of {ndof:,} unknowns run by "
+            f"AMG-CG, one CG solve each; {fix}")
+
 
 @dataclass(frozen=True, repr=False)
 class LinearStiffness:
@@ -37,8 +56,10 @@ class LinearStiffness:
 
     ``method``: ``"pardiso"`` or ``"splu"`` (one factorisation, all probes as right-hand sides
     of one solve) or ``"amg-cg"`` (one AMG hierarchy, one CG solve per probe); ``note`` says
-    why a direct solve was not used where it was not asked against; ``factorization`` is kept
-    for reuse (:func:`finite_displacement_stiffness`), ``None`` for AMG-CG.
+    why a direct solve was not used where it was not asked against; ``fallback`` is set where a
+    slower method ran only because the fast one is missing here: what ran, the time it was
+    estimated to take, and how to install the fast one; ``factorization`` is kept for reuse
+    (:func:`finite_displacement_stiffness`), ``None`` for AMG-CG.
     """
 
     nodes: np.ndarray
@@ -50,6 +71,7 @@ class LinearStiffness:
     note: str = ""
     timings: dict = field(default_factory=dict)
     factorization: Factorization | None = field(default=None, compare=False)
+    fallback: str = ""
 
     def __repr__(self) -> str:
         return (f"LinearStiffness(probes={len(self.nodes)}, method={self.method!r}, "
@@ -143,6 +165,8 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
                 raise cg_error
             note = (f"AMG-CG: PARDISO (pypardiso) is not installed and SuperLU is kept to <= {DIRECT_MAX_DOF} "
                     "unknowns")
+            return _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note,
+                                     fallback=_pardiso_missing(len(nodes), ndof))
         else:
             try:
                 fac = factorize(h, probe_dofs=(3 * fidx[:, None] + np.arange(3)).ravel())
@@ -167,8 +191,13 @@ def linear_stiffness(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, nod
     return _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note)
 
 
-def _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note) -> LinearStiffness:
-    """One AMG hierarchy (of the Hessian's positive semidefinite part), one CG solve per probe."""
+def _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t0, timings, note,
+                      fallback: str = "") -> LinearStiffness:
+    """One AMG hierarchy (of the Hessian's positive semidefinite part), one CG solve per probe.
+
+    ``fallback``: why this slower route runs. After the first probe the whole run's time is
+    estimated and added to it, and the first such fallback of the process is logged as a warning
+    (logger ``lattice.install``)."""
     ndof = h.shape[0]
     ks = np.empty(len(nodes))
     cg_total = 0
@@ -192,9 +221,16 @@ def _amg_cg_stiffness(energy, x, pattern, h, nodes, dirs, fidx, rtol, maxiter, t
             raise ConvergenceError(f"e.H^-1.e = {comp:.3e} <= 0 at node {nodes[k]}: the configuration is not "
                                    "a stable minimum (minimise it first)")
         ks[k] = 1.0 / comp
+        if fallback and k == 0:
+            estimate = (time.perf_counter() - t0) + (time.perf_counter() - t1) * (len(nodes) - 1)
+            fallback = f"{fallback} (about {estimate:.0f} s for these probes)"
+            if fallback.split(":")[0] not in _ANNOUNCED:
+                _ANNOUNCED.add(fallback.split(":")[0])
+                _log.warning("lattice: %s", fallback)
     timings["solve_s"] = time.perf_counter() - t1
     timings = {k: round(v, 4) for k, v in timings.items()}
-    return LinearStiffness(nodes, dirs, ks, "amg-cg", cg_total, time.perf_counter() - t0, note, timings)
+    return LinearStiffness(nodes, dirs, ks, "amg-cg", cg_total, time.perf_counter() - t0, note, timings,
+                           fallback=fallback)
 
 
 @dataclass(frozen=True, repr=False)

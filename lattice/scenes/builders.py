@@ -55,6 +55,8 @@ def _stiffness(energy, x, fixed, nodes, directions, timings) -> np.ndarray:
     try:
         res = linear_stiffness(energy, x, fixed, nodes, directions)
         timings["probes_method"] = getattr(res, "method", "")
+        if getattr(res, "fallback", ""):
+            timings["probes_fallback"] = res.fallback
         return res.k
     except ConvergenceError as exc:
         timings["probes_batch_error"] = str(exc)

@@ -185,7 +185,8 @@ def solver_dict(solve) -> dict:
 def scene_timings(sc: SceneResult) -> dict:
     """The scene's own phases (build, minimisation, probes) lifted into the run's timings, so
     ``--json`` shows ``timings.minimize_s`` beside ``timings.probes_s``."""
-    keep = ("build_s", "minimize_s", "probes_s", "baseline_probes_s", "probes_failed", "probes_method")
+    keep = ("build_s", "minimize_s", "probes_s", "baseline_probes_s", "probes_failed", "probes_method",
+            "probes_fallback")
     return {k: v for k, v in sc.timings.items() if k in keep}
 
 
