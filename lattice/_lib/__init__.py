@@ -1,3 +1,4 @@
-"""Plumbing shared by every layer of lattice: memory limits, worker processes, progress logging.
+"""Plumbing shared by every layer of lattice: memory limits, worker processes, progress logging,
+cache entries stored as checked data (store).
 """
 

@@ -26,7 +26,7 @@ from ..measure import DEFAULT_FORCES, force_displacement_curve, linear_stiffness
 from ..network import AXIS_111, SpringEnergy, fcc_sphere
 from .records import json_float, json_floats
 
-__all__ = ["Reference3D", "reference_curve", "reference_realisation", "RealisationRule"]
+__all__ = ["Reference3D", "reference_curve", "reference_params", "reference_realisation", "RealisationRule"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -239,6 +239,18 @@ class RealisationRule:
         return out
 
 
+def reference_params(law: str, radius: float, fiber_length: int | None, forces=None, rtol: float = 1e-8,
+                     rule: RealisationRule | None = None, n_seeds: int = 0) -> dict:
+    """What a reference curve was computed with (its ``params``): the law, the sphere, the curve's
+    tolerance and forces, and the realisation rule if any. A reference read back from a cache
+    reports the same, so a run's result does not depend on whether its reference was cached."""
+    fs = DEFAULT_FORCES if forces is None else np.asarray(forces, dtype=float)
+    params = {"law": law, "radius": float(radius), "fiber_length": fiber_length, "rtol": rtol, "forces": fs.tolist()}
+    if rule is not None:
+        params["rule"] = rule.to_dict(n_seeds)
+    return params
+
+
 def reference_curve(law: Law | str, radius: float, fiber_length: int | None, seeds: Sequence[int], *,
                     forces=None, rtol: float = 1e-8, executor=None, rule: RealisationRule | None = None,
                     batch: int = 1, **law_params: float) -> Reference3D:
@@ -262,8 +274,7 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     law = as_law(law, **law_params)
     fs = DEFAULT_FORCES if forces is None else np.asarray(forces, dtype=float)
     mapper = map if executor is None else executor.map
-    params = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "rtol": rtol,
-              "forces": fs.tolist()}
+    params = reference_params(str(law.f), radius, fiber_length, fs, rtol, rule, len(seeds))
     m = len(fs)
     if rule is None:
         rows = []
@@ -272,7 +283,6 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
             _log_realisation(radius, row, len(rows), len(seeds), m)
         used, reasons, runs = seeds, ("fixed",) * m, [m] * len(rows)
     else:
-        params["rule"] = rule.to_dict(len(seeds))
         rows, runs, used = [], [], []
         attempts = np.zeros(m, dtype=int)
         open_ = [None] * m

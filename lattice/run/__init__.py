@@ -2,13 +2,14 @@
 reference-data provider.
 """
 
+from .caches import default_scene_cache, SCENE_CACHE
 from .sweep import (SweepError, Task, TaskReport, SweepResult, ParamSpec, resolve_scene, scene_parameters,
                     expand_tasks, run_sweep, aggregate, scalars)
 from .vtk import write_vtk, write_scene_vtk, read_vtk
 from .provider import PROVIDER, CASES, generate, compute, network_from_case
 from .cli import register_scene, add_scene_options, preset_options
 
-__all__ = ["SweepError", "Task", "TaskReport", "SweepResult", "ParamSpec", "resolve_scene",
-           "scene_parameters", "expand_tasks", "run_sweep", "aggregate", "scalars", "write_vtk",
-           "write_scene_vtk", "read_vtk", "PROVIDER", "CASES", "generate", "compute", "network_from_case",
-           "register_scene", "add_scene_options", "preset_options"]
+__all__ = ["default_scene_cache", "SCENE_CACHE", "SweepError", "Task", "TaskReport", "SweepResult",
+           "ParamSpec", "resolve_scene", "scene_parameters", "expand_tasks", "run_sweep", "aggregate",
+           "scalars", "write_vtk", "write_scene_vtk", "read_vtk", "PROVIDER", "CASES", "generate",
+           "compute", "network_from_case", "register_scene", "add_scene_options", "preset_options"]

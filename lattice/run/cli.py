@@ -9,7 +9,6 @@ import contextlib
 import io
 import json
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ from .._lib.memory import keep_freed_memory, peak_memory_mb
 from .._lib.progress import log
 from ..network import check_seed
 from ..scenes import PRESETS, REGISTRY, SCENES, run_scene, write_figures
+from .caches import default_scene_cache
 from .sweep import ParamSpec, expand_tasks, run_sweep, scene_parameters
 from .vtk import write_scene_vtk
 
@@ -181,9 +181,10 @@ def _scene_sweep(args) -> int:
         bar.update(1)
 
     try:
-        result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
-                           threads_per_worker=ns.threads_per_worker, callback=progress,
-                           keep_freed_memory=ns.keep_freed_memory)
+        with _progress_on_stderr(False):
+            result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
+                               threads_per_worker=ns.threads_per_worker, callback=progress,
+                               keep_freed_memory=ns.keep_freed_memory)
     finally:
         bar.close()
     summary = result.summary()
@@ -323,7 +324,7 @@ def _cache_dir(args) -> Path | None:
         return args.cache
     if args.out is not None:
         return args.out / "cache"
-    return Path(os.environ.get("NSIM_CACHE", Path.home() / ".cache" / "nsim" / "lattice"))
+    return default_scene_cache()
 
 
 _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_exponent", "decay_exponent_ci",
@@ -342,21 +343,21 @@ _SUMMARY_KEYS = ("success", "message", "flags", "max_bond_strain", "decay_expone
 
 @contextlib.contextmanager
 def _progress_on_stderr(on: bool):
-    """Show ``lattice.progress`` (INFO) on stderr, each line with the minutes since the start."""
-    if not on:
-        yield
-        return
+    """Show ``lattice.progress`` on stderr: INFO and up, each line with the minutes since the start,
+    when ``on``; otherwise its warnings only (an unusable cache entry, a failed realisation)."""
     start = time.time()
 
     class _Elapsed(logging.Formatter):
         def format(self, record):
-            return f"[{(record.created - start) / 60:6.1f} min] {record.getMessage()}"
+            tag = "warning: " if record.levelno >= logging.WARNING else ""
+            return f"[{(record.created - start) / 60:6.1f} min] {tag}{record.getMessage()}"
 
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_Elapsed())
+    handler.setFormatter(_Elapsed() if on else logging.Formatter("warning: %(message)s"))
+    handler.setLevel(logging.INFO if on else logging.WARNING)
     level, propagate = log.level, log.propagate
     log.addHandler(handler)
-    log.setLevel(logging.INFO)
+    log.setLevel(logging.INFO if on else min(level or logging.WARNING, logging.WARNING))
     log.propagate = False
     try:
         yield

@@ -16,7 +16,8 @@ Each finished task is written atomically (:func:`nsim_theory.atomic.write_atomic
 ``OUT/<scene>_seed-<s>_<key>-<value>..._nsim-<version>_<hash>.json`` holding the task
 (scene, seed, params, library version), the scene's summary and the task's wall time.
 A rerun reuses every file whose stored task is the same and recomputes the rest (missing,
-unreadable or written for another task or version). Non-finite floats are stored as null.
+unreadable or written for another task or version; one that is there but unusable costs a
+warning naming it). Non-finite floats are stored as null.
 
 Workers
 -------
@@ -50,16 +51,18 @@ from nsim_theory.errors import NsimError
 
 from .._lib.memory import keep_freed_memory
 from .._lib.pool import pin_threads, process_pool
+from .._lib.store import EntryError, read_json, warn_unusable
 from ..scenes import SCENES, check_scene
 
 __all__ = ["SweepError", "Task", "TaskReport", "SweepResult", "ParamSpec", "resolve_scene", "scene_parameters",
            "expand_tasks", "run_sweep", "aggregate", "scalars"]
 
-#: scene arguments a sweep never sets (objects, not options)
-#: never sweep options (a scene's ``law=None`` takes a Law object and has no type: not an option
-#: either; a ``law: str`` key such as :func:`lattice.bench.decay.decay_record`'s is)
+#: scene arguments a sweep never sets (objects, not options; a scene's ``law=None`` takes a Law object
+#: and has no type: not an option either; a ``law: str`` key such as :func:`lattice.bench.decay.decay_record`'s is)
 _NOT_OPTIONS = {"seed", "callback", "network", "x0"}
 _DIED = "the worker process died while running this task (killed or crashed)"
+#: the largest task file read back (a scene's summary takes a few kB)
+MAX_TASK_FILE_BYTES = 16 * 2 ** 20
 
 
 class SweepError(NsimError, ValueError):
@@ -101,8 +104,7 @@ class ParamSpec:
             if self.kind is int:
                 return int(text)
             if self.kind is float:
-                value = float(text)
-                return value
+                return float(text)
             return text
         except ValueError:
             raise SweepError(f"{self.name} expects {self.kind.__name__}, got {text!r}") from None
@@ -389,13 +391,31 @@ class _Dask:
 
 
 # ----------------------------------------------------------------------------- the sweep
+def _task_file_problem(doc: Any, spec: dict) -> str | None:
+    """Why ``doc`` is not a finished run of the task ``spec`` (None: it is one)."""
+    if not isinstance(doc, dict):
+        return f"a JSON {type(doc).__name__}, not an object"
+    wall = doc.get("wall_s")
+    for bad, why in ((doc.get("task") != spec, "written for another task or version" if "task" in doc else "no task"),
+                     (not isinstance(doc.get("result"), dict), "no result object"),
+                     (doc.get("success") not in (True, False, None), "success is not true, false or null"),
+                     (isinstance(wall, bool) or not isinstance(wall, (int, float, type(None))), "wall_s not a number")):
+        if bad:
+            return why
+    return None
+
+
 def _load(path: Path, task: Task, version: str) -> dict | None:
-    """The stored record if ``path`` holds a finished run of exactly ``task``, else None."""
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    """The stored record if ``path`` holds a finished run of exactly ``task``, else None (warned if unusable)."""
+    if not path.exists():
         return None
-    if not isinstance(doc, dict) or doc.get("task") != task.spec(version) or not isinstance(doc.get("result"), dict):
+    try:
+        doc = read_json(path, MAX_TASK_FILE_BYTES)
+        problem = _task_file_problem(doc, task.spec(version))
+    except EntryError as exc:
+        problem = str(exc)
+    if problem is not None:
+        warn_unusable(path, problem, "sweep task file", "running the task again")
         return None
     return doc
 
@@ -578,6 +598,3 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     ordered = tuple(run.reports[i] for i in range(len(tasks)))
     return SweepResult(scene, out, version, label, n_workers, threads, ordered, tuple(aggregate(ordered)),
                        time.perf_counter() - t_start)
-
-
-# ----------------------------------------------------------------------------- benchmark

@@ -2,13 +2,18 @@
 from ``cache_dir`` or computed and written there (keyed by law, parameters, seeds, library version
 and :data:`CACHE_EPOCH`); the reference computed beside the scene on a process pool
 (:class:`ReferenceBeside`); and what NSIM calibrates a scene on (:class:`Calibrations`).
+
+The entries are data only (:mod:`lattice._lib.store`): a reference is ``reference-<key>.npz``, a
+macro box ``macro-<geometry>-<key>.npz`` (its arrays) with ``.json`` (its summary), each with its
+kind, schema, key and checksum. An entry is used only after its header, its checksum and the shapes
+of its arrays (against the key: seeds, the reference's forces, the box's strains) are checked;
+anything else is recomputed and replaced after one warning naming the file.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import hashlib
-import io
 import json
 import os
 import time
@@ -19,14 +24,16 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import nsim_theory
-from nsim_theory.atomic import write_atomic
 from nsim_theory.jsonable import jsonable
 
 from .._lib.memory import freed_memory_kept
 from .._lib.pool import process_pool
 from .._lib.progress import log
+from .._lib.store import (EntryError, check_array, read_json_entry, read_npz_entry, warn_unusable,
+                          write_json_entry, write_npz_entry)
+from ..measure import DEFAULT_FORCES
 from ..nsim import (MacroRheology, RealisationRule, Reference3D, calibrate_3d, macro_rheology,
-                    reference_curve, theory_reference)
+                    reference_curve, reference_params, theory_reference)
 from ..solve import backends
 
 __all__ = ["CACHE_EPOCH", "reference_rule", "cached_reference", "ReferenceBeside", "cached_macro", "Calibrations",
@@ -34,14 +41,32 @@ __all__ = ["CACHE_EPOCH", "reference_rule", "cached_reference", "ReferenceBeside
 
 #: The version of the cached numbers, part of every cache key: bump it with any change that alters
 #: what the minimiser, the probes, the reference curve or the macro box return for the same inputs,
-#: so that a result cached by code that computed other numbers is recomputed, not reused.
-CACHE_EPOCH = 5
+#: or how an entry is stored, so that a result cached by code that computed (or stored) it otherwise
+#: is recomputed, not reused, and old and new code never write the same file.
+CACHE_EPOCH = 6
+
+#: the layout of each kind of entry (:mod:`lattice._lib.store`); a header of another schema is foreign
+REFERENCE_SCHEMA = 1
+MACRO_SCHEMA = 1
+_STOP_REASONS = {"fixed", "target", "max", "unreached"}
+
+
+def _keyed(payload: dict) -> dict:
+    """What a cache key is computed from: the entry's inputs, the epoch and the library version."""
+    return jsonable({**payload, "cache_epoch": CACHE_EPOCH, "library_version": nsim_theory.__version__})
 
 
 def _cache_key(kind: str, payload: dict) -> str:
-    text = json.dumps(jsonable({**payload, "cache_epoch": CACHE_EPOCH,
-                                "library_version": nsim_theory.__version__}), sort_keys=True)
+    text = json.dumps(_keyed(payload), sort_keys=True)
     return f"{kind}-{hashlib.sha1(text.encode()).hexdigest()[:16]}"
+
+
+def _write_entry(path: Path, write, *args) -> None:
+    """Write a cache entry; a cache folder that cannot be written costs the entry, not the run."""
+    try:
+        write(path, *args)
+    except OSError as exc:
+        log.warning("cache entry %s not written (%s): the result is used uncached", path, exc.strerror or exc)
 
 
 def reference_rule(p: dict):
@@ -60,20 +85,79 @@ def _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule) -> tuple
     return payload, None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
 
 
+def _reference_arrays(arrays: dict, seeds: tuple, rule) -> dict:
+    """``arrays`` of a cached reference, checked against what it was keyed by (:class:`EntryError`)."""
+    nf = len(DEFAULT_FORCES)
+    forces = check_array(arrays, "forces", "f", (None,))
+    if forces.shape != (nf,):
+        raise EntryError(f"{len(forces)} forces, not the reference's {nf}")
+    if not np.array_equal(forces, DEFAULT_FORCES):
+        raise EntryError("forces that are not the reference's")
+    used = check_array(arrays, "seeds", "iu", (None,))
+    n = len(used)
+    if n == 0 or tuple(int(s) for s in used) != (seeds if rule is None else seeds[:n]):
+        raise EntryError("realisations of other seeds than the key's")
+    shapes = {"forces": ("f", (nf,)), "k_nl": ("f", (nf,)), "log_spread": ("f", (nf,)), "log_sem": ("f", (nf,)),
+              "n_curves": ("iu", (nf,)), "k_nl_each": ("f", (n, nf)), "displacements_each": ("f", (n, nf)),
+              "k0_each": ("f", (n,)), "seeds": ("iu", (n,))}
+    for pair in (("forces_run", "cpu_each"), ("failed_seeds", "failed_errors")):
+        if (pair[0] in arrays) != (pair[1] in arrays):
+            raise EntryError(f"array {pair[0]!r} or {pair[1]!r} without the other")
+    if "stop_reason" in arrays:
+        shapes["stop_reason"] = ("U", (nf,))
+    if "forces_run" in arrays:
+        shapes.update(forces_run=("iu", (n,)), cpu_each=("f", (n,)))
+    if "failed_seeds" in arrays:
+        m = len(arrays["failed_seeds"])
+        shapes.update(failed_seeds=("iu", (m,)), failed_errors=("U", (m,)))
+    extra = sorted(set(arrays) - set(shapes))
+    if extra:
+        raise EntryError(f"unexpected arrays {', '.join(map(repr, extra[:3]))}")
+    for name, (kinds, shape) in shapes.items():
+        check_array(arrays, name, kinds, shape)
+    if "stop_reason" in arrays and not set(arrays["stop_reason"].tolist()) <= _STOP_REASONS:
+        raise EntryError("unknown stop reasons")
+    if "failed_seeds" in arrays and not set(arrays["failed_seeds"].tolist()) <= set(used.tolist()):
+        raise EntryError("failed seeds that are not among its seeds")
+    return arrays
+
+
+def _read_reference(path: Path | None, payload: dict, seeds: tuple, rule) -> Reference3D | None:
+    """The cached reference in ``path``; None if there is none, or (after one warning) if it is unusable."""
+    if path is None or not path.exists():
+        return None
+    try:
+        arrays = _reference_arrays(read_npz_entry(path, "reference", REFERENCE_SCHEMA, _keyed(payload)),
+                                   tuple(seeds), rule)
+        return Reference3D.from_arrays(arrays, reference_params(payload["law"], payload["radius"],
+                                                                payload["fiber_length"], rule=rule, n_seeds=len(seeds)))
+    except EntryError as exc:
+        warn_unusable(path, exc)
+        return None
+
+
 def cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None, pool=None):
     """The reference curve from the cache, else computed (its realisations on ``pool``, or on a
     spawn pool of ``workers`` processes when > 1) and cached."""
     payload, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
     t0 = time.perf_counter()
-    log.info("reference curve R = %g, L_f = %s, %d seeds: %s", radius, fiber_length, len(seeds),
-             f"read from {path}" if path is not None and path.exists() else
-             f"computing on {workers} process{'es' if workers > 1 else ''}")
-    if path is not None and path.exists():
-        with np.load(path) as z:
-            ref = Reference3D.from_arrays(dict(z), payload)
-        timings["reference_s"] = round(time.perf_counter() - t0, 3)
-        timings["reference_cached"] = True
+    ref = _read_reference(path, payload, seeds, rule)
+    if ref is not None:
+        log.info("reference curve R = %g, L_f = %s, %d seeds: read from %s", radius, fiber_length, len(seeds), path)
+        _reference_timings(timings, t0, True)
         return ref
+    return _computed_reference(law, radius, fiber_length, seeds, rule, payload, path, timings, t0, workers, pool)
+
+
+def _reference_timings(timings: dict, t0: float, cached: bool) -> None:
+    timings["reference_s"] = round(time.perf_counter() - t0, 3)
+    timings["reference_cached"] = cached
+
+
+def _computed_reference(law, radius, fiber_length, seeds, rule, payload, path, timings, t0, workers=1, pool=None):
+    """The reference curve computed (on ``pool``, or a spawn pool of ``workers`` > 1) and cached in ``path``."""
+    log.info("reference curve R = %g, L_f = %s, %d seeds: computing on %d process%s", radius, fiber_length,
+             len(seeds), workers, "es" if workers > 1 else "")
     if pool is not None:
         ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers)
     elif workers > 1:
@@ -83,9 +167,8 @@ def cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, worke
         ref = reference_curve(law, radius, fiber_length, seeds, rule=rule)
     timings["reference_workers"] = int(workers)
     if path is not None:
-        _save_npz(path, ref.arrays())
-    timings["reference_s"] = round(time.perf_counter() - t0, 3)
-    timings["reference_cached"] = False
+        _write_entry(path, write_npz_entry, "reference", REFERENCE_SCHEMA, _keyed(payload), ref.arrays())
+    _reference_timings(timings, t0, False)
     return ref
 
 
@@ -117,17 +200,24 @@ class ReferenceBeside:
 
     def __enter__(self) -> "ReferenceBeside":
         law, radius, fiber_length, seeds, cache_dir, timings, workers, rule = self._args
-        _, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
-        if workers > 1 and not (path is not None and path.exists()):
+        payload, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
+        t0 = time.perf_counter()
+        self._value = _read_reference(path, payload, seeds, rule)
+        if self._value is not None:
+            log.info("reference curve R = %g, L_f = %s, %d seeds: read from %s", radius, fiber_length,
+                     len(seeds), path)
+            _reference_timings(timings, t0, True)
+        elif workers > 1:
             self._pool = _reference_pool(workers)
             backends()          # loads MKL (PARDISO) now: threadpoolctl limits only what is loaded
             self._limits = threadpool_limits(limits=max(1, (os.cpu_count() or 1) - workers))
             self._thread = cf.ThreadPoolExecutor(1, thread_name_prefix="nsim-reference")
-            self._future = self._thread.submit(cached_reference, *self._args, pool=self._pool)
+            self._future = self._thread.submit(_computed_reference, law, radius, fiber_length, seeds, rule, payload,
+                                               path, timings, t0, workers, self._pool)
             timings["reference_beside"] = True
             log.info("reference curve: the macro box and the scene go on beside it in this process")
         else:
-            self._value = cached_reference(*self._args)
+            self._value = _computed_reference(law, radius, fiber_length, seeds, rule, payload, path, timings, t0)
         return self
 
     def result(self):
@@ -175,6 +265,55 @@ class ReferenceBeside:
             proc.terminate()
 
 
+def _read_macro(base: Path | None, payload: dict, strains: np.ndarray, geometry: str) -> MacroRheology | None:
+    """The cached macro box at ``base`` (``.npz`` and ``.json``); None if there is none, or (after
+    one warning naming the first file at fault) if it is unusable."""
+    if base is None:
+        return None
+    npz, doc = base.with_suffix(".npz"), base.with_suffix(".json")
+    if not (npz.exists() or doc.exists()):
+        return None
+    key, n = _keyed(payload), len(strains)
+    try:
+        arrays = read_npz_entry(npz, "macro-arrays", MACRO_SCHEMA, key)
+        if set(arrays) != {"strains", "stress", "stress_tensors", "converged"}:
+            raise EntryError(f"arrays {', '.join(sorted(arrays))[:80]}, not the box's")
+        for name, kinds, shape in (("strains", "f", (n,)), ("stress", "f", (n,)),
+                                   ("stress_tensors", "f", (n, 3, 3)), ("converged", "b", (n,))):
+            check_array(arrays, name, kinds, shape)
+        if not np.array_equal(arrays["strains"], strains):
+            raise EntryError("strains that are not the key's")
+    except EntryError as exc:
+        warn_unusable(npz, exc)
+        return None
+    try:
+        summary = _macro_summary(read_json_entry(doc, "macro-summary", MACRO_SCHEMA, key), geometry)
+    except EntryError as exc:
+        warn_unusable(doc, exc)
+        return None
+    return MacroRheology.from_arrays(arrays, summary)
+
+
+def _macro_summary(summary, geometry: str) -> dict:
+    """A cached macro box's summary, checked to hold what :meth:`MacroRheology.from_arrays` reads."""
+    def number(v):          # None stands for a non-finite value (jsonable)
+        return v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+    if not isinstance(summary, dict):
+        raise EntryError("a summary that is not a JSON object")
+    if summary.get("geometry") != geometry:
+        raise EntryError(f"a box of geometry {str(summary.get('geometry'))[:30]!r}, not {geometry!r}")
+    checks = {"max_relative_residual": number, "max_local_residual": number, "wall_s": number,
+              "nodes": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+              "bonds": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+              "params": lambda v: isinstance(v, dict),
+              "failures": lambda v: isinstance(v, list) and all(isinstance(f, str) for f in v)}
+    for name, ok in checks.items():
+        if name not in summary or not ok(summary[name]):
+            raise EntryError(f"summary field {name!r} missing or of the wrong type")
+    return summary
+
+
 def cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timings, key="macro"):
     """The macro box (:func:`lattice.nsim.macro_rheology` over ``strains`` strains up to 0.46) from
     the cache, else computed and cached; ``timings`` gets ``{key}_s`` and ``{key}_cached``."""
@@ -183,26 +322,21 @@ def cached_macro(law, n, fiber_length, strains, geometry, seed, cache_dir, timin
                "geometry": geometry, "seed": int(seed)}
     t0 = time.perf_counter()
     base = None if cache_dir is None else Path(cache_dir) / _cache_key(f"macro-{geometry}", payload)
-    if base is not None and base.with_suffix(".npz").exists() and base.with_suffix(".json").exists():
-        with np.load(base.with_suffix(".npz")) as z:
-            mac = MacroRheology.from_arrays(dict(z), json.loads(base.with_suffix(".json").read_text()))
+    mac = _read_macro(base, payload, g, geometry)
+    if mac is not None:
         timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
         timings[f"{key}_cached"] = True
         return mac
     log.info("macro box %d^3 %s, L_f = %s, %d strains: computing", n, geometry, fiber_length, int(strains))
     mac = macro_rheology(law, n, geometry, strains=g, fiber_length=fiber_length, seed=seed)
     if base is not None:
-        _save_npz(base.with_suffix(".npz"), mac.arrays())
-        write_atomic(base.with_suffix(".json"), json.dumps(jsonable(mac.to_dict())))
+        _write_entry(base.with_suffix(".npz"), write_npz_entry, "macro-arrays", MACRO_SCHEMA, _keyed(payload),
+                     mac.arrays())
+        _write_entry(base.with_suffix(".json"), write_json_entry, "macro-summary", MACRO_SCHEMA, _keyed(payload),
+                     jsonable(mac.to_dict()))
     timings[f"{key}_s"] = round(time.perf_counter() - t0, 3)
     timings[f"{key}_cached"] = False
     return mac
-
-
-def _save_npz(path: Path, arrays: dict) -> None:
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    write_atomic(path, buf.getvalue())
 
 
 class Calibrations:
