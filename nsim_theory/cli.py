@@ -127,7 +127,9 @@ def dump_json(obj: object) -> None:
 
 
 def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
-    """``["mu=50", "n=3"]`` -> ``{"mu": 50.0, "n": 3.0}`` with an error naming the bad pair."""
+    """``["mu=50", "n=3"]`` -> ``{"mu": 50.0, "n": 3.0}`` with an error naming the bad pair; a value
+    float64 cannot carry (``1e400``, ``1e-400``, which ``float`` would make inf or 0) is refused."""
+    from .magnitudes import number_text_problem, short
     out: dict[str, float] = {}
     for pair in pairs or ():
         name, sep, value = pair.partition("=")
@@ -136,7 +138,10 @@ def parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
                 raise ValueError
             out[name.strip()] = float(value)
         except ValueError:
-            raise NsimError(f"--param expects NAME=VALUE with a number, got {pair!r}") from None
+            raise NsimError(f"--param expects NAME=VALUE with a number, got {short(pair)!r}") from None
+        problem = number_text_problem(value)
+        if problem:
+            raise NsimError(f"--param {short(name.strip(), 40)}: {problem}")
     return out
 
 

@@ -6,7 +6,10 @@ Bad input is an exception; a computation that ran but did not converge is data
 
 from __future__ import annotations
 
+import re
+
 __all__ = [
+    "abbreviate_numbers",
     "NsimError",
     "LawError",
     "ParseError",
@@ -18,8 +21,24 @@ __all__ = [
 ]
 
 
+#: a run of digits too long to read in a message (a 30-digit reference value is not one)
+_LONG_DIGITS = re.compile(r"\d{40,}")
+
+
+def abbreviate_numbers(text: str) -> str:
+    """``text`` with every run of 40 or more digits shortened to its first and last digits and its
+    length: ``1000...000 (401 digits)``."""
+    return _LONG_DIGITS.sub(lambda m: f"{m[0][:4]}...{m[0][-3:]} ({len(m[0])} digits)", text)
+
+
 class NsimError(Exception):
-    """Base class of every error raised on purpose by nsim."""
+    """Base class of every error raised on purpose by nsim. A message's long runs of digits are
+    abbreviated (:func:`abbreviate_numbers`): a law's numbers may have hundreds of digits."""
+
+    def __init__(self, *args: object) -> None:
+        if len(args) == 1 and isinstance(args[0], str):
+            args = (abbreviate_numbers(args[0]),)
+        super().__init__(*args)
 
 
 class LawError(NsimError, ValueError):

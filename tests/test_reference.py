@@ -269,7 +269,7 @@ def test_exact_strings_compare_as_values():
     assert check(cand, ref, rtol=1e-15).success
     cand["cases"][0]["terms"][0]["coefficient"] = "__import__('os')"
     rep = check(cand, ref)
-    assert not rep.success and "is not the reference" in rep.failed[0].failures[0]
+    assert not rep.success and "cannot be parsed" in rep.failed[0].failures[0]
 
 
 def test_flag_conflicts_and_bad_values_are_refused(exported, capsys):

@@ -2,7 +2,9 @@
 
 Each case stores everything another implementation needs (nodes, bonds, the law, which
 nodes are fixed and where, the initial positions) and our outputs: the equilibrium
-energy, k_lin at listed nodes and the local stress there. Registered in the
+energy, k_lin at listed nodes and the local stress there. The energy is evaluated at the
+equilibrium in mpmath (:func:`exact_energy`), so every digit it prints is exact: float64 loses
+digits to cancellation in E (``-x - log1p(-x)`` on a buckling branch, ``expm1(mu x)/mu - x``). Registered in the
 ``nsim.reference_providers`` group, so nsim_theory finds it without importing lattice.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+import mpmath
 import numpy as np
 
 from nsim_theory.errors import ConvergenceError
@@ -21,12 +24,14 @@ from ..measure import directions_to_center, linear_stiffness, local_stress
 from ..network import Network, SpringEnergy, contracted_ball, fcc_sphere, fixed_shell, prestrain_111
 from ..solve import minimize
 
-__all__ = ["PROVIDER", "CASES", "generate", "compute", "network_from_case"]
+__all__ = ["PROVIDER", "CASES", "ENERGY_DIGITS", "generate", "compute", "network_from_case", "exact_energy"]
 
 #: the solver tolerance of the reference (far below the tolerances a candidate must meet)
 _RTOL, _ATOL = 1e-13, 1e-14
 TOLERANCE = {"energy": {"rel": 1e-8}, "k_lin": {"rel": 1e-6}}
 STRESS_TOLERANCE = 1e-6      # times the largest listed stress component: the absolute tolerance
+#: digits at which the equilibrium energy is evaluated before it is rounded once to float64
+ENERGY_DIGITS = 40
 
 #: (case name, description, law, law params, network args, boundary)
 CASES = (
@@ -63,8 +68,23 @@ def _solve(energy: SpringEnergy, x0: np.ndarray, fixed: np.ndarray, probe: list[
     return res, x, dirs, k, sig
 
 
-def _outputs(res, dirs, k, sig, probe, stress_nodes) -> dict:
-    return {"energy": float(res.energy),
+def exact_energy(energy: SpringEnergy, x: np.ndarray, digits: int = ENERGY_DIGITS) -> float:
+    """The network's energy sum E(l - 1) at the positions ``x`` (taken as exact), bond vectors,
+    lengths and the law's energy E evaluated in mpmath at ``digits`` digits, rounded once to float64."""
+    x = np.asarray(x, dtype=float)
+    offset = None if energy.box is None else energy.network.shifts @ energy.box
+    with mpmath.workdps(digits):
+        e = energy.law.mp.energy
+        total = mpmath.mpf(0)
+        for b, (i, j) in enumerate(energy.network.bonds):
+            d = [mpmath.mpf(float(x[j, c])) - mpmath.mpf(float(x[i, c]))
+                 + (0 if offset is None else mpmath.mpf(float(offset[b, c]))) for c in range(3)]
+            total += e(mpmath.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) - 1)
+        return float(total)
+
+
+def _outputs(energy: SpringEnergy, res, dirs, k, sig, probe, stress_nodes) -> dict:
+    return {"energy": exact_energy(energy, res.positions),
             "k_lin": [{"node": int(n), "direction": [float(v) for v in d], "k": float(kk)}
                       for n, d, kk in zip(probe, dirs, k)],
             "local_stress": [{"node": int(n), "stress": s.tolist()} for n, s in zip(stress_nodes, sig)],
@@ -97,7 +117,7 @@ def _case(name, description, law_name, params, net_args, boundary) -> dict:
             "boundary": {"fixed": [int(i) for i in np.flatnonzero(fixed)],
                          "fixed_positions": bnd.positions[fixed].tolist(),
                          "initial_positions": bnd.positions.tolist(), "description": how},
-            "outputs": _outputs(res, dirs, k, sig, probe, stress_nodes)}
+            "outputs": _outputs(energy, res, dirs, k, sig, probe, stress_nodes)}
 
 
 def generate(quick: bool = False, progress: Callable[[str], None] | None = None) -> list[dict]:
@@ -126,7 +146,7 @@ def compute(case: dict) -> dict:
     dirs = np.asarray([k["direction"] for k in case["outputs"]["k_lin"]], dtype=float)
     k = linear_stiffness(energy, res.positions, fixed, np.asarray(probe), dirs, method="direct").k
     sig = local_stress(energy, res.positions)[stress_nodes]
-    return {**case, "outputs": _outputs(res, dirs, k, sig, probe, stress_nodes)}
+    return {**case, "outputs": _outputs(energy, res, dirs, k, sig, probe, stress_nodes)}
 
 
 PROVIDER = Provider("lattice", ("lattice",), generate, compute)

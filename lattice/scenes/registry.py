@@ -23,7 +23,8 @@ from .results import SceneRun
 from .runners import (run_ellipsoid_cell, run_homogeneous_prestrain, run_macro_calibration,
                       run_pinned_sphere, run_reference_curve)
 
-__all__ = ["SceneEntry", "REGISTRY", "SCENES", "scene_entry", "check_scene", "run_scene"]
+__all__ = ["SceneEntry", "REGISTRY", "SCENES", "scene_entry", "check_scene", "run_scene",
+           "refuse_law_nsim_cannot_use", "STIFFENING_TOLERANCE"]
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,9 @@ class SceneEntry:
     """One scene: its name, a one-line description, its runner (``runner(p, law, seed, cache_dir,
     timings, workers)``, :mod:`lattice.scenes.runners`), and for a scene that builds one network its
     builder (:mod:`lattice.scenes.builders`) with the geometry check (:mod:`lattice.scenes.checks`)
-    that :func:`check_scene` calls on the builder's ``check_args``."""
+    that :func:`check_scene` calls on the builder's ``check_args``. ``calibrates``: the scene
+    calibrates NSIM on the law (every scene but the reference curve, which only measures), so it
+    needs a law whose odd part stiffens."""
 
     name: str
     description: str
@@ -39,6 +42,7 @@ class SceneEntry:
     builder: Callable[..., Any] | None = None
     check: Callable[..., None] | None = None
     check_args: tuple[str, ...] = ()
+    calibrates: bool = True
 
 
 #: scene name -> its record
@@ -52,7 +56,7 @@ REGISTRY: dict[str, SceneEntry] = {e.name: e for e in (
                "Fig. 3: a rigid ellipsoidal cell contracted along (111), force and torque balanced",
                run_ellipsoid_cell, ellipsoid_cell, check_ellipsoid_cell, ("radius", "contraction", "semi_axes")),
     SceneEntry("reference-curve", "SI §2: the remote k_nl(F) of an unstressed network over realisations",
-               run_reference_curve),
+               run_reference_curve, calibrates=False),
     SceneEntry("macro-calibration",
                "SI §3.4 / Fig. 8: a periodic box under isotropic, uniaxial, volume-conserving strain",
                run_macro_calibration),
@@ -102,6 +106,24 @@ def _scene_law(law, mu: float, law_params: dict, domain: tuple[float, float] | N
     return Law(law, domain=domain, **law_params)
 
 
+#: a law whose odd part's slope never rises above f~'(0) by more than this does not stiffen
+STIFFENING_TOLERANCE = 1e-9
+
+
+def refuse_law_nsim_cannot_use(name: str, law: Law) -> None:
+    """Refuse, before any long work, a law NSIM cannot read in scene ``name``: one that softens
+    (every scene), or whose odd part is linear, so k_nl = f~' is constant (the scenes that calibrate
+    NSIM: the calibration needs a range where the network stiffens). One line naming the scene."""
+    try:
+        curve = theory_reference(law, 1.0, points=40)
+    except DomainError as exc:
+        raise DomainError(f"scene {name!r}: {exc}") from None
+    if REGISTRY[name].calibrates and float(curve.k_nl_pN_per_um.max()) <= 1.0 + STIFFENING_TOLERANCE:
+        raise DomainError(f"scene {name!r}: NSIM does not apply to f(x) = {law.f}: its odd part is linear, so "
+                          "k_nl = f~' is constant and no probe stiffens, and NSIM reads stress from stiffening "
+                          "(k_lin > k0); the reference-curve scene measures such a network")
+
+
 def run_scene(name: str, preset: str = "default", *, law=None, params: dict | None = None, seed: int = 0,
               cache_dir: str | Path | None = None, domain: tuple[float, float] | None = None,
               workers: int = 1) -> SceneRun:
@@ -123,7 +145,7 @@ def run_scene(name: str, preset: str = "default", *, law=None, params: dict | No
     if law is not None and params and "mu" in params:     # an explicit mu belongs to the given law
         law_params = dict(law_params, mu=params["mu"])
     the_law = _scene_law(law, p.get("mu", 50.0), law_params, domain)
-    theory_reference(the_law, 1.0, points=40)   # NSIM cannot read, is refused before the long run
+    refuse_law_nsim_cannot_use(name, the_law)
     timings: dict = {}
     success, message, results, arrays, scene = REGISTRY[name].runner(p, the_law, int(seed), cache_dir, timings,
                                                                      int(workers))

@@ -26,7 +26,10 @@ def register(sub) -> None:
     ch.add_argument("file", type=Path, metavar="FILE")
     ch.add_argument("--reference", type=Path, metavar="REF", help="compare with this reference file "
                                                                    "instead of the shipped one")
-    ch.add_argument("--rtol", type=float, help="replace every case's relative tolerance")
+    ch.add_argument("--rtol", type=float, help="replace every relative tolerance (F_eff, series, limits, energy, "
+                                               "k_lin); absolute ones stay")
+    ch.add_argument("--atol", type=float, help="replace every absolute tolerance (the local stresses); relative "
+                                               "ones stay")
     ch.add_argument("--json", action="store_true", help="print the per-case results as JSON")
     ch.add_argument("--failures-only", action="store_true", help="print only the failing cases and the summary")
     ch.set_defaults(handler=_check)
@@ -58,13 +61,14 @@ def _check(args: argparse.Namespace) -> int:
     from ..cli import dump_json
     from .compare import check
     from .document import load, read
-    if args.rtol is not None and not args.rtol >= 0:
-        raise NsimError(f"--rtol must be >= 0, got {args.rtol}")
+    for flag, value in (("--rtol", args.rtol), ("--atol", args.atol)):
+        if value is not None and not value >= 0:
+            raise NsimError(f"{flag} must be >= 0, got {value}")
     if args.json and args.failures_only:
         raise NsimError("--json and --failures-only are exclusive (the JSON lists every case)")
     candidate = read(args.file)
     reference = read(args.reference) if args.reference else load()
-    report = check(candidate, reference, rtol=args.rtol)
+    report = check(candidate, reference, rtol=args.rtol, atol=args.atol)
     if args.json:
         dump_json({"success": report.success, "summary": report.summary(),
                    "cases": [r.__dict__ | {"failures": list(r.failures)} for r in report.results]})

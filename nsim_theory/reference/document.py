@@ -41,6 +41,31 @@ def _where(path) -> str:
     return out or "(top level)"
 
 
+def _fields(names: list) -> str:
+    quoted = ", ".join(repr(n) for n in names)
+    return quoted if len(names) == 1 else f"the fields {quoted}"
+
+
+def _reason(error) -> str:
+    """A schema error as a reason, not a dump of the offending object: a choice between sets of
+    fields (a point has ``error`` or its values) says which it has both, or neither, of."""
+    choices = error.validator_value if error.validator == "oneOf" else None
+    if (isinstance(error.instance, dict) and isinstance(choices, list)
+            and all(set(c) == {"required"} for c in choices)):
+        sets = [list(c["required"]) for c in choices]
+        full = [names for names in sets if all(n in error.instance for n in names)]
+        if len(full) > 1:
+            return f"carries both {' and '.join(_fields(n) for n in full)}: give one or the other, not both"
+        lacking = [n for names in sets if any(m in error.instance for m in names)
+                   for n in names if n not in error.instance]
+        return (f"carries neither {' nor '.join(_fields(n) for n in sets)}"
+                + (f" (it lacks {', '.join(map(repr, lacking))})" if lacking else ""))
+    shown = repr(error.instance)
+    if len(shown) > 60 and error.message.startswith(shown):
+        return f"this {type(error.instance).__name__}" + error.message[len(shown):]
+    return error.message
+
+
 def validate(doc: object, *, source: str = "document") -> dict:
     """Raise :class:`ReferenceFormatError` naming the first problem, else return ``doc``.
 
@@ -50,7 +75,8 @@ def validate(doc: object, *, source: str = "document") -> dict:
     validator = jsonschema.Draft202012Validator(schema())
     error = jsonschema.exceptions.best_match(validator.iter_errors(doc))
     if error is not None:
-        msg = error.message if len(error.message) <= 160 else error.message[:157] + "..."
+        msg = _reason(error)
+        msg = msg if len(msg) <= 160 else msg[:157] + "..."
         raise ReferenceFormatError(f"{source}: {_where(error.absolute_path)}: {msg}")
     seen = set()
     for i, case in enumerate(doc["cases"]):
