@@ -341,12 +341,12 @@ class Form:
         df = self.df.xreplace(rep)
         if sp.count_ops(df) > 80:
             return False, "proof that f' > 0: skipped (expression too large)"
-        from .shape_cache import cached_step
+        from .shape_cache import BOOL, STR, cached_step, tuple_of
 
         def compute():
             out = bounded(lambda: bool(sp.simplify(df).is_positive), seconds=2.0, what="proof that f' > 0")
             return (bool(out.value), out.note), out.ok
-        return cached_step("proof", (df,), compute)
+        return cached_step("proof", (df,), compute, tuple_of(BOOL, STR))
 
     @lru_cache(maxsize=32)
     def antiderivative(self, signs: tuple) -> Bounded:
@@ -359,12 +359,12 @@ class Form:
             if anti.has(sp.Integral):
                 raise ValueError("no closed-form antiderivative")
             return anti
-        from .shape_cache import cached_step
+        from .shape_cache import EXPR, STR, cached_step, optional, record
 
         def compute():
             got = bounded(integrate, what="symbolic energy")
             return got, got.ok or "sympy could not" in got.note
-        return cached_step("antiderivative", (e,), compute)
+        return cached_step("antiderivative", (e,), compute, record(Bounded, value=optional(EXPR), note=STR))
 
 
 @lru_cache(maxsize=512)

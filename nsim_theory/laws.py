@@ -21,8 +21,8 @@ from .catalog import CATALOG, polynomial_expression
 from .calculus import classical_diff
 from .domain import law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
-from .forms import (Form, bind_mpmath, bind_numpy, bounded, form_of, is_zero, mp_number, mp_value, signed_symbols,
-                    sup_numeric)
+from .forms import (Bounded, Form, bind_mpmath, bind_numpy, bounded, form_of, is_zero, mp_number, mp_value,
+                    signed_symbols, sup_numeric)
 from .parsing import X, parse_law_expression
 
 __all__ = ["Law", "NumericView", "X", "as_law", "clear_shape_caches"]
@@ -48,12 +48,12 @@ def _sup_limit(piece: sp.Expr, end: sp.Expr, symbols: tuple, signs: tuple):
     rep = dict(zip(symbols, signs))
     back = {v: k for k, v in rep.items() if isinstance(v, sp.Symbol)}
     signed, end_s = piece.xreplace(rep), sp.sympify(end).xreplace(rep)
-    from .shape_cache import cached_step
+    from .shape_cache import EXPR, STR, cached_step, optional, record
 
     def compute():
         got = bounded(lambda: sp.limit(signed, X, end_s, "-"), seconds=2.0, what="sup f (limit)")
         return got, got.ok
-    got = cached_step("sup", (signed, end_s), compute)
+    got = cached_step("sup", (signed, end_s), compute, record(Bounded, value=optional(EXPR), note=STR))
     if got.ok and got.value.has(sp.Limit):
         return type(got)(None, "sup f: sympy gave no limit")
     return got if not got.ok else type(got)(got.value.xreplace(back))

@@ -41,12 +41,12 @@ def test_a_law_served_from_the_family_plan_on_disk_gives_the_values_of_a_law_pre
     with shape_cache.using(tmp_path):
         clear_shape_caches()
         N.evaluate(law_from_family(family, **first), [1.0])
-        assert list(tmp_path.rglob("rewrites-*.pickle"))
+        assert list(tmp_path.rglob("rewrites-*.json"))
         clear_shape_caches()
         real = kernels.rewrites
 
         def rewrites(expr):
-            stored = tmp_path / shape_cache._fingerprint() / f"rewrites-{shape_cache._key('rewrites', (expr,))}.pickle"
+            stored = shape_cache.entry_path("rewrites", (expr,), tmp_path)
             assert not stored.is_file(), f"kernel rewrites of {expr} computed again although on disk"
             return real(expr)       # not stored: its first run was cut by a time limit
         monkeypatch.setattr(kernels, "rewrites", rewrites)

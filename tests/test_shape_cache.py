@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import pickle
+import json
+import logging
 
 import numpy as np
 import pytest
@@ -27,8 +28,8 @@ def test_a_step_is_stored_and_then_read_instead_of_computed(cache, monkeypatch):
     mu = sp.Symbol("mu", real=True)
     expr = sp.exp(mu * X) - 1 + X ** 3          # a shape no other test uses
     first = kernels.candidate_forms(expr)
-    files = list(cache.rglob("rewrites-*.pickle"))
-    assert len(files) == 1 and pickle.loads(files[0].read_bytes()) == first
+    files = list(cache.rglob("rewrites-*.json"))
+    assert len(files) == 1 and json.loads(files[0].read_text())["kind"] == "rewrites"
 
     def fail(_):
         raise AssertionError("computed again although stored")
@@ -40,8 +41,8 @@ def test_a_step_is_stored_and_then_read_instead_of_computed(cache, monkeypatch):
 def test_a_changed_library_or_an_empty_dir_setting_starts_afresh(cache, monkeypatch):
     expr = sp.sinh(sp.Symbol("a", positive=True) * X) + X
     kernels.candidate_forms(expr)
-    assert list(cache.rglob("rewrites-*.pickle"))
-    monkeypatch.setattr(shape_cache, "_fingerprint", lambda: "another-version")
+    assert list(cache.rglob("rewrites-*.json"))
+    monkeypatch.setattr(shape_cache, "fingerprint", lambda: "another-version")
     calls = []
     real = kernels.rewrites
     monkeypatch.setattr(kernels, "rewrites", lambda e: calls.append(e) or real(e))
@@ -53,12 +54,17 @@ def test_a_changed_library_or_an_empty_dir_setting_starts_afresh(cache, monkeypa
     assert len(calls) == 2
 
 
-def test_an_unreadable_entry_is_recomputed(cache):
+def test_an_unreadable_entry_is_recomputed_and_replaced_with_a_warning(cache, caplog):
     expr = sp.cosh(sp.Symbol("b", positive=True) * X) - 1 + X
     first = kernels.candidate_forms(expr)
-    (path,) = cache.rglob("rewrites-*.pickle")
-    path.write_bytes(b"not a pickle")
-    assert kernels.candidate_forms(expr) == first
+    (path,) = cache.rglob("rewrites-*.json")
+    good = path.read_bytes()
+    path.write_bytes(b"not json")
+    with caplog.at_level(logging.WARNING, logger="nsim_theory.cache"):
+        assert kernels.candidate_forms(expr) == first
+    assert [r.getMessage() for r in caplog.records] == [
+        f"symbolic cache entry {path}: not JSON (truncated or another format); computed again"]
+    assert path.read_bytes() == good
 
 
 def test_laws_prepared_from_the_disk_cache_give_the_same_values(cache):
@@ -68,7 +74,7 @@ def test_laws_prepared_from_the_disk_cache_give_the_same_values(cache):
     sigma = np.logspace(-8, 4, 13)
     clear_shape_caches()
     built = N.evaluate(law_from_family("exponential", k0=1.7, mu=13.629), sigma).feff
-    assert list(cache.rglob("*.pickle"))
+    assert list(cache.rglob("*.json"))
     clear_shape_caches()
     served = N.evaluate(law_from_family("exponential", k0=1.7, mu=13.629), sigma).feff
     np.testing.assert_array_equal(built, served)

@@ -12,7 +12,8 @@ __all__ = ["generated_pages", "write_pages", "stale_pages", "HAND_PAGES"]
 HAND_PAGES = (("The lattice: 3D spring networks", "lattice.md"), ("Inference on measured data", "inference.md"),
               ("The numeric F_eff evaluator", "numeric.md"), ("Reference data for other implementations",
                                                               "reference-data.md"),
-              ("Benchmarks", "benchmarks/index.md"), ("Code layout: layers and contracts", "design.md"))
+              ("Benchmarks", "benchmarks/index.md"), ("The disk caches: sharing and clearing", "caches.md"),
+              ("Code layout: layers and contracts", "design.md"))
 
 
 def _home(verdicts) -> str:

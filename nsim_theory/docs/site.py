@@ -35,7 +35,7 @@ def config(docs_dir: Path, site_dir: Path) -> dict:
                 {"Derivation of SI §4": ["derivation/index.md"] + [f"derivation/step-{k}.md" for k in STEPS]},
                 {"Claims": "claims-table.md"}, {"Catalog": "catalog.md"},
                 {"Lattice (3D)": "lattice.md"}, {"NSIM in 3D": "nsim3d.md"}, {"Inference": "inference.md"}, {"Numeric F_eff": "numeric.md"},
-                {"Reference data": "reference-data.md"}, {"Code layout": "design.md"},
+                {"Reference data": "reference-data.md"}, {"Disk caches": "caches.md"}, {"Code layout": "design.md"},
                 {"Benchmarks": ["benchmarks/index.md",
                                 {"Beyond the paper's size (R = 40, 55)": "benchmarks/lattice-large.md"}]},
                 {"API": "api/index.md"}],

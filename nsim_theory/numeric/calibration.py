@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import LawError
 from ..forms import bind_mpmath
-from ..shape_cache import cached_step
+from ..shape_cache import cached_step, int_in
 from .codes import EPS
 from .horner import horner
 from .kernels import Kernel, KernelForms, bind
@@ -136,7 +136,7 @@ def _choice(kf: KernelForms, floats: tuple, grid: np.ndarray, ref: Callable[[], 
             except Exception:  # a form numpy cannot evaluate scores last
                 scores[i] = (grid.size + 1, math.inf)
         return (min(scores, key=scores.__getitem__) if scores else -1), True
-    return cached_step("form-choice", (kf.expr, kf.params, *kf.forms), compute)
+    return cached_step("form-choice", (kf.expr, kf.params, *kf.forms), compute, int_in(-1, len(kf.forms) - 1))
 
 
 def calibrate(name: str, kf: "KernelForms", floats: tuple, exact: tuple, taylor: list | None,

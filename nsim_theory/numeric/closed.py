@@ -16,7 +16,7 @@ from sympy.codegen.rewriting import optimize, optims_c99
 from ..errors import NsimError
 from ..forms import bounded
 from ..laws import X
-from ..shape_cache import cached_step
+from ..shape_cache import EXPR, STR, cached_step, dict_of, optional, tuple_of
 from .codes import EPS, OK
 from .kernels import bind, float64_callable
 from .plan import Deferred
@@ -77,6 +77,11 @@ def _invert_tree(expr: sp.Expr, target: sp.Expr) -> sp.Expr | None:
     return None
 
 
+#: the value of the tree inversion: per chain function (F_eff, k_lin, x_eff) its expression as
+#: derived and its stable rewrite in x, or None; and a note
+_CLOSED = tuple_of(optional(dict_of(tuple_of(EXPR, EXPR), ("feff", "k_lin", "x_eff"))), STR)
+
+
 @lru_cache(maxsize=256)
 def tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> tuple[dict | None, str]:
     """A closed form of the chain by inverting single-occurrence expressions (cheap, no solve),
@@ -109,7 +114,7 @@ def tree_closed_form(fR: sp.Expr, fL: sp.Expr, params: tuple, signs: tuple) -> t
     def compute():
         got = bounded(derive, what="closed form (tree inversion)")
         return (got.value, got.note), got.ok
-    exprs, note = cached_step("closed", (fR, fL, params, signs), compute)
+    exprs, note = cached_step("closed", (fR, fL, params, signs), compute, _CLOSED)
     if exprs is None:
         return None, note
     return {k: (str(text), float64_callable(form, params)) for k, (text, form) in exprs.items()}, note

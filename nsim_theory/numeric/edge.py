@@ -32,7 +32,7 @@ from sympy.codegen.cfunctions import expm1, log1p
 
 from ..forms import bounded
 from ..parsing import X
-from ..shape_cache import cached_step
+from ..shape_cache import EXPR, cached_step
 
 __all__ = ["stable_near_zero"]
 
@@ -45,7 +45,7 @@ def stable_near_zero(expr: sp.Expr) -> sp.Expr:
     def compute():
         got = bounded(lambda: _stabilize(expr), seconds=2.0, what="edge kernel rewrite")
         return (got.value if got.ok and got.value is not None else expr), got.ok
-    return cached_step("edge-stable", (expr,), compute)
+    return cached_step("edge-stable", (expr,), compute, EXPR)
 
 
 def _at0(e: sp.Expr) -> sp.Expr:

@@ -17,7 +17,7 @@ from ..calculus import NUMPY_MODULES, classical_diff
 from ..forms import abstract_numbers, bounded
 from ..kinks import first_kinks
 from ..laws import Law, X
-from ..shape_cache import cached_step
+from ..shape_cache import EXPR, STR, cached_step, list_of, tuple_of
 from .edge import stable_near_zero
 from .horner import horner
 
@@ -92,12 +92,16 @@ def bind(fn: Callable, values: tuple) -> Callable:
     return lambda x, _fn=fn, _v=values: _fn(x, *_v)
 
 
+#: the value of the kernel rewrites: the forms (expr itself first) and the notes on rewrites skipped
+_REWRITES = tuple_of(list_of(EXPR, min_len=1), list_of(STR))
+
+
 def candidate_forms(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:
     """:func:`rewrites` of expr, kept on disk between processes (:mod:`nsim_theory.shape_cache`)."""
     def compute():
         forms, notes = rewrites(expr)
         return (forms, notes), not notes
-    return cached_step("rewrites", (expr,), compute)
+    return cached_step("rewrites", (expr,), compute, _REWRITES)
 
 
 def rewrites(expr: sp.Expr) -> tuple[list[sp.Expr], list[str]]:

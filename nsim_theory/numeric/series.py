@@ -16,7 +16,7 @@ import sympy as sp
 from ..calculus import classical_diff
 from ..forms import bind_mpmath, bounded, mp_value
 from ..laws import Law, X
-from ..shape_cache import cached_step
+from ..shape_cache import EXPR, STR, cached_step, list_of, optional, tuple_of
 from .codes import EPS
 from .horner import horner
 
@@ -60,7 +60,8 @@ def _taylor_program(expr: sp.Expr, params: tuple, n: int) -> tuple[Callable | No
     def compute():
         got = bounded(derive, seconds=3.0, what="Taylor coefficients (symbolic)")
         return (got.value, got.note), got.ok
-    coeffs, note = cached_step("taylor", (expr, params, n), compute)
+    shape = tuple_of(optional(list_of(EXPR, min_len=n, max_len=n)), STR)
+    coeffs, note = cached_step("taylor", (expr, params, n), compute, shape)
     if coeffs is None:
         return None, note
     return sp.lambdify(params, coeffs, modules="mpmath", dummify=True), note
