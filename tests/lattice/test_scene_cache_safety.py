@@ -94,6 +94,24 @@ def entry(cache: Path, pattern: str) -> Path:
     return path
 
 
+def recomputed_once(cache: Path, pattern: str, damage, load, cached_key: str, same, caplog) -> None:
+    """Damage the entry matching ``pattern``: the next read warns once naming it, recomputes the
+    right value and runs no payload; the read after that takes the replaced entry silently."""
+    path = entry(cache, pattern)
+    damage(path)
+    caplog.set_level(logging.WARNING, logger="lattice.progress")
+    got, timings = load(cache)
+    (warning,) = warnings_of(caplog)
+    assert str(path) in warning and "unusable" in warning
+    assert not timings[cached_key]
+    same(got)
+    assert not (cache / MARKER).exists()
+    caplog.clear()
+    again, timings = load(cache)
+    assert timings[cached_key] and warnings_of(caplog) == []
+    same(again)
+
+
 # ----------------------------------------------------------------------------- npz damage
 def members(path: Path) -> tuple[dict, dict]:
     """The arrays of an npz entry and its header."""
@@ -229,36 +247,14 @@ MACRO_NPZ_DAMAGE = {
 
 @pytest.mark.parametrize("damage", sorted(REFERENCE_DAMAGE))
 def test_a_reference_entry_that_cannot_be_used_is_recomputed_with_one_warning(cache, fresh, damage, caplog):
-    path = entry(cache, "reference-*.npz")
-    REFERENCE_DAMAGE[damage](path)
-    caplog.set_level(logging.WARNING, logger="lattice.progress")
-    ref, timings = reference(cache)
-    (warning,) = warnings_of(caplog)
-    assert str(path) in warning and "unusable" in warning
-    assert not timings["reference_cached"]
-    same_reference(ref, fresh["reference"])
-    assert not (cache / MARKER).exists()
-    caplog.clear()
-    again, timings = reference(cache)           # replaced: read back, silently
-    assert timings["reference_cached"] and warnings_of(caplog) == []
-    same_reference(again, fresh["reference"])
+    recomputed_once(cache, "reference-*.npz", REFERENCE_DAMAGE[damage], reference, "reference_cached",
+                    lambda got: same_reference(got, fresh["reference"]), caplog)
 
 
 @pytest.mark.parametrize("damage", sorted(MACRO_NPZ_DAMAGE))
 def test_a_macro_box_npz_that_cannot_be_used_is_recomputed_with_one_warning(cache, fresh, damage, caplog):
-    path = entry(cache, "macro-*.npz")
-    MACRO_NPZ_DAMAGE[damage](path)
-    caplog.set_level(logging.WARNING, logger="lattice.progress")
-    mac, timings = macro(cache)
-    (warning,) = warnings_of(caplog)
-    assert str(path) in warning and "unusable" in warning
-    assert not timings["macro_cached"]
-    same_macro(mac, fresh["macro"])
-    assert not (cache / MARKER).exists()
-    caplog.clear()
-    again, timings = macro(cache)
-    assert timings["macro_cached"] and warnings_of(caplog) == []
-    same_macro(again, fresh["macro"])
+    recomputed_once(cache, "macro-*.npz", MACRO_NPZ_DAMAGE[damage], macro, "macro_cached",
+                    lambda got: same_macro(got, fresh["macro"]), caplog)
 
 
 # ----------------------------------------------------------------------------- JSON damage
@@ -316,19 +312,8 @@ MACRO_JSON_DAMAGE = {
 
 @pytest.mark.parametrize("damage", sorted(MACRO_JSON_DAMAGE))
 def test_a_macro_box_json_that_cannot_be_used_is_recomputed_with_one_warning(cache, fresh, damage, caplog):
-    path = entry(cache, "macro-*.json")
-    MACRO_JSON_DAMAGE[damage](path)
-    caplog.set_level(logging.WARNING, logger="lattice.progress")
-    mac, timings = macro(cache)
-    (warning,) = warnings_of(caplog)
-    assert str(path) in warning and "unusable" in warning
-    assert not timings["macro_cached"]
-    same_macro(mac, fresh["macro"])
-    assert not (cache / MARKER).exists()
-    caplog.clear()
-    again, timings = macro(cache)
-    assert timings["macro_cached"] and warnings_of(caplog) == []
-    same_macro(again, fresh["macro"])
+    recomputed_once(cache, "macro-*.json", MACRO_JSON_DAMAGE[damage], macro, "macro_cached",
+                    lambda got: same_macro(got, fresh["macro"]), caplog)
 
 
 # ----------------------------------------------------------------------------- sizes
