@@ -51,6 +51,7 @@ class GelDecay:
     def summary(self) -> dict:
         d = self.decay
         return {"name": self.name, "decay_exponent": d.decay_exponent, "ci": list(d.ci),
+                "ci_method": d.ci_method, "ci_bootstrap": list(d.ci_bootstrap), "bootstrap_note": d.bootstrap_note,
                 "ci_t": list(d.ci_t), "confidence": d.confidence, "n_points": d.n_points,
                 "n_boot_used": d.n_boot_used, "a_Pa_per_pN": self.a_Pa_per_pN,
                 "stress_at_r_min_Pa": float(self.stress_Pa[np.argmin(self.r_um)]),

@@ -78,6 +78,7 @@ def read_locations(path: str | Path, *, defaults: dict[str, float] | None = None
                         raise DataError(f"no {name} for this trace (add the column or pass a default)",
                                         file=tab.path, column=name, row=row)
     out["_file"] = np.array([tab.path] * n, dtype=object)
+    out["_given"] = np.array([c.name for c in cols if c.name in tab], dtype=object)
     return out
 
 
@@ -118,6 +119,49 @@ def read_macro(path: str | Path) -> tuple[np.ndarray, np.ndarray, str]:
     """``strain, stress_Pa`` of a bulk strain ramp (strain >= 0, strictly increasing)."""
     tab = read_table(path, [Column("strain", nonnegative=True, sorted=True), Column("stress_Pa")], min_rows=8)
     return tab["strain"], tab["stress_Pa"], tab.path
+
+
+#: For each trace status, what to check, as (locations.csv column or None, option, what).
+_STATUS_HINTS: dict[str, tuple[str | None, str | None, str]] = {
+    "missing": ("trace_id", "--traces", "that each trace_id names a file or rows of the traces"),
+    "nan": (None, None, "the voltage_V column of the trace files (too many NaN samples)"),
+    "too_short": (None, None, "that the trace files hold the pull (too few samples)"),
+    "saturated": (None, None, "the detector range: the voltage_V column clips"),
+    "non_monotonic": (None, None, "the trace files: the voltage must rise through the pull without a slip "
+                      "(sign, offset and rest segments are handled)"),
+    "poor_fit": (None, "--model", "the trace model (the spline, the default, follows any smooth pull)"),
+    "k_lin_unresolved": ("beta_um_per_V", "--beta", "beta and the stage speed: the bead moves as fast as "
+                         "the stage"),
+}
+_INSTRUMENT = (("beta_um_per_V", "--beta"), ("v_stage_um_per_s", "--stage-speed"))
+
+
+def failed_traces_message(results: dict[str, TraceResult], remote: list[TraceResult],
+                          locations: dict[str, np.ndarray], options: dict) -> str:
+    """Why the remote reference cannot be built, in terms of what the user gave."""
+    bad = [r for r in remote if not r.success]
+    n_all, n_bad_all = len(results), sum(not r.success for r in results.values())
+    if not remote:
+        return ("no location has role 'remote', so there is no reference curve; the reference needs at "
+                "least 2 remote locations (role column)")
+    head = (f"every trace failed ({n_bad_all} of {n_all})" if n_bad_all == n_all
+            else f"{len(bad)} of {len(remote)} remote traces failed and the reference needs 2 usable ones")
+    counts: dict[str, int] = {}
+    for r in bad:
+        counts[r.status] = counts.get(r.status, 0) + 1
+    first = bad[0]
+    column, option, what = _STATUS_HINTS.get(first.status, (None, None, "the trace files"))
+    given = set(locations.get("_given", ()))
+    if first.status == "k_lin_unresolved":
+        # name each constant where the user gave it: a column of the locations file, or an option
+        where = [f"the {c} column" if c in given else o for c, o in _INSTRUMENT]
+        what = f"{what} ({' and '.join(where)})"
+    elif column == "trace_id":
+        what = f"{what} (the trace_id column of the locations file, and {option})"
+    elif option == "--model":
+        what = f"{what} (--model; now {options.get('model', 'spline')!r})"
+    return (f"{head}: {', '.join(f'{v} {k}' for k, v in counts.items())}; the first, {first.trace_id!r}: "
+            f"{first.status}: {first.message}; check {what}")
 
 
 @dataclass(frozen=True)
@@ -170,6 +214,9 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
     role = locations["role"]
     remote = [results[str(locations["trace_id"][j])] for j in range(n)
               if role[j] == "remote" and str(locations["trace_id"][j]) in results]
+    if sum(r.success for r in remote) < 2:
+        raise DataError(failed_traces_message(results, remote, locations, opts),
+                        file=str(locations["_file"][0]) if "_file" in locations and n else None)
     reference = combine_remote(remote)
     mac = None
     if calibration is None:
@@ -194,9 +241,11 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
                           location_id=list(locations["location_id"][cells]), k_lin_windows=kw)
     ok = stress.applies
     if ok.sum() >= 3:
+        # every applicable point has 0 < low < high (infer_stress flags the others); the error of
+        # ln sigma that differs from point to point is that of F_eff (the error of a is common to all
+        # points and leaves p alone), its log width over 2 z
         z = 2 * float(np.sqrt(2)) * float(__import__("scipy").special.erfinv(confidence))
-        lerr = np.log(stress.stress_high_Pa[ok] / np.maximum(stress.stress_low_Pa[ok], 1e-300)) / z
-        lerr = np.where(np.isfinite(lerr), lerr, 0.0)
+        lerr = np.log(stress.F_eff_high_pN[ok] / stress.F_eff_low_pN[ok]) / z
         decay = fit_decay(stress.r_um[ok], stress.stress_Pa[ok], log_err=lerr, n_boot=n_boot,
                           confidence=confidence, rng=seed)
     else:

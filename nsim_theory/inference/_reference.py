@@ -98,8 +98,7 @@ def combine_remote(curves: Sequence[TraceResult], *, grid_points: int = 300,
     ok = [c for c in curves if c.success]
     if len(ok) < 2:
         raise DataError(f"the remote reference needs at least 2 usable curves, got {len(ok)} "
-                        f"(statuses: {', '.join(f'{c.trace_id}={c.status}' for c in curves) or 'none'})",
-                        column="role")
+                        f"(statuses: {', '.join(f'{c.trace_id}={c.status}' for c in curves) or 'none'})")
     fmax = np.sort([c.force_max_pN for c in ok])[::-1]
     need = max(2, math.ceil(min_fraction * len(ok)))
     ftop = float(fmax[need - 1])

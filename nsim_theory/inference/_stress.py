@@ -18,8 +18,9 @@ __all__ = ["FLAGS", "StressMap", "infer_stress", "DecayFit", "fit_decay", "Maste
 #: Per-point flags: ``ok`` points carry a stress; every other flag says why not.
 FLAGS: dict[str, str] = {
     "ok": "NSIM applies: k_lin exceeds k0 and lies inside the reference curve",
-    "below_k0": "k_lin does not exceed the remote k0 within its error (no stress, or compression): "
-                "NSIM has no answer",
+    "below_k0": "k_lin does not exceed the remote k0 within its error, or its interval reaches the "
+                "reference's start (F_eff = 0 inside it): no stress told from zero, or compression; NSIM "
+                "has no answer",
     "beyond_reference": "k_lin (with its error) exceeds the stiffest reference k_nl: F_eff would be "
                         "an extrapolation; record the reference to larger forces",
     "no_k_lin": "the location has no usable k_lin (its trace failed)",
@@ -76,8 +77,9 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
 
     A point is ``below_k0`` unless k_lin − z·hypot(δ, δ0) > k0, with δ its own error and
     δ0 combining the error of k0 and the remote locations' heterogeneity (z for
-    ``confidence``); it is ``beyond_reference`` when k_lin · exp(z δ_ln) leaves the
-    reference curve. δ_ln combines δ/k_lin, the reference's standard error at F_eff and
+    ``confidence``), and unless k_lin · exp(−z δ_ln) still lies above the reference's start
+    (so every interval has a positive lower end, as a log-scale quantity needs); it is
+    ``beyond_reference`` when k_lin · exp(z δ_ln) leaves the reference curve. δ_ln combines δ/k_lin, the reference's standard error at F_eff and
     ``reference_systematic`` (relative; the curve fit's smoothing bias, 1-3 % on
     synthetic traces).
 
@@ -136,14 +138,15 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
             flag[i] = "beyond_reference"
             continue
         lo = float(reference.invert(k[i] * math.exp(-z * dln)))
+        if not lo > 0:
+            # the interval of k_lin reaches the reference's start: F_eff = 0 is inside it, so the
+            # stress is not told from zero at this confidence (and has no lower bound on a log scale)
+            flag[i] = "below_k0"
+            continue
         F[i], Flo[i], Fhi[i] = f_c, lo, hi
         S[i] = a * f_c
-        up = math.log(hi / f_c)
-        Shi[i] = S[i] * math.exp(math.hypot(up, z * la_err))
-        if lo > 0:
-            Slo[i] = S[i] * math.exp(-math.hypot(math.log(f_c / lo), z * la_err))
-        else:
-            Slo[i] = 0.0
+        Shi[i] = S[i] * math.exp(math.hypot(math.log(hi / f_c), z * la_err))
+        Slo[i] = S[i] * math.exp(-math.hypot(math.log(f_c / lo), z * la_err))
     n_ok = int(np.sum(flag == "ok"))
     counts = {f: int(np.sum(flag == f)) for f in FLAGS if np.any(flag == f)}
     msg = f"{n_ok} of {n} locations carry a stress ({', '.join(f'{v} {k}' for k, v in counts.items())})"
@@ -153,7 +156,11 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
 
 @dataclass(frozen=True)
 class DecayFit:
-    """σ(r) ∝ r^(−p): the decay exponent p with a bootstrap interval (and a t-interval)."""
+    """σ(r) ∝ r^(−p): the decay exponent p with a bootstrap interval (and a t-interval).
+
+    ``ci`` is the interval to report: the bootstrap percentile interval where it is stable,
+    else the t-interval (``ci_method`` says which, ``bootstrap_note`` why).
+    """
 
     success: bool
     status: str
@@ -168,22 +175,44 @@ class DecayFit:
     n_boot: int = 0
     n_boot_used: int = 0
     r_range_um: tuple[float, float] = (math.nan, math.nan)
+    ci_method: str = "bootstrap"      # what ``ci`` is: "bootstrap", or "t" where the bootstrap was unstable
+    ci_bootstrap: tuple[float, float] = (math.nan, math.nan)   # the percentile interval, as computed
+    bootstrap_note: str = ""          # why the bootstrap was not used ("" when it was)
 
-    def consistent_with(self, p: float, *, interval: str = "bootstrap") -> bool:
-        """Whether a decay r^(−p) lies inside the interval (``"bootstrap"`` or ``"t"``)."""
-        lo, hi = self.ci if interval == "bootstrap" else self.ci_t
-        return bool(lo <= p <= hi)
+    def consistent_with(self, p: float, *, interval: str = "both") -> bool:
+        """Whether a decay r^(−p) lies inside the interval: ``"both"`` (default) the reported
+        ``ci`` and the t-interval, ``"bootstrap"`` the reported ``ci`` alone, ``"t"`` the t-interval.
+
+        With ``"both"`` two exponents whose difference the t-interval resolves (it holds at most
+        one of them) are never both consistent, whatever the resampling gave.
+        """
+        if interval not in ("both", "bootstrap", "t"):
+            raise ValueError(f"interval must be 'both', 'bootstrap' or 't', got {interval!r}")
+        inside = [self.ci if k == "bootstrap" else self.ci_t
+                  for k in (("bootstrap", "t") if interval == "both" else (interval,))]
+        return bool(all(lo <= p <= hi for lo, hi in inside))
 
 
 def fit_decay(r_um: Sequence[float], stress: Sequence[float], *, log_err: Sequence[float] | None = None,
-              n_boot: int = 4000, confidence: float = 0.95,
-              rng: np.random.Generator | int | None = 0) -> DecayFit:
+              n_boot: int = 4000, confidence: float = 0.95, max_width_ratio: float = 2.0,
+              min_used: float = 0.9, rng: np.random.Generator | int | None = 0) -> DecayFit:
     """Least-squares fit of ln σ = ln A − p ln r, with a bootstrap interval for p.
 
     Each bootstrap replicate resamples the (r, σ) pairs with replacement and, when
     ``log_err`` (the 1-σ error of ln σ per point) is given, also redraws each ln σ
-    within its error. Replicates with fewer than two distinct r are discarded (counted
-    in ``n_boot_used``). Randomness only through ``rng`` (a Generator or a seed).
+    within its error. Replicates with fewer than three distinct r are discarded (counted
+    in ``n_boot_used``): through two points a line always fits, and through nearly
+    coincident ones its slope is anything. Randomness only through ``rng`` (a Generator or a seed).
+
+    The bootstrap interval is reported only where it is stable; otherwise ``ci`` is the OLS
+    t-interval, ``ci_method`` is ``"t"`` and ``bootstrap_note`` says why. Unstable means: fewer
+    than ``min_used`` of the replicates usable, an interval that misses the fitted p, or one
+    more than ``max_width_ratio`` times as wide as the data allow: the wider of the t-interval
+    and the interval of the OLS error with each point's ``log_err`` propagated, each error capped
+    at the spread of ln σ (an error larger than the whole data's spread says nothing of its own
+    size). The last is what a point with an absurd ``log_err`` does (an interval reaching zero
+    gives ln 0): on 12 points with p = 1.669 and a t-interval [1.60, 1.74], one point with
+    log_err = 176 made the bootstrap interval [-71.8, 76.6], which held both r⁻² and r⁻³.
     """
     r = np.asarray(r_um, dtype=float)
     s = np.asarray(stress, dtype=float)
@@ -212,15 +241,45 @@ def fit_decay(r_um: Sequence[float], stress: Sequence[float], *, log_err: Sequen
         yb = yb + gen.standard_normal(yb.shape) * e[idx]
     xm = xb.mean(axis=1, keepdims=True)
     sxx = np.sum((xb - xm) ** 2, axis=1)
-    used = sxx > 1e-12 * max(float(np.var(x)), 1e-300) * n
+    xs = np.sort(xb, axis=1)
+    distinct = 1 + np.sum(np.diff(xs, axis=1) > 1e-12 * max(float(np.ptp(x)), 1e-300), axis=1)
+    used = (distinct >= 3) & (sxx > 1e-12 * max(float(np.var(x)), 1e-300) * n)
     slopes = np.sum((xb - xm) * (yb - yb.mean(axis=1, keepdims=True)), axis=1)[used] / sxx[used]
     alpha = (1 - confidence) / 2
-    lo, hi = np.quantile(-slopes, [alpha, 1 - alpha])
-    return DecayFit(True, "ok", f"p = {p:.3f}, {confidence:.0%} bootstrap CI [{lo:.3f}, {hi:.3f}], "
-                    f"t-interval [{ci_t[0]:.3f}, {ci_t[1]:.3f}] from {n} points",
-                    p, float(math.exp(res.intercept)), (float(lo), float(hi)),
-                    (float(ci_t[0]), float(ci_t[1])), float(res.stderr), confidence, n, n_boot,
-                    int(used.sum()), (float(r.min()), float(r.max())))
+    ci_t = (float(ci_t[0]), float(ci_t[1]))
+    if slopes.size:
+        lo, hi = (float(q) for q in np.quantile(-slopes, [alpha, 1 - alpha]))
+    else:
+        lo, hi = math.nan, math.nan
+    width_t = ci_t[1] - ci_t[0]
+    # the widest interval the data allow: the OLS error with each point's stated error added,
+    # an error no larger than the spread of ln sigma itself (a larger one says nothing of its size)
+    xc = x - x.mean()
+    sxx0 = float(xc @ xc)
+    e_cap = np.minimum(np.asarray(log_err, dtype=float), float(np.std(y))) if log_err is not None else np.zeros(n)
+    se_stated = math.sqrt(float(res.stderr) ** 2 + float(np.sum(xc ** 2 * e_cap ** 2)) / sxx0 ** 2)
+    width_ref = max(width_t, 2 * tq * se_stated)
+    why = ""
+    if n_boot <= 0:
+        why = "no bootstrap replicates asked for"
+    elif used.sum() < min_used * n_boot:
+        why = f"only {int(used.sum())} of {n_boot} replicates usable"
+    elif not lo <= p <= hi:
+        why = f"its interval [{lo:.3f}, {hi:.3f}] misses the fitted p"
+    elif hi - lo > max_width_ratio * width_ref:
+        why = (f"its interval [{lo:.3f}, {hi:.3f}] is {(hi - lo) / width_ref:.3g} times as wide as the scatter "
+               f"and the points' errors allow (limit {max_width_ratio:g})")
+    if why:
+        ci, method = ci_t, "t"
+        text = (f"p = {p:.3f}, {confidence:.0%} t-interval [{ci_t[0]:.3f}, {ci_t[1]:.3f}] from {n} points "
+                f"(bootstrap unstable: {why})")
+    else:
+        ci, method = (lo, hi), "bootstrap"
+        text = (f"p = {p:.3f}, {confidence:.0%} bootstrap CI [{lo:.3f}, {hi:.3f}], "
+                f"t-interval [{ci_t[0]:.3f}, {ci_t[1]:.3f}] from {n} points")
+    return DecayFit(True, "ok", text, p, float(math.exp(res.intercept)), ci, ci_t, float(res.stderr),
+                    confidence, n, n_boot, int(used.sum()), (float(r.min()), float(r.max())), method,
+                    (lo, hi), why)
 
 
 @dataclass(frozen=True)

@@ -5,18 +5,22 @@ laser-bead distance as a voltage V(t). From a fit of V: D = βV, x = v t − D, 
 
     k_nl = dF/dx = k β V'(t) / (v − β V'(t)),     k_lin = k_nl(t = 0).
 
-Models of V(t): ``"quadratic"`` is the paper's V = a t² + b t with k_lin from b.
-``"odd"`` (default) uses that the probe response is odd, F(−x) = −F(x) (the stiffness
-cannot depend on the sign of the force), hence so is V(t): a sum of odd Chebyshev
-polynomials in t/T, the number of terms chosen by BIC, for the whole curve; and k_lin
-from odd polynomials b t + c t³ + e t⁵ on a window [0, w] grown by Lepski's rule, whose
-error adds the bias estimated from the drift between windows. (A quadratic term has no place in
-an odd response; on synthetic data it biases k_lin by many of its standard errors.)
-``"polynomial"``: t, t², ... t^d by BIC, k_lin from the same windowed odd quintics.
-``"spline"`` (default): a smoothing spline (GCV) through bin means of V(t), mirrored
-to an odd function so t = 0 is an interior point, for the curve; k_lin from the
-windowed odd quintics. On synthetic traces it follows k_nl(F) to 1-3 %, where global
-polynomials of degree 15 still miss by up to 25 %.
+First the trace is brought to the form these equations assume (``_conditioning``): the
+sign of V, a stretch at rest before and after the pull and a constant QPD offset are
+found and removed, each reported as a note on the trace.
+
+Models of V(t) for the curve: ``"spline"`` (default): a smoothing spline (GCV) through bin
+means of V(t), mirrored to an odd function so t = 0 is an interior point (on synthetic
+traces it follows k_nl(F) to 1-3 %, where global polynomials of degree 15 still miss by up
+to 25 %). ``"quadratic"`` is the paper's V = a t² + b t. ``"odd"`` uses
+that the probe response is odd, F(−x) = −F(x) (the stiffness cannot depend on the sign of
+the force), hence so is V(t): a sum of odd Chebyshev polynomials in t/T, the number of
+terms chosen by BIC. ``"polynomial"``: t, t², ... t^d by BIC. With every model k_lin comes
+from the windowed odd fits of ``_slope`` (the quadratic's own b is biased on a stiffening
+trace, an odd response having no t² term; where it differs from the initial slope by more than
+2 errors, a note says so). A model is checked against the spline:
+where its residuals are larger by more than ``max_rms_ratio`` it does not describe the
+trace, and the trace says so (``poor_fit``), or is fitted with ``fallback`` when one is given.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from numpy.polynomial import chebyshev as C
 from scipy.interpolate import make_smoothing_spline
 
 from ..errors import DataError
+from ._conditioning import condition_trace
+from ._slope import initial_slope
 
 __all__ = ["TraceSetup", "TraceResult", "TRACE_STATUS", "fit_trace", "process_traces"]
 
@@ -40,7 +46,10 @@ TRACE_STATUS: dict[str, str] = {
     "nan": "too many NaN samples",
     "saturated": "the QPD voltage clips at the detector's limit",
     "non_monotonic": "force or bead displacement does not increase along the trace",
-    "poor_fit": "the polynomial fit explains too little of the signal",
+    "poor_fit": "the model does not describe the trace (too little of the signal explained, residuals "
+                "well above a smoothing spline's, or a fitted curve that turns back where the data rise)",
+    "k_lin_unresolved": "the initial bead speed reaches the stage speed: k_lin is beyond what this trap "
+                        "resolves (or beta and the stage speed are too large)",
     "unreadable": "the trace file could not be read",
     "missing": "no trace with this id",
 }
@@ -82,7 +91,14 @@ class TraceResult:
     k_lin_pN_per_um: float = math.nan
     k_lin_err_pN_per_um: float = math.nan
     k_lin_window_s: float = math.nan
+    slope_V_per_s: float = math.nan       # dV/dt at the start of the pull, which k_lin comes from
+    slope_err_V_per_s: float = math.nan
     force_max_pN: float = math.nan
+    # what was done to the trace before fitting (polarity, rest segments, offset, a cut curve)
+    notes: tuple[str, ...] = ()
+    start_s: float = 0.0          # where the pull starts in the file's time
+    offset_V: float = 0.0         # the QPD offset removed
+    inverted: bool = False        # V was multiplied by -1
     # k_lin from every window of the Lepski sequence: rows (window / trace duration, k_lin, error)
     k_lin_windows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)), repr=False)
     # the fitted curve on a regular time grid
@@ -131,43 +147,6 @@ def _fit(t: np.ndarray, v: np.ndarray, T: float, model: str, m: int, offset: boo
         cov = np.full((X.shape[1],) * 2, np.inf)
     g = g / T
     return coef, rss, float(g @ coef), math.sqrt(max(float(g @ cov @ g), 0.0))
-
-
-def _window_slope(t: np.ndarray, v: np.ndarray, T: float, offset: bool, *, kappa: float = 2.0,
-                  terms: int = 3, n_windows: int = 14, first: float = 0.03, min_points: int = 20,
-                  max_outliers: int = 1):
-    """dV/dt at t = 0 from odd polynomials b t + c t³ + e t⁵ on growing windows [0, w] (Lepski's rule).
-
-    The window grows while the new estimate agrees with every smaller window's within
-    ``kappa`` times that window's error; the chosen estimate's error adds the drift from
-    the previous window scaled to a bias ~ w^(2·terms) (the first neglected odd term).
-    Returns (slope, error, window_s, [(slope, error, window_s) for every window]).
-
-    Why odd quintics and ``kappa`` = 2: on 672 synthetic traces (4 laws, stiffening ratios
-    1-20, QPD noise 0.2 % and 0.5 %) they give a median relative k_lin error of 0.9 % / 1.9 %,
-    and |k_lin − truth| > 1.96 errors in 5.7 % / 7.1 % of the traces (a normal error would
-    give 5 %); odd cubics with ``kappa`` = 1 stop at small windows by chance, with 5.5 % / 14 %.
-
-    ``max_outliers`` = 1: the gross-failure check of :func:`lepski` (a plain stop caused by
-    one outlying window is overruled when leaving that window out reaches two or more
-    windows further). On the 288 stressed near-cell traces of the documented coverage
-    run (4 laws × 2 noise levels × 3 seeds, 2-20 k0), without -> with the check: median
-    reported relative error of k_lin 0.55 % / 1.21 % -> 0.37 % / 0.71 % at 0.2 % / 0.5 % noise,
-    the largest 31 % / 78 % -> 11 % / 25 %, |k_lin − truth| > 1.96 errors in 13.2 % / 10.4 % ->
-    12.5 % / 11.8 %.
-    """
-    ests = []
-    for w in np.geomspace(first, 1.0, n_windows) * T:
-        m = t <= w
-        if m.sum() < min_points:
-            continue
-        _, _, b, eb = _fit(t[m], v[m], w, "odd", terms, offset)
-        ests.append((b, eb, w))
-    if not ests:
-        _, _, b, eb = _fit(t, v, T, "odd", terms, offset)
-        return b, eb, T, [(b, eb, T)]
-    b, eb, w = lepski(ests, kappa=kappa, bias_order=2 * terms, max_outliers=max_outliers)
-    return b, eb, w, ests
 
 
 def lepski(ests, *, kappa: float = 2.0, bias_order: int = 6,
@@ -221,11 +200,57 @@ def _lepski_at(ests, q: int, bias_order: int) -> tuple[float, float, float]:
         eb = math.hypot(eb, (b - ests[q - 1][0]) / (1 - rho ** (-bias_order)))
     return float(b), float(eb), float(w)
 
+MODELS = ("spline", "odd", "quadratic", "polynomial")
+
+
+def _spline(t: np.ndarray, v: np.ndarray, n_bins: int):
+    """GCV smoothing spline through bin means of V(t), mirrored to an odd function."""
+    n = t.size
+    nb = min(n_bins, n)
+    e = np.linspace(0, n, nb + 1).astype(int)
+    tb = np.add.reduceat(t, e[:-1]) / np.diff(e)
+    vb = np.add.reduceat(v, e[:-1]) / np.diff(e)
+    return make_smoothing_spline(np.concatenate([-tb[::-1], tb]), np.concatenate([-vb[::-1], vb]))
+
+
+def _curve_model(t: np.ndarray, v: np.ndarray, T: float, model: str, degree, max_terms: int, n_bins: int):
+    """The fitted V(t) of ``model``: (V on a grid, dV/dt on it, rss, degree, coefficients, b at 0, its error)."""
+    n = t.size
+    if model == "spline":
+        spl = _spline(t, v, n_bins)
+        rss = float(np.sum((v - spl(t)) ** 2))
+        return (lambda tg: (spl(tg), spl.derivative()(tg))), rss, 3, np.empty(0), \
+            float(spl.derivative()(0.0)), math.nan
+    if model == "quadratic":
+        candidates = [2]
+    elif degree == "auto":
+        candidates = list(range(1, max_terms + 1))
+    else:
+        d_req = int(degree)
+        if d_req < 1:
+            raise DataError(f"degree must be >= 1 or 'auto', got {degree!r}")
+        candidates = [d_req if model == "polynomial" else (d_req + 1) // 2]
+    best = None
+    for m in candidates:
+        if m + 2 > n:
+            break
+        fit = _fit(t, v, T, model, m, False)
+        bic = n * math.log(max(fit[1], 1e-300) / n) + m * math.log(n)
+        if best is None or bic < best[0]:
+            best = (bic, m, fit)
+    _, m, (coef, rss, b_glob, eb_glob) = best
+
+    def curve(tg):
+        Xg, _ = _basis(tg / T, model, m)
+        return Xg @ coef, np.gradient(Xg, tg, axis=0, edge_order=2) @ coef
+    return curve, rss, 2 * m - 1 if model == "odd" else m, coef, b_glob, eb_glob
+
 
 def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
               trace_id: str = "trace", model: str = "spline", degree: int | str = "auto",
-              max_terms: int = 8, n_bins: int = 250, fit_offset: bool = False, min_points: int = 30,
-              max_nan_fraction: float = 0.1, min_r2: float = 0.95,
+              max_terms: int = 8, n_bins: int = 250, fit_offset: bool = False, condition: bool = True,
+              fallback: str | None = None, max_rms_ratio: float = 1.25, min_points: int = 30,
+              max_nan_fraction: float = 0.1, min_r2: float = 0.95, cut_after: float = 0.5,
               grid_points: int = 200) -> TraceResult:
     """Fit one QPD trace and derive F(x), k_nl(F) and k_lin (SI §1.1).
 
@@ -233,15 +258,29 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
     ----------
     time_s, voltage_V
         The raw trace; NaN samples are dropped (status ``nan`` if more than
-        ``max_nan_fraction`` of them). Time is shifted to start at 0.
+        ``max_nan_fraction`` of them).
+    condition
+        Find and remove inverted polarity, rest before and after the pull and a constant
+        QPD offset (``_conditioning``; each reported in :attr:`TraceResult.notes`). Without
+        it the trace must start the pull at its first sample with V = 0 and V rising.
     model
         ``"spline"`` (default), ``"odd"``, ``"quadratic"`` (the paper) or ``"polynomial"``;
         see the module.
+    fallback
+        A model to fit with where ``model`` does not describe the trace (``None``: such a
+        trace gets ``poor_fit`` with the reason).
+    max_rms_ratio
+        A model other than the spline describes the trace when its residual rms is at most
+        this many times the spline's.
     degree
         ``"auto"`` (BIC over up to ``max_terms`` terms) or the polynomial degree.
     fit_offset
-        Subtract a constant QPD offset, fitted on the first 5 % of the trace
-        (the paper assumes V(0) = 0).
+        Keep a free constant in the k_lin fits even where no offset or rest was found.
+    cut_after
+        A fitted curve whose V stops rising after this fraction of the trace is cut there, with
+        a note; earlier, the trace fails. One whose bead speed reaches the stage speed is cut
+        there wherever that happens after its first points (common where k_nl ≫ k_trap: βV' is
+        then within noise of v), with a note.
     n_bins
         The spline model smooths bin means of the trace (fast; noise averages out).
 
@@ -251,8 +290,9 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
         A trace that cannot be used is data (``success=False`` with a status of
         :data:`TRACE_STATUS`), not an exception.
     """
-    if model not in ("spline", "odd", "quadratic", "polynomial"):
-        raise DataError(f"model must be 'spline', 'odd', 'quadratic' or 'polynomial', got {model!r}")
+    if model not in MODELS or (fallback is not None and fallback not in MODELS):
+        raise DataError(f"model and fallback must be one of {', '.join(map(repr, MODELS))}, got {model!r} "
+                        f"and {fallback!r}")
     t = np.asarray(time_s, dtype=float).ravel()
     v = np.asarray(voltage_V, dtype=float).ravel()
     if t.shape != v.shape:
@@ -279,46 +319,71 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
     if amax > 0 and at_max >= max(5, int(0.02 * n)):
         return _fail(trace_id, "saturated", f"{at_max} samples sit exactly at the extreme "
                      f"|V| = {amax:g} V (the detector clips)", n_points=n, n_nan=n_nan)
-    t = t - t[0]
-    T = float(t[-1])
-    if fit_offset:
-        v = v - _fit(t[: max(min_points, n // 20)], v[: max(min_points, n // 20)],
-                     float(t[max(min_points, n // 20) - 1]), "odd", 2, True)[0][0]
-    if model == "spline":
-        nb = min(n_bins, n)
-        e = np.linspace(0, n, nb + 1).astype(int)
-        tb = np.add.reduceat(t, e[:-1]) / np.diff(e)
-        vb = np.add.reduceat(v, e[:-1]) / np.diff(e)
-        spl = make_smoothing_spline(np.concatenate([-tb[::-1], tb]), np.concatenate([-vb[::-1], vb]))
-        rss = float(np.sum((v - spl(t)) ** 2))
-        coef, d, m, b_glob, eb_glob = np.empty(0), 3, 0, float(spl.derivative()(0.0)), math.nan
+    notes: list[str] = []
+    start, offset, inverted, offset_free = float(t[0]), 0.0, False, bool(fit_offset)
+    t_first = float(t[0])
+    if condition:
+        c = condition_trace(t, v)
+        t, v, start, offset, inverted = c.time_s, c.voltage_V, c.start_s, c.offset_V, c.inverted
+        notes += c.notes
+        offset_free = offset_free or c.fit_offset
+        n = t.size
+        if n < min_points:
+            return _fail(trace_id, "too_short", f"{n} samples in the pull once the rest segments are removed; "
+                         f"at least {min_points} needed", n_points=n, n_nan=n_nan, notes=tuple(notes),
+                         start_s=start, offset_V=offset, inverted=inverted)
     else:
-        if model == "quadratic":
-            candidates = [2]
-        elif degree == "auto":
-            candidates = list(range(1, max_terms + 1))
-        else:
-            d_req = int(degree)
-            if d_req < 1:
-                raise DataError(f"degree must be >= 1 or 'auto', got {degree!r}")
-            candidates = [d_req if model == "polynomial" else (d_req + 1) // 2]
-        best = None
-        for m in candidates:
-            if m + 2 > n:
-                break
-            fit = _fit(t, v, T, model, m, False)
-            bic = n * math.log(max(fit[1], 1e-300) / n) + m * math.log(n)
-            if best is None or bic < best[0]:
-                best = (bic, m, fit)
-        _, m, (coef, rss, b_glob, eb_glob) = best
-        d = 2 * m - 1 if model == "odd" else m
+        t = t - t[0]
+    T = float(t[-1])
+    slope = initial_slope(t, v, T, offset=offset_free)
+    if offset_free and condition and c.rest_before and slope.slope > 0:
+        # after a rest the constant of the odd fit at the k_lin window is what is left of the start's
+        # error: V = b (t - e) reads as -b e, so the start moves by e = -constant / b
+        shift = -slope.intercept_V / slope.slope
+        if 0 < abs(shift) < 0.1 * T and np.sum(t >= shift) >= min_points:
+            keep = t >= shift
+            t, v, start = t[keep] - shift, v[keep], start + shift
+            n, T = t.size, float(t[-1])
+            slope = initial_slope(t, v, T, offset=True)
+            notes = [f"rest before the pull removed: the first {start - t_first:.3g} s (the pull starts at "
+                     f"t = {start:.4g} s)" if x.startswith("rest before") else x for x in notes]
+    elif offset_free:
+        # the constant of the odd fit at the k_lin window: what is left of the offset, removed so
+        # the curve models see V(0) = 0
+        v = v - slope.intercept_V
+        offset += slope.intercept_V
+    used = model
+    curve, rss, d, coef, b_glob, eb_glob = _curve_model(t, v, T, model, degree, max_terms, n_bins)
     tss = float(np.sum((v - v.mean()) ** 2))
+    base = dict(n_points=n, n_nan=n_nan, notes=tuple(notes), start_s=start, offset_V=offset, inverted=inverted)
+
+    def describe() -> str | None:
+        """Why the model ``used`` does not describe the trace, or None."""
+        r2_ = 1 - rss / tss if tss > 0 else math.nan
+        if not (r2_ >= min_r2):
+            return f"R^2 = {r2_:.3g} < {min_r2} for a {used} fit of degree {d}"
+        if used != "spline":
+            rss_s = float(np.sum((v - _spline(t, v, n_bins)(t)) ** 2))
+            ratio = math.sqrt(rss / rss_s) if rss_s > 0 else math.inf
+            if ratio > max_rms_ratio:
+                return (f"the {used} model (degree {d}) does not describe this trace: its residual rms is "
+                        f"{ratio:.3g} times a smoothing spline's (limit {max_rms_ratio:g}); the trace stiffens "
+                        "more than the model allows")
+        return None
+
+    why = describe()
+    if why is not None and fallback is not None and fallback != model:
+        notes.append(f"{why}; fitted with the fallback model {fallback!r}")
+        used = fallback
+        curve, rss, d, coef, b_glob, eb_glob = _curve_model(t, v, T, used, degree, max_terms, n_bins)
+        base["notes"] = tuple(notes)
+        why = describe()
     r2 = 1 - rss / tss if tss > 0 else math.nan
     rms = math.sqrt(rss / n)
-    base = dict(n_points=n, n_nan=n_nan, degree=d, model=model, coefficients=coef, r2=r2,
-                residual_rms_V=rms)
-    if not (r2 >= min_r2):
-        return _fail(trace_id, "poor_fit", f"R^2 = {r2:.3g} < {min_r2} for a degree-{d} fit", **base)
+    base.update(degree=d, model=used, coefficients=coef, r2=r2, residual_rms_V=rms)
+    if why is not None:
+        hint = "" if used == "spline" else " (--model spline, or a fallback model, describes any smooth pull)"
+        return _fail(trace_id, "poor_fit", why + hint, **base)
     # rupture or slip in the raw data: bin means must not fall back by more than noise allows
     nb = min(20, n // 5)
     edges = np.linspace(0, n, nb + 1).astype(int)
@@ -330,41 +395,71 @@ def fit_trace(time_s: np.ndarray, voltage_V: np.ndarray, setup: TraceSetup, *,
         return _fail(trace_id, "non_monotonic", f"the voltage falls back by {drop[i]:.3g} V near "
                      f"t = {t[edges[i]]:.3g} s (rupture or slip)", **base)
     tg = np.linspace(0.0, T, grid_points)
-    if model == "spline":
-        V, dV = spl(tg), spl.derivative()(tg)
-    else:
-        Xg, _ = _basis(tg / T, model, m)
-        V = Xg @ coef
-        dV = np.gradient(Xg, tg, axis=0, edge_order=2) @ coef
+    V, dV = curve(tg)
     vs, beta, k = setup.stage_speed_um_per_s, setup.beta_um_per_V, setup.trap_stiffness_pN_per_um
-    if np.any(dV <= 0):
-        i = int(np.argmax(dV <= 0))
-        return _fail(trace_id, "non_monotonic", f"the fitted force stops increasing at t = {tg[i]:.3g} s",
-                     **base)
-    if np.any(beta * dV >= vs):
-        i = int(np.argmax(beta * dV >= vs))
-        return _fail(trace_id, "non_monotonic", f"the bead would move faster than the stage at "
-                     f"t = {tg[i]:.3g} s (beta*dV/dt >= v_stage): check beta and the stage speed", **base)
+    wrong = (dV <= 0) | (beta * dV >= vs)
+    if np.any(wrong):
+        i = int(np.argmax(wrong))
+        fast = bool(beta * dV[i] >= vs)
+        if i >= 3 and (fast or i >= cut_after * grid_points):
+            notes.append(f"the fitted curve is cut at t = {tg[i]:.4g} s of {T:.4g} s, where "
+                         + ("the fitted bead speed beta*dV/dt reaches the stage speed (k_nl beyond what the "
+                            "trace resolves, or beta and the stage speed too large)" if fast
+                            else f"the fitted V stops rising (a {used} fit's end)"))
+            base["notes"] = tuple(notes)
+            tg, V, dV = tg[:i], V[:i], dV[:i]
+        elif fast:
+            return _fail(trace_id, "k_lin_unresolved", f"the fitted bead speed beta*dV/dt = {beta * dV[i]:.4g} "
+                         f"um/s reaches the stage speed {vs:g} um/s at the start of the pull: k_lin is beyond what "
+                         "this trap resolves (k_lin >> k_trap), or beta and the stage speed are too large", **base)
+        elif used != "spline":
+            return _fail(trace_id, "poor_fit", f"the {used} fit (degree {d}) turns back at t = {tg[i]:.3g} s "
+                         "where the data rise (--model spline, or a fallback model, follows the data)", **base)
+        else:
+            return _fail(trace_id, "non_monotonic", f"the fitted force stops increasing at t = {tg[i]:.3g} s",
+                         **base)
     D = beta * V
     x = vs * tg - D
     F = k * D
     knl = k * beta * dV / (vs - beta * dV)
-    kwin = np.empty((0, 3))
-    if model == "quadratic":     # the paper: k_lin from b of V = a t^2 + b t
-        b, eb, w = b_glob, eb_glob, T
-    else:
-        b, eb, w, ests = _window_slope(t, v, T, False)
-        rows = [(ww / T, k * beta * bb / (vs - beta * bb), abs(k * beta * vs / (vs - beta * bb) ** 2) * ee)
-                for bb, ee, ww in ests if 0 < beta * bb < vs]
-        kwin = np.array(rows, dtype=float).reshape(-1, 3)
-    if not 0 < beta * b < vs:
-        return _fail(trace_id, "non_monotonic", f"the initial slope dV/dt = {b:.3g} V/s gives no "
-                     "positive k_lin (needs 0 < beta*dV/dt < v_stage)", **base)
+    b, eb, w = slope.slope, slope.error, slope.window_s
+    rows = [(ww / T, k * beta * bb / (vs - beta * bb), abs(k * beta * vs / (vs - beta * bb) ** 2) * ee)
+            for ww, bb, ee, _, _ in slope.windows if 0 < beta * bb < vs]
+    kwin = np.array(rows, dtype=float).reshape(-1, 3)
+    if used == "quadratic" and abs(b_glob - b) > 2 * math.hypot(eb_glob, eb):
+        # the paper takes k_lin from b of V = a t^2 + b t; an odd response has no t^2 term, so on a
+        # stiffening trace that b is biased, and k_lin comes from the windowed odd fits instead
+        notes.append(f"the quadratic's own slope b = {b_glob:.4g} ± {eb_glob:.2g} V/s differs from the initial "
+                     f"slope {b:.4g} ± {eb:.2g} V/s by {abs(b_glob - b) / math.hypot(eb_glob, eb):.3g} errors; "
+                     "k_lin comes from the initial slope")
+        base["notes"] = tuple(notes)
+    if not b > 0:
+        return _fail(trace_id, "non_monotonic", f"the initial slope dV/dt = {b:.3g} ± {eb:.2g} V/s is not "
+                     "positive: the trace does not start with a pull", **base)
+    if beta * b < vs <= beta * (b + eb):
+        return _fail(trace_id, "k_lin_unresolved", f"the initial bead speed beta*dV/dt = {beta * b:.4g} ± "
+                     f"{beta * eb:.2g} um/s is within one error of the stage speed {vs:g} um/s: k_lin has no upper "
+                     "bound (k_lin >> k_trap; a stiffer trap or a slower stage resolves it)", **base)
+    if not beta * b < vs:
+        within = beta * (b - 3 * eb) < vs
+        return _fail(trace_id, "k_lin_unresolved", f"the initial bead speed beta*dV/dt = {beta * b:.4g} ± "
+                     f"{beta * eb:.2g} um/s " + (f"is within its error of the stage speed {vs:g} um/s: k_lin is "
+                     "beyond what this trap resolves (k_lin >> k_trap; a stiffer trap or a slower stage resolves "
+                     "it)" if within else f"exceeds the stage speed {vs:g} um/s: check beta and the stage speed"),
+                     **base)
+    if beta * (b + 2 * eb) >= vs:
+        notes.append("k_lin has no upper bound at 2 errors: the initial bead speed is within 2 errors of the "
+                     "stage speed (k_lin >> k_trap)")
+        base["notes"] = tuple(notes)
     klin = k * beta * b / (vs - beta * b)
-    klin_err = abs(k * beta * vs / (vs - beta * b) ** 2) * eb
-    return TraceResult(trace_id, True, "ok", f"{model} fit of degree {d}, R^2 = {r2:.5f}; k_lin from "
+    # k_lin is convex in b and diverges at beta*b = v: where the linear error understates the upper
+    # side, the error is the distance to k_lin(b + error)
+    klin_err = max(abs(k * beta * vs / (vs - beta * b) ** 2) * eb,
+                   k * beta * (b + eb) / (vs - beta * (b + eb)) - klin)
+    return TraceResult(trace_id, True, "ok", f"{used} fit of degree {d}, R^2 = {r2:.5f}; k_lin from "
                        f"the first {w:.3g} s", **base, k_lin_pN_per_um=float(klin),
                        k_lin_err_pN_per_um=float(klin_err), k_lin_window_s=float(w),
+                       slope_V_per_s=float(b), slope_err_V_per_s=float(eb),
                        k_lin_windows=kwin, force_max_pN=float(F[-1]), time_s=tg, displacement_um=x, force_pN=F,
                        k_nl_pN_per_um=knl)
 

@@ -25,7 +25,8 @@ DEFAULTS = {"law": "exponential", "a_err": 0.0, "seeds": 3, "points": 12, "worke
 #: The options each mode uses (argparse dests); any other option given is an error.
 MODE_OPTIONS = {
     "analyse": {"traces", "locations", "macro", "a", "a_err", "out", "stage_speed", "beta", "trap_stiffness",
-                "model", "confidence", "n_boot", "calibration_boot", "seed", "no_figures", "json"},
+                "model", "fallback_model", "confidence", "n_boot", "calibration_boot", "seed", "no_figures",
+                "json"},
     "example": {"example", "out", "confidence", "n_boot", "seed", "json"},
     "make_synthetic": {"make_synthetic", "law", "noise", "seed", "json"},
     "coverage": {"coverage", "laws", "noise", "seeds", "points", "workers", "confidence", "json"},
@@ -73,7 +74,10 @@ def register(subparsers) -> None:
     p.add_argument("--beta", type=float, help="default beta_um_per_V")
     p.add_argument("--trap-stiffness", type=float, help="default k_trap_pN_per_um")
     p.add_argument("--model", choices=["spline", "odd", "quadratic", "polynomial"],
-                   help="trace model (default spline; quadratic = the paper's V = a t^2 + b t)")
+                   help="trace model (default spline; quadratic = the paper's V = a t^2 + b t); a trace the "
+                        "model does not describe fails as poor_fit with the reason, unless --fallback-model")
+    p.add_argument("--fallback-model", choices=["spline", "odd", "quadratic", "polynomial"],
+                   help="model for the traces that --model does not describe (each such trace gets a note)")
     p.add_argument("--confidence", type=float, help="level of the intervals (default 0.95)")
     p.add_argument("--n-boot", type=int, help="bootstrap replicates of the decay fit (default 4000)")
     p.add_argument("--calibration-boot", type=int,
@@ -135,7 +139,7 @@ def run_infer(args: argparse.Namespace) -> int:
     cal = Calibration.given(args.a, args.a_err, "--a") if args.a is not None else None
     res = run_pipeline(locations, traces, macro, calibration=cal, confidence=args.confidence,
                        n_boot=args.n_boot, calibration_boot=args.calibration_boot, seed=args.seed,
-                       trace_options={"model": args.model})
+                       trace_options={"model": args.model, "fallback": args.fallback_model})
     summary = _summary(res)
     with atomic_directory(args.out) as tmp:
         _write(res, tmp, summary)
@@ -156,6 +160,7 @@ def _summary(res: PipelineResult) -> dict:
         "message": res.message, "success": res.success,
         "traces": {s: sum(r.status == s for r in res.traces.values())
                    for s in sorted({r.status for r in res.traces.values()})},
+        "trace_notes": sum(bool(r.notes) for r in res.traces.values()),
         "reference": {"n_curves": len(res.reference.trace_ids), "k0_pN_per_um": res.reference.k0_pN_per_um,
                       "k0_err_pN_per_um": res.reference.k0_err_pN_per_um,
                       "force_max_pN": res.reference.force_max_pN},
@@ -168,7 +173,8 @@ def _summary(res: PipelineResult) -> dict:
                    "flags": {f: int(np.sum(res.stress.flag == f)) for f in sorted(set(res.stress.flag))},
                    "confidence": res.stress.confidence},
         "decay": {"success": d.success, "decay_exponent": d.decay_exponent, "ci": list(d.ci),
-                  "ci_t": list(d.ci_t), "consistent_with_r-2": d.success and d.consistent_with(2.0),
+                  "ci_method": d.ci_method, "ci_bootstrap": list(d.ci_bootstrap), "ci_t": list(d.ci_t),
+                  "consistent_with_r-2": d.success and d.consistent_with(2.0),
                   "consistent_with_r-3": d.success and d.consistent_with(3.0), "message": d.message},
         "master_curve": {"success": m.success, "collapse_rms_log": m.collapse_rms_log,
                          "baseline_rms_log": m.baseline_collapse_rms_log, "message": m.message},
@@ -179,7 +185,8 @@ def _write(res: PipelineResult, out: Path, summary: dict) -> None:
     tr = list(res.traces.values())
     write_csv(out / "traces.csv", {
         "trace_id": [t.trace_id for t in tr], "status": [t.status for t in tr],
-        "message": [t.message.replace(",", ";") for t in tr], "n_points": [t.n_points for t in tr],
+        "message": [t.message.replace(",", ";") for t in tr],
+        "notes": [" | ".join(t.notes).replace(",", ";") for t in tr], "n_points": [t.n_points for t in tr],
         "n_nan": [t.n_nan for t in tr], "model": [t.model for t in tr], "degree": [t.degree for t in tr],
         "r2": [t.r2 for t in tr], "residual_rms_V": [t.residual_rms_V for t in tr],
         "k_lin_pN_per_um": [t.k_lin_pN_per_um for t in tr],
@@ -268,10 +275,11 @@ def _example(args: argparse.Namespace) -> int:
         from ..cli import dump_json
         dump_json(__import__("json").loads(json_text(summary)))
         return 0
-    print(f"{'gel':10s} {'p':>6s}  {'bootstrap CI':>16s}  {'t-interval':>16s}  r^-2?  r^-3?")
+    print(f"{'gel':10s} {'p':>6s}  {'reported CI':>16s}  {'t-interval':>16s}  r^-2?  r^-3?")
     for g in gels:
         d = g.decay
-        print(f"{g.name:10s} {d.decay_exponent:6.2f}  [{d.ci[0]:5.2f}, {d.ci[1]:5.2f}]    "
+        tag = "b" if d.ci_method == "bootstrap" else "t"     # the bootstrap's, or the t-interval where it was unstable
+        print(f"{g.name:10s} {d.decay_exponent:6.2f}  [{d.ci[0]:5.2f}, {d.ci[1]:5.2f}] {tag}  "
               f"[{d.ci_t[0]:5.2f}, {d.ci_t[1]:5.2f}]    {'yes' if d.consistent_with(2) else 'no ':5s}"
               f"  {'yes' if d.consistent_with(3) else 'no'}")
     return 0

@@ -11,7 +11,7 @@ from nsim_theory.inference.cli import MODE_OPTIONS
 VALUES = {"traces": "t", "locations": "l", "macro": "m.csv", "a": "2", "a_err": "0.1", "out": "o",
           "example": "table1", "make_synthetic": "d", "law": "cubic", "noise": "0.01", "laws": "cubic",
           "seeds": "1", "points": "2", "workers": "1", "stage_speed": "1", "beta": "1", "trap_stiffness": "1",
-          "model": "odd", "confidence": "0.9", "n_boot": "10", "calibration_boot": "10", "seed": "1"}
+          "model": "odd", "fallback_model": "spline", "confidence": "0.9", "n_boot": "10", "calibration_boot": "10", "seed": "1"}
 MODE_ARGV = {"analyse": ["--traces", "t", "--locations", "l", "--a", "2", "--out", "o"],
              "example": ["--example", "table1"], "make_synthetic": ["--make-synthetic", "d"],
              "coverage": ["--coverage"]}

@@ -94,13 +94,12 @@ def test_lepski_keeps_a_bias_driven_stop():
 
 
 _WIDE = ("known: some intervals are wider than a factor 4 at this cheap setting (8 remote curves): "
-         "powerlaw_buckling at 0.5 % noise one point at 10.6x; cubic at 0.5 % all points at 10.7x, "
-         "where the pooled k0 of 8 curves has a large error (order-3 drift term) and the calibration "
-         "bootstrap turns it into a 60 % error of a")
+         "cubic at 0.5 % all points at 10.7x, where the pooled k0 of 8 curves has a large error (order-3 "
+         "drift term) and the calibration bootstrap turns it into a 60 % error of a")
 
 
 @pytest.mark.parametrize("law", [
-    "exponential", pytest.param("powerlaw_buckling", marks=pytest.mark.xfail(strict=True, reason=_WIDE)),
+    "exponential", "powerlaw_buckling",
     pytest.param("cubic", marks=pytest.mark.xfail(strict=True, reason=_WIDE)), "wlc"])
 def test_intervals_informative(law):
     for r in _coverage(law).runs:          # narrower than a factor 2 either way
