@@ -14,6 +14,7 @@ import os
 import re
 import shlex
 import sys
+from pathlib import Path
 from importlib.metadata import entry_points
 from typing import Sequence
 
@@ -205,16 +206,88 @@ def register_verify(sub) -> None:
     p.add_argument("--json", action="store_true", help="emit a JSON list of claim objects")
     p.add_argument("--id", action="append", metavar="ID", help="check only this claim (repeatable)")
     p.add_argument("--markdown", metavar="PATH", help="also write the derivation document (e.g. docs/claims.md)")
+    g = p.add_argument_group("the 3D claims (SI §2-3, Fig. 3; from the lattice package)")
+    g.add_argument("--scenes", action="store_true",
+                   help="also judge the 3D claims, beside the SI §4 table (--scenes-only: those alone)")
+    g.add_argument("--scenes-only", action="store_true", help="judge only the 3D claims")
+    g.add_argument("--records", type=Path, metavar="DIR",
+                   help="judge the scene records stored under DIR (e.g. docs/records; seconds), every preset "
+                        "there unless --preset; without it the scenes run now")
+    g.add_argument("--preset", choices=["paper", "default", "quick"], default=None,
+                   help="with --records: only this preset; without: the preset to run (default quick)")
+    g.add_argument("--seeds", type=int, nargs="+", default=[0, 1], metavar="S",
+                   help="the seeds to run when the scenes run now (default 0 1)")
+    g.add_argument("--write-records", type=Path, metavar="DIR",
+                   help="when the scenes run now, keep their records in DIR (to judge again with --records)")
     p.set_defaults(handler=_verify)
+
+
+SCENE_VERDICTS_GROUP = "nsim.scene_verdicts"
+
+
+def scene_verdict_providers() -> list:
+    """The installed providers of 3D claims (entry point group ``nsim.scene_verdicts``)."""
+    return [ep.load() for ep in sorted(entry_points(group=SCENE_VERDICTS_GROUP), key=lambda e: e.name)]
+
+
+def _verify_scenes(args: argparse.Namespace, ids: list[str]) -> list:
+    providers = scene_verdict_providers()
+    if not providers:
+        raise NsimError("--scenes: no 3D claims are installed (the lattice package registers them; "
+                        "pip install the project, not only nsim_theory)")
+    if args.records is not None and not args.records.is_dir():
+        raise NsimError(f"--records {args.records}: not a folder")
+    if args.records is not None and args.write_records is not None:
+        raise NsimError("--write-records keeps the records of scenes run now; with --records nothing runs")
+    unknown = [i for i in ids if not any(i in prov.ids for prov in providers)]
+    if unknown:
+        raise NsimError(f"unknown claim id(s) {', '.join(unknown)}; 3D claims: "
+                        + ", ".join(i for prov in providers for i in prov.ids))
+    out = []
+    for prov in providers:
+        mine = [i for i in ids if i in prov.ids]
+        if ids and not mine:
+            continue
+        out += prov.verify(records=args.records, preset=args.preset, seeds=args.seeds, ids=mine or None,
+                           command=command_line(), write_records=args.write_records,
+                           progress=lambda what: print(f"running {what}", file=sys.stderr))
+    return out
+
+
+def _print_scene_verdicts(verdicts: list) -> None:
+    width = max([len(v.id) for v in verdicts] + [5])
+    print(f"\n{'3D claim':{width}}  {'preset':7}  {'verdict':9}  evidence")
+    for v in verdicts:
+        print(f"{v.id:{width}}  {v.preset:7}  {v.verdict:9}  {v.evidence}")
+        if v.correct_form:
+            print(f"{'':{width}}  {'':7}  {'':9}  what holds: {v.correct_form}")
+    counts = {k: sum(v.verdict == k for v in verdicts) for k in ("holds", "deviates", "undecided")}
+    print("\n" + ", ".join(f"{n} {k}" for k, n in counts.items()) + f" ({len(verdicts)} 3D verdicts)")
 
 
 def _verify(args: argparse.Namespace) -> int:
     from .claims import REGISTRY, verify
+    scenes = args.scenes or args.scenes_only
+    if not scenes and (args.records is not None or args.preset is not None or args.write_records is not None):
+        raise NsimError("--records, --preset and --write-records judge the 3D claims: add --scenes "
+                        "(or --scenes-only)")
+    ids4 = [i for i in args.id if i in REGISTRY] if args.id else None
+    ids3 = [i for i in args.id or () if i not in REGISTRY]
+    if ids3 and not scenes:
+        raise NsimError(f"unknown claim id(s) {ids3}; known: {', '.join(REGISTRY)} (3D claims need --scenes)")
+    if args.scenes_only or (args.id and not ids4):
+        found = _verify_scenes(args, ids3)
+        if args.json:
+            dump_json([v.as_dict() for v in found])
+        else:
+            _print_scene_verdicts(found)
+        return 0
+    scene_verdicts = _verify_scenes(args, ids3) if scenes else []
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover - tqdm is a dependency
         tqdm = None
-    ids = args.id or list(REGISTRY)
+    ids = ids4 or list(REGISTRY)
     bar = tqdm(total=len(ids), desc="claims", unit="claim", file=sys.stderr,
                disable=not sys.stderr.isatty()) if tqdm else None
     try:
@@ -230,7 +303,7 @@ def _verify(args: argparse.Namespace) -> int:
         command = "nsim verify --markdown " + args.markdown + "".join(f" --id {i}" for i in args.id or ())
         write_atomic(args.markdown, claims_markdown(results, command))
     if args.json:
-        dump_json([v.as_dict() for v in results])
+        dump_json([v.as_dict() for v in results] + [v.as_dict() for v in scene_verdicts])
         return 0
     width = max(len(v.id) for v in results)
     print(f"{'claim':{width}}  {'verdict':9}  evidence")
@@ -240,6 +313,8 @@ def _verify(args: argparse.Namespace) -> int:
             print(f"{'':{width}}  {'':9}  correct form: {v.correct_form}")
     counts = {k: sum(v.verdict == k for v in results) for k in ("holds", "corrected", "fails", "undecided")}
     print("\n" + ", ".join(f"{n} {k}" for k, n in counts.items()) + f" ({len(results)} claims)")
+    if scene_verdicts:
+        _print_scene_verdicts(scene_verdicts)
     return 0
 
 

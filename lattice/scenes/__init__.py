@@ -1,7 +1,8 @@
 """The paper's experiments end to end: the checks that refuse a cell which does not fit its
 sphere (checks), what a scene returns (results), the scene builders (builders), their presets
 (presets), the result cache and calibrations (cache), the NSIM runs (runners), the scenes by name
-with run_scene (registry), and the figures (figures).
+with run_scene (registry), the figures (figures), and the stored runs a verdict is computed from
+(records).
 """
 
 from .checks import (SceneGeometryError, MAX_BOND_STRAIN, BALL_SHAPE, ELLIPSOID_SHAPE, MIN_GAP,
@@ -17,6 +18,7 @@ from .runners import (run_homogeneous_prestrain, run_pinned_sphere, run_ellipsoi
                       run_macro_calibration)
 from .registry import SceneEntry, REGISTRY, SCENES, scene_entry, check_scene, run_scene
 from .figures import write_figures
+from .records import RECORD_SCHEMA, SceneRecord, record_paths, write_record, read_record, read_records
 
 __all__ = ["SceneGeometryError", "MAX_BOND_STRAIN", "BALL_SHAPE", "ELLIPSOID_SHAPE", "MIN_GAP",
            "MIN_CELL_RADIUS", "cell_strain", "check_pinned_sphere", "check_ellipsoid_cell",
@@ -27,4 +29,5 @@ __all__ = ["SceneGeometryError", "MAX_BOND_STRAIN", "BALL_SHAPE", "ELLIPSOID_SHA
            "reference_rule", "cached_reference", "ReferenceBeside", "cached_macro", "Calibrations",
            "scene_calibrations", "run_homogeneous_prestrain", "run_pinned_sphere", "run_ellipsoid_cell",
            "run_reference_curve", "run_macro_calibration", "SceneEntry", "REGISTRY", "SCENES",
-           "scene_entry", "check_scene", "run_scene", "write_figures"]
+           "scene_entry", "check_scene", "run_scene", "write_figures", "RECORD_SCHEMA", "SceneRecord",
+           "record_paths", "write_record", "read_record", "read_records"]
