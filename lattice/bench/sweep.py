@@ -14,7 +14,8 @@ from ..run import run_sweep
 __all__ = ["sweep_benchmark", "bench_run", "bench_render"]
 
 
-def sweep_benchmark(realisations: int = 20, workers: Sequence[int] = (1, 2), scene: str = "pinned-sphere",
+def sweep_benchmark(realisations: int = 20, workers: Sequence[int] = (1, 2),
+                    scene: str = "lattice.scenes.builders:pinned_sphere",
                     params: Mapping[str, Any] | None = None) -> dict:
     """Wall time of one sweep of ``realisations`` seeds at each worker count, side by side
     (fresh output folders, so every task is computed; pool start-up included)."""

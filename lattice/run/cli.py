@@ -21,9 +21,9 @@ from nsim_theory.errors import NsimError
 
 from .._lib.memory import keep_freed_memory, peak_memory_mb
 from .._lib.progress import log
-from ..network import check_seed
-from ..scenes import PRESETS, REGISTRY, SCENES, run_scene, write_figures
+from ..scenes import PRESETS, REGISTRY, run_scene, write_figures, write_record
 from .caches import default_scene_cache
+from .scene_sweep import run_scene_sweep, scene_tasks_of
 from .sweep import ParamSpec, expand_tasks, run_sweep, scene_parameters
 from .vtk import write_scene_vtk
 
@@ -43,14 +43,21 @@ def _positive(kind):
 # ----------------------------------------------------------------------------- scene sweep
 def _register_sweep(sub) -> None:
     sw = sub.add_parser(
-        "sweep", help="run a scene over seeds and parameter sets (process pool or Dask), resumable",
-        usage="nsim scene sweep NAME [scene options] --seeds S [S ...] [--set KEY=V1,V2 ...] [--workers N] "
-              "[--scheduler processes|dask|ADDRESS] [--no-keep-freed-memory] --out DIR [--json]",
-        description="One task per (seed, parameter set), each written to DIR as one JSON file named by its "
-                    "parameters and the library version; a rerun reuses finished tasks and recomputes the "
-                    "rest. NAME is a scene of `nsim scene list` or MODULE:FUNCTION (a function taking seed= and "
-                    "returning a dict or an object with summary(), e.g. lattice.bench.decay:decay_record); "
-                    "`nsim scene sweep NAME --help` lists its options.")
+        "sweep", help="run a scene over seeds and parameter sets (process pool or Dask), resumable, aggregated",
+        usage="nsim scene sweep NAME [--preset P] [scene options] [--param K=V ...] [--law L] [--workers N] "
+              "--seeds S [S ...] [--set KEY=V1,V2 ...] [--jobs N] [--scheduler processes|dask|ADDRESS] --out DIR "
+              "[--json] ...",
+        description="NAME is a scene of `nsim scene list`, run as `nsim scene run NAME` runs it and with its flags "
+                    "(--preset, --law, --domain, --param, the preset's keys, --cache/--no-cache, --workers), once "
+                    "per seed and --set combination, --jobs tasks at a time. Each task's result file goes to DIR "
+                    "(named by its parameters and the library version; a rerun reuses finished tasks and "
+                    "recomputes the rest), its record to DIR/records (NAME/PRESET/seed-S.json and .npz; a task "
+                    "with overrides under DIR/records/<overrides>/); all tasks share one cache (default DIR/cache). "
+                    "The aggregate is the mean, spread and 95 % interval over seeds of every scalar. NAME can "
+                    "also be MODULE:FUNCTION, a function taking seed= and returning a dict or an object with "
+                    "summary(), with the options of its signature: the bare scene builders are "
+                    "lattice.scenes.builders:pinned_sphere, :ellipsoid_cell and :homogeneous_prestrain, another "
+                    "example lattice.bench.decay:decay_record. `nsim scene sweep NAME --help` lists its options.")
     sw.add_argument("scene", nargs="?", metavar="NAME")
     sw.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     sw.set_defaults(handler=_scene_sweep)
@@ -109,21 +116,38 @@ def _add_malloc_option(parser: argparse.ArgumentParser) -> None:
                              "runs is the kernel mapping fresh temporaries)")
 
 
-def _sweep_parser(scene: str, specs: dict) -> argparse.ArgumentParser:
-    p = _OneLineParser(prog=f"nsim scene sweep {scene}",
-                       description=f"Sweep {scene}: one task per seed and --set combination.")
-    add_scene_options(p, specs, "scene options (the same for every task; default: the scene's own)")
+def _sweep_parser(scene: str, specs: dict, nsim: bool) -> argparse.ArgumentParser:
+    """The options of ``nsim scene sweep SCENE``: an NSIM scene's are ``scene run``'s, a
+    MODULE:FUNCTION scene's are read from its signature; then the sweep's own."""
+    if nsim:
+        p = _OneLineParser(prog=f"nsim scene sweep {scene}",
+                           description=f"Sweep {scene} as `nsim scene run {scene}` runs it: one task per seed and "
+                                       "--set combination, its record in DIR/records.")
+        _add_preset_options(p)
+        add_scene_options(p, specs, "scene options (override the preset's keys in every task; shown: the default "
+                                    "preset's)")
+        _add_cache_options(p, "default DIR/cache; one for every task, so the reference curve and macro box are "
+                              "computed once")
+        _add_reference_workers_option(p)
+    else:
+        p = _OneLineParser(prog=f"nsim scene sweep {scene}",
+                           description=f"Sweep {scene}: one task per seed and --set combination.")
+        add_scene_options(p, specs, "scene options (the same for every task; default: the scene's own)")
     s = p.add_argument_group("sweep")
     s.add_argument("--seeds", type=int, nargs="+", required=True, metavar="S", help="one task per seed (and set)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
-                   help="vary a scene option over comma-separated values (repeatable: every combination)")
-    s.add_argument("--workers", type=int, default=None,
-                   help="local processes or Dask LocalCluster workers (default: the CPU count)")
+                   help=f"vary {'a preset key' if nsim else 'a scene option'} over comma-separated values "
+                        "(repeatable: every combination)")
+    s.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="tasks run at once: local processes or Dask LocalCluster workers (default 1)"
+                        + ("; each task's reference runs on its own --workers processes" if nsim else ""))
     s.add_argument("--scheduler", default="processes", metavar="processes|dask|ADDRESS",
                    help="a process pool, a Dask LocalCluster, or the address of a Dask scheduler")
     s.add_argument("--threads-per-worker", type=int, default=None,
-                   help="BLAS/OpenMP threads per task (default: CPU count / workers, at least 1)")
-    s.add_argument("--out", type=Path, required=True, help="folder of the per-task result files")
+                   help="BLAS/OpenMP threads per task (default: CPU count / jobs, at least 1)")
+    s.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="folder of the per-task result files" + (", the records (DIR/records) and the default "
+                                                                 "cache (DIR/cache)" if nsim else ""))
     s.add_argument("--json", action="store_true", help="print one JSON object (tasks and aggregate)")
     _add_malloc_option(s)
     return p
@@ -146,33 +170,59 @@ def _parse_sets(items, specs: dict) -> dict:
     return grid
 
 
+def _nsim_sweep_args(ns, flags: dict, grid: dict) -> dict:
+    """The keywords of :func:`lattice.run.run_scene_sweep` that ``scene run``'s flags give."""
+    params = _scene_params(ns.param)
+    for k in flags:
+        if k in params:
+            raise NsimError(f"{k} is given both as --{k.replace('_', '-')} and as --param {k}=...; give it once")
+    params.update(flags)
+    for k in grid:
+        if k in params:
+            raise NsimError(f"{k} is given both as --param {k}=... and in --set; give it once")
+    if ns.workers < 1:
+        raise NsimError(f"--workers must be >= 1, got {ns.workers}")
+    if ns.no_cache and ns.cache is not None:
+        raise NsimError("--cache and --no-cache exclude each other")
+    return dict(law=ns.law, domain=domain_from_args(ns), params=params, grid=grid, cache_dir=ns.cache,
+                use_cache=not ns.no_cache, workers=ns.workers)
+
+
 def _scene_sweep(args) -> int:
     from tqdm import tqdm
 
     if args.scene is None:
-        raise NsimError(f"name a scene: {', '.join(SCENES)} (or MODULE:FUNCTION)")
-    if args.scene not in SCENES and ":" not in args.scene:
-        raise NsimError(f"unknown scene {args.scene!r}; known: {', '.join(SCENES)} (or MODULE:FUNCTION)")
-    specs = scene_parameters(args.scene)
-    ns = _parse_rest(_sweep_parser(args.scene, specs), args.rest)
+        raise NsimError(f"name a scene: {', '.join(REGISTRY)} (or MODULE:FUNCTION, e.g. "
+                        "lattice.scenes.builders:pinned_sphere)")
+    nsim = args.scene in REGISTRY
+    if not nsim and ":" not in args.scene:
+        raise NsimError(f"unknown scene {args.scene!r}; scenes: {', '.join(REGISTRY)} (or MODULE:FUNCTION, e.g. "
+                        "lattice.scenes.builders:pinned_sphere)")
+    specs = preset_options(args.scene) if nsim else scene_parameters(args.scene)
+    ns = _parse_rest(_sweep_parser(args.scene, specs, nsim), args.rest)
     if ns is None:
         return 0
-    params = {k: (list(v) if isinstance(v, list) else v) for k, v in vars(ns).items() if k in specs}
+    flags = {k: (list(v) if isinstance(v, list) else v) for k, v in vars(ns).items() if k in specs}
     grid = _parse_sets(ns.set, specs)
     for k in grid:
-        if k in params:
+        if k in flags:
             raise NsimError(f"{k} is given both as --{k.replace('_', '-')} and in --set; give it once")
-    if ns.workers is not None and ns.workers < 1:
-        raise NsimError(f"--workers must be >= 1, got {ns.workers}")
+    if ns.jobs is not None and ns.jobs < 1:
+        raise NsimError(f"--jobs must be >= 1, got {ns.jobs}")
     if ns.threads_per_worker is not None and ns.threads_per_worker < 1:
         raise NsimError(f"--threads-per-worker must be >= 1, got {ns.threads_per_worker}")
-    if ns.scheduler not in ("processes", "dask") and ns.workers is not None:
-        raise NsimError("--workers sizes a local pool; a Dask scheduler address brings its own workers")
-    if args.scene in SCENES:              # a MODULE:FUNCTION scene takes whatever seeds it likes
-        for seed in ns.seeds:
-            check_seed(seed, NsimError)
-    tasks = expand_tasks(args.scene, ns.seeds, params, grid)
-    bar = tqdm(total=len(tasks), desc=args.scene, unit="task", file=sys.stderr, disable=None)
+    local = ns.scheduler in ("processes", "dask")
+    if not local and ns.jobs is not None:
+        raise NsimError("--jobs sizes a local pool; a Dask scheduler address brings its own workers")
+    jobs = ns.jobs if ns.jobs is not None else 1 if local else None
+    if nsim:
+        kw = _nsim_sweep_args(ns, flags, grid)
+        total = len(scene_tasks_of(args.scene, ns.preset, ns.seeds, law=kw["law"], domain=kw["domain"],
+                                   params=kw["params"], grid=grid))      # refused here, before any work
+    else:
+        tasks = expand_tasks(args.scene, ns.seeds, flags, grid)
+        total = len(tasks)
+    bar = tqdm(total=total, desc=args.scene, unit="task", file=sys.stderr, disable=None)
     seen = {"computed": 0, "reused": 0, "failed": 0}
 
     def progress(report, done, total):
@@ -180,35 +230,51 @@ def _scene_sweep(args) -> int:
         bar.set_postfix(seen, refresh=False)
         bar.update(1)
 
+    common = dict(out=ns.out, scheduler=ns.scheduler, threads_per_worker=ns.threads_per_worker, callback=progress,
+                  keep_freed_memory=ns.keep_freed_memory)
     try:
         with _progress_on_stderr(False):
-            result = run_sweep(args.scene, tasks, out=ns.out, workers=ns.workers, scheduler=ns.scheduler,
-                               threads_per_worker=ns.threads_per_worker, callback=progress,
-                               keep_freed_memory=ns.keep_freed_memory)
+            if nsim:
+                result = run_scene_sweep(args.scene, ns.preset, seeds=ns.seeds, jobs=jobs, command=command_line(),
+                                         **kw, **common)
+            else:
+                result = run_sweep(args.scene, tasks, workers=jobs, **common)
     finally:
         bar.close()
     summary = result.summary()
+    summary["jobs"] = summary.pop("workers")
     summary["command"] = command_line()
+    if nsim:
+        cache = None if not kw["use_cache"] else str(kw["cache_dir"] or ns.out / "cache")
+        summary.update(preset=ns.preset, reference_workers=ns.workers, records=str(ns.out / "records"), cache=cache)
     unconverged = sum(t.success is False for t in result.tasks)
     if ns.json:
         dump_json(summary)
     else:
-        c = result.counts
-        print(f"sweep {args.scene}: {len(result.tasks)} tasks ({c['computed']} computed, {c['reused']} reused, "
-              f"{c['failed']} failed, {unconverged} not converged) in {result.wall_s:.1f} s on "
-              f"{result.scheduler} ({result.workers or '?'} workers x {result.threads_per_worker} threads); "
-              f"results in {ns.out}")
-        for t in result.tasks:
-            if t.status == "failed":
-                print(f"  FAILED seed {t.seed} {t.params}: {t.message}")
-        for g in result.aggregate:
-            varied = {k: g["params"][k] for k in grid}
-            print(f"  {varied or 'all'}: {g['n']} seeds")
-            for key, st in g["scalars"].items():
-                if "timings" in key or key.startswith("network.") or st["ci95"] is None:
-                    continue
-                print(f"    {key:28s} {st['mean']:.6g}  [{st['ci95'][0]:.6g}, {st['ci95'][1]:.6g}]")
+        _print_sweep(summary, result, grid, unconverged)
     return 0 if result.success and unconverged == 0 else 1
+
+
+def _print_sweep(summary: dict, result, grid: dict, unconverged: int) -> None:
+    c = result.counts
+    preset = f" ({summary['preset']})" if "preset" in summary else ""
+    where = f"results in {result.out}" + (f", records in {summary['records']}, cache {summary['cache']}"
+                                          if "records" in summary else "")
+    print(f"sweep {result.scene}{preset}: {len(result.tasks)} tasks ({c['computed']} computed, {c['reused']} "
+          f"reused, {c['failed']} failed, {unconverged} not converged) in {result.wall_s:.1f} s on "
+          f"{result.scheduler} ({result.workers or '?'} jobs x {result.threads_per_worker} threads); {where}")
+    for t in result.tasks:
+        if t.status == "failed":
+            print(f"  FAILED seed {t.seed} {t.params}: {t.message}")
+    for g in result.aggregate:
+        varied = {k: g["params"][k] for k in grid}
+        print(f"  {varied or 'all'}: {g['n']} seeds {g['seeds']}; mean, standard deviation, 95 % interval")
+        for key, st in g["scalars"].items():
+            if "timings" in key or key.endswith("wall_s"):
+                continue
+            spread = "" if st["ci95"] is None else \
+                f"  {st['std']:<10.3g} [{st['ci95'][0]:.6g}, {st['ci95'][1]:.6g}]"
+            print(f"    {key:56s} {st['mean']:<12.6g}{spread}")
 
 
 # ----------------------------------------------------------------------------- scene
@@ -237,6 +303,25 @@ def register_scene(subparsers) -> None:
 
 def _add_run_options(run: argparse.ArgumentParser) -> None:
     """The options of ``nsim scene run`` that every scene has (the scene's own come from its preset)."""
+    _add_preset_options(run)
+    run.add_argument("--seed", type=int, default=0, help="network seed of the scene (reference seeds are fixed)")
+    run.add_argument("--out", type=Path, default=None,
+                     help="directory for NAME.json (every number with its uncertainty), NAME.npz, NAME.vtu "
+                          "(the relaxed network, lattice.run.vtk), figures")
+    _add_cache_options(run, "default OUT/cache, else $NSIM_CACHE or ~/.cache/nsim/lattice")
+    run.add_argument("--record", type=Path, default=None, metavar="DIR",
+                     help="also store the run as a record (DIR/NAME/PRESET/seed-S.json and .npz: the summary and "
+                          "the per-probe arrays that `nsim verify --scenes --records DIR` reads)")
+    run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
+    run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress lines on stderr (reference realisations, macro strain steps, phases)")
+    _add_reference_workers_option(run)
+    _add_malloc_option(run)
+
+
+def _add_preset_options(run: argparse.ArgumentParser) -> None:
+    """``--preset``, ``--law``, ``--domain``, ``--param``: what ``scene run`` and ``scene sweep`` run."""
     run.add_argument("--preset", default="default", choices=["paper", "default", "quick"],
                      help="paper = the SI's parameters; default = the smallest that resolves the claims "
                           "(docs/nsim3d.md); quick = for tests")
@@ -246,24 +331,20 @@ def _add_run_options(run: argparse.ArgumentParser) -> None:
     run.add_argument("--param", action="append", metavar="K=V",
                      help="override a preset parameter (radius=20.5, probes=100; lists as 0.01,0.05) or set a "
                           "law parameter; repeatable (a preset key can also be given as its own flag, not both)")
-    run.add_argument("--seed", type=int, default=0, help="network seed of the scene (reference seeds are fixed)")
-    run.add_argument("--out", type=Path, default=None,
-                     help="directory for NAME.json (every number with its uncertainty), NAME.npz, NAME.vtu "
-                          "(the relaxed network, lattice.run.vtk), figures")
+
+
+def _add_cache_options(run: argparse.ArgumentParser, default: str) -> None:
     run.add_argument("--cache", type=Path, default=None,
-                     help="cache of reference curves and calibrations (default OUT/cache, else $NSIM_CACHE or "
-                          "~/.cache/nsim/lattice)")
+                     help=f"cache of reference curves and calibrations ({default})")
     run.add_argument("--no-cache", action="store_true", help="compute the reference and calibration afresh, store nothing")
-    run.add_argument("--figures", action="store_true", help="write the scene's figures (PNG) to --out")
-    run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
-    run.add_argument("--quiet", action="store_true",
-                     help="no progress lines on stderr (reference realisations, macro strain steps, phases)")
+
+
+def _add_reference_workers_option(run: argparse.ArgumentParser) -> None:
     run.add_argument("--workers", type=int, default=1, metavar="N",
                      help="compute the reference curve's realisations on N processes (default 1; a cached "
                           "reference is read, not recomputed), while the macro box and the scene go on beside "
                           "them in this process. The fixed count does not depend on N; with "
                           "--reference-target the realisations are added N at a time")
-    _add_malloc_option(run)
 
 
 def preset_options(scene: str) -> dict:
@@ -413,6 +494,8 @@ def _scene_run(args) -> int:
             summary["vtk"] = str(write_scene_vtk(args.out / f"{run.scene}.vtu", run.scene_result))
         if args.figures:
             summary["figures"] = [str(p) for p in write_figures(run, args.out)]
+    if args.record is not None:
+        summary["record"] = [str(p) for p in write_record(run, args.record, full["command"])]
     if args.json:
         dump_json(summary)
     else:

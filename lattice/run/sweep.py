@@ -4,11 +4,13 @@
 The scene interface
 -------------------
 A *scene* is a callable taking keyword arguments, ``seed`` among them, and returning an
-object with ``summary()`` (or ``to_dict()``): a JSON-able dict whose numeric leaves are the
-scalars a sweep aggregates (the key ``params`` is the input echo and is not aggregated), and
-whose ``success`` key (or attribute), when present, says whether the run converged. Scenes
-are found by name in :data:`lattice.scenes.SCENES` or as ``"package.module:function"``; the
-options a CLI may set are read from the callable's signature (:func:`scene_parameters`).
+object with ``summary()`` (or ``to_dict()``) or a dict: JSON-able, its numeric leaves the
+scalars a sweep aggregates (:mod:`lattice.run.aggregate`), its ``success`` key (or attribute),
+when present, whether the run converged. A name of :data:`lattice.scenes.REGISTRY` is that
+NSIM scene as ``nsim scene run`` runs it (:func:`lattice.run.scene_tasks.scene_task`: keywords
+``preset``, ``law``, ``domain`` and preset overrides); any other scene is named
+``"package.module:function"`` (the bare builders: ``lattice.scenes.builders:pinned_sphere``),
+its options read from its signature (:func:`scene_parameters`).
 
 Result files
 ------------
@@ -17,7 +19,8 @@ Each finished task is written atomically (:func:`nsim_theory.atomic.write_atomic
 (scene, seed, params, library version), the scene's summary and the task's wall time.
 A rerun reuses every file whose stored task is the same and recomputes the rest (missing,
 unreadable or written for another task or version; one that is there but unusable costs a
-warning naming it). Non-finite floats are stored as null.
+warning naming it). Non-finite floats are stored as null. Keywords given to every task as
+``context`` (where a task reads and writes) are not part of the task and do not name its file.
 
 Workers
 -------
@@ -27,11 +30,14 @@ threads (threadpoolctl, plus the environment variables for libraries loaded late
 scheduler address (the optional ``dask`` extra). A worker process that dies (killed,
 segfault) breaks a process pool: the tasks it held are rerun one at a time in a fresh
 one-worker pool, so the task that kills its worker is reported failed and the others finish.
+With ``first_alone``, the first task to run of each parameter set runs before the others, one
+at a time, so that what the set's tasks share through a cache is computed by one task only.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import hashlib
 import importlib
 import inspect
@@ -52,7 +58,9 @@ from nsim_theory.errors import NsimError
 from .._lib.memory import keep_freed_memory
 from .._lib.pool import pin_threads, process_pool
 from .._lib.store import EntryError, read_json, warn_unusable
-from ..scenes import SCENES, check_scene
+from ..scenes import REGISTRY, check_scene
+from .aggregate import aggregate, scalars
+from .scene_tasks import scene_task
 
 __all__ = ["SweepError", "Task", "TaskReport", "SweepResult", "ParamSpec", "resolve_scene", "scene_parameters",
            "expand_tasks", "run_sweep", "aggregate", "scalars"]
@@ -71,16 +79,18 @@ class SweepError(NsimError, ValueError):
 
 # ----------------------------------------------------------------------------- scenes
 def resolve_scene(name: str) -> Callable[..., Any]:
-    """The scene callable for ``name``: a key of :data:`lattice.scenes.SCENES` or ``"module:function"``."""
+    """The scene callable for ``name``: the NSIM scene of a :data:`lattice.scenes.REGISTRY` name
+    (:func:`lattice.run.scene_tasks.scene_task` bound to it) or ``"module:function"``."""
     if ":" in name:
         module, _, attr = name.partition(":")
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
             raise SweepError(f"cannot load scene {name!r}: {exc}") from None
-    if name not in SCENES:
-        raise SweepError(f"unknown scene {name!r}; known: {', '.join(SCENES)}")
-    return SCENES[name]
+    if name not in REGISTRY:
+        raise SweepError(f"unknown scene {name!r}; scenes: {', '.join(REGISTRY)}, or MODULE:FUNCTION "
+                         "(e.g. lattice.scenes.builders:pinned_sphere)")
+    return functools.partial(scene_task, name)
 
 
 @dataclass(frozen=True)
@@ -276,60 +286,6 @@ class SweepResult:
                 "aggregate": list(self.aggregate)}
 
 
-def scalars(summary: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
-    """The finite numeric leaves of a scene summary as ``{"a.b": value}`` (bools, lists and
-    the ``params`` echo left out)."""
-    out: dict[str, float] = {}
-    for k, v in summary.items():
-        if not prefix and k == "params":
-            continue
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(scalars(v, key + "."))
-        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-            out[key] = float(v)
-    return out
-
-
-def _stats(values: list[float], level: float = 0.95) -> dict:
-    import numpy as np
-    from scipy import stats
-    x = np.asarray(values, dtype=float)
-    n = len(x)
-    mean = float(x.mean())
-    if n < 2:
-        return {"n": n, "mean": mean, "std": None, "sem": None, "ci95": None}
-    std = float(x.std(ddof=1))
-    sem = std / math.sqrt(n)
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * sem
-    return {"n": n, "mean": mean, "std": std, "sem": sem, "ci95": [mean - half, mean + half]}
-
-
-def aggregate(reports: Iterable[TaskReport]) -> list[dict]:
-    """Per parameter set: mean, standard deviation, standard error and Student-t 95 %
-    interval over seeds of every scalar (:func:`scalars`), from tasks that have a result
-    and did not report ``success: false``."""
-    groups: dict[str, dict] = {}
-    for r in reports:
-        key = json.dumps(r.params, sort_keys=True)
-        g = groups.setdefault(key, {"params": r.params, "seeds": [], "failed": 0, "unconverged": 0, "values": {}})
-        if r.result is None:
-            g["failed"] += 1
-            continue
-        if r.success is False:
-            g["unconverged"] += 1
-            continue
-        g["seeds"].append(r.seed)
-        for k, v in scalars(r.result).items():
-            g["values"].setdefault(k, []).append(v)
-    out = []
-    for g in groups.values():
-        out.append({"params": g["params"], "seeds": g["seeds"], "n": len(g["seeds"]), "failed": g["failed"],
-                    "unconverged": g["unconverged"],
-                    "scalars": {k: _stats(v) for k, v in sorted(g["values"].items())}})
-    return out
-
-
 # ----------------------------------------------------------------------------- workers
 def _summary_of(result: Any) -> tuple[dict, bool | None]:
     for name in ("summary", "to_dict"):
@@ -347,8 +303,9 @@ def _summary_of(result: Any) -> tuple[dict, bool | None]:
 
 
 def _execute(scene: str, seed: int, params: dict, threads: int | None, marker: str | None,
-             keep_freed: bool = False) -> dict:
-    """Run one task (in a worker): mark it started, pin threads, set the malloc policy, call the scene."""
+             keep_freed: bool = False, context: dict | None = None) -> dict:
+    """Run one task (in a worker): mark it started, pin threads, set the malloc policy, call the
+    scene with the task's ``params`` and the sweep's ``context``."""
     if marker:
         Path(marker).write_text(str(os.getpid()))
     if threads:
@@ -357,7 +314,7 @@ def _execute(scene: str, seed: int, params: dict, threads: int | None, marker: s
         keep_freed_memory()
     fn = resolve_scene(scene)
     t0 = time.perf_counter()
-    result = fn(seed=seed, **params)
+    result = fn(seed=seed, **params, **(context or {}))
     wall = time.perf_counter() - t0
     summary, success = _summary_of(result)
     return {"result": summary, "success": success, "wall_s": round(wall, 4)}
@@ -374,8 +331,11 @@ class _Dask:
         import logging
         self.cluster = None
         if scheduler == "dask":
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+            import dask
+            # workers that are not daemons may start processes of their own (an NSIM task's reference pool)
+            with dask.config.set({"distributed.worker.daemon": False}):
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         else:
             try:
@@ -424,9 +384,9 @@ class _Runner:
     """The bookkeeping of one sweep: which tasks are done, their files and markers, the reports."""
 
     def __init__(self, scene: str, tasks: list[Task], out: Path, version: str, threads: int | None,
-                 markers: bool, callback, keep_freed: bool = False) -> None:
+                 markers: bool, callback, keep_freed: bool = False, context: dict | None = None) -> None:
         self.scene, self.tasks, self.out, self.version = scene, tasks, out, version
-        self.keep_freed = keep_freed
+        self.keep_freed, self.context = keep_freed, context
         self.names = [t.filename(version) for t in tasks]
         self.threads, self.markers, self.callback = threads, markers, callback
         self.reports: dict[int, TaskReport] = {}
@@ -489,7 +449,7 @@ class _Runner:
                 marker = str(self.marker(i)) if self.markers else None
                 try:
                     futures[ex.submit(_execute, self.scene, t.seed, t.params, self.threads, marker,
-                                      self.keep_freed)] = i
+                                      self.keep_freed, self.context)] = i
                 except cf.BrokenExecutor:
                     lost.append(i)
             for fut in cf.as_completed(futures):
@@ -533,13 +493,22 @@ class _Runner:
             self.fail(i, message)
 
 
+def _first_of_each_set(tasks: list[Task], todo: list[int]) -> list[int]:
+    """The first index of ``todo`` of each parameter set, in order."""
+    first: dict[str, int] = {}
+    for i in todo:
+        first.setdefault(json.dumps(tasks[i].params, sort_keys=True), i)
+    return list(first.values())
+
+
 def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.PathLike,
               seeds: Iterable[int] | None = None, params: Mapping[str, Any] | None = None,
               grid: Mapping[str, Sequence[Any]] | None = None, workers: int | None = None,
               scheduler: str = "processes", executor: cf.Executor | None = None,
               threads_per_worker: int | None = None,
               callback: Callable[[TaskReport, int, int], None] | None = None,
-              version: str = __version__, keep_freed_memory: bool = False) -> SweepResult:
+              version: str = __version__, keep_freed_memory: bool = False,
+              context: Mapping[str, Any] | None = None, first_alone: bool = False) -> SweepResult:
     """Run every task of a sweep (given, or :func:`expand_tasks` of ``seeds``, ``params``,
     ``grid``) and write each result to ``out``; finished tasks found there are reused.
 
@@ -550,6 +519,9 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     A task that raises is reported failed with its message; the others go on.
     ``keep_freed_memory``: each worker calls :func:`lattice._lib.memory.keep_freed_memory` before
     its task (process-wide: not for an executor that runs tasks in this process).
+    ``context``: keywords given to every task besides its own (picklable; not part of the task,
+    so not of its file name). ``first_alone``: the first task to run of each parameter set runs
+    before the others, one at a time (a cache the set's tasks share is then filled once).
     """
     t_start = time.perf_counter()
     if tasks is None:
@@ -565,6 +537,8 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     fn = resolve_scene(scene)   # fail early on an unknown scene ...
     for t in tasks:             # ... and on a geometry that cannot work (the scene's own checks)
         check_scene(fn, t.params)
+        if set(context or {}) & set(t.params):
+            raise SweepError(f"{', '.join(sorted(set(context) & set(t.params)))}: both a task parameter and context")
     if workers is not None and workers < 1:
         raise SweepError(f"workers must be >= 1, got {workers}")
     if threads_per_worker is not None and threads_per_worker < 1:
@@ -579,20 +553,27 @@ def run_sweep(scene: str, tasks: Sequence[Task] | None = None, *, out: str | os.
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     run = _Runner(scene, tasks, out, version, threads, executor is None and scheduler == "processes", callback,
-                  keep_freed_memory)
+                  keep_freed_memory, None if context is None else dict(context))
     todo = run.reuse()
+    # the first task of each set, alone: two workers that start tasks of one set together would both
+    # compute the cache entries the set shares (an NSIM scene's reference curve and macro box)
+    alone = _first_of_each_set(tasks, todo) if first_alone else []
+    parts = [[i] for i in alone] + [[i for i in todo if i not in alone]]
     if executor is not None:
         label = type(executor).__name__
-        run.on_executor(executor, todo, "the executor broke: " + _DIED)
+        for part in parts:
+            run.on_executor(executor, part, "the executor broke: " + _DIED)
     elif scheduler == "processes":
         label = "processes"
-        run.on_processes(todo, n_workers)
+        run.on_processes(alone, 1)          # one worker: one task at a time
+        run.on_processes(parts[-1], n_workers)
     else:
         label = "dask" if scheduler == "dask" else f"dask {scheduler}"
         if todo:
             dask = _Dask(scheduler, n_workers or 1)
             try:
-                run.on_executor(dask.executor, todo, _DIED)
+                for part in parts:
+                    run.on_executor(dask.executor, part, _DIED)
             finally:
                 dask.close()
     ordered = tuple(run.reports[i] for i in range(len(tasks)))

@@ -133,11 +133,14 @@ def _coverage_flag(flags: np.ndarray) -> str | None:
 
 
 def _cell_outcome(sc: SceneResult, cal, res: dict, arrays: dict, lin) -> tuple:
-    """A cell scene's (success, message, results, arrays, scene): the linear control's stress
-    joins the arrays; success needs the scene, the calibration and probes NSIM can answer."""
+    """A cell scene's (success, message, results, arrays, scene): the linear control's stress and
+    its probes' distances (reference and equilibrium frames) join the arrays; success needs the scene, the calibration and probes NSIM can answer."""
     if lin is not None and lin.solve.success:
         arrays["linear_stress"] = lin.stress
         arrays["linear_r"] = lin.distance
+        body = getattr(lin, "body", None)       # the ellipsoid's centre moves with its rigid body
+        center = np.zeros(3) if body is None else np.asarray(body.translation, dtype=float)
+        arrays["linear_r_equilibrium"] = np.linalg.norm(np.asarray(lin.positions)[lin.probe_nodes] - center, axis=1)
     cover = _coverage_flag(arrays.get("probe_flag", ()))
     if cover:
         res["flags"] = list(res.get("flags", [])) + [cover]

@@ -154,9 +154,15 @@ def _decays(rec, n_boot: int) -> dict:
     edges = edges_of(p.r[along])
     out = {"true": decay_of(p.r[along], p.sigma_true[along], edges, rec.seed, n_boot),
            "nsim": decay_of(p.r[along & p.ok], p.sigma_nsim[along & p.ok], edges, rec.seed, n_boot),
-           "true_equilibrium": decay_of(p.r_eq[along], p.sigma_true[along], edges_of(p.r_eq[along]), rec.seed, n_boot)}
+           "true_equilibrium": decay_of(p.r_eq[along], p.sigma_true[along], edges_of(p.r_eq[along]), rec.seed,
+                                        n_boot),
+           "nsim_equilibrium": decay_of(p.r_eq[along & p.ok], p.sigma_nsim[along & p.ok], edges_of(p.r_eq[along]),
+                                        rec.seed, n_boot)}
     if p.linear_stress is not None:
         out["linear"] = decay_of(p.r[along], p.linear_stress[along], edges, rec.seed, n_boot)
+    if p.linear_r_eq is not None:
+        out["linear_equilibrium"] = decay_of(p.linear_r_eq[along], p.linear_stress[along],
+                                             edges_of(p.linear_r_eq[along]), rec.seed, n_boot)
     out["lame"] = (lame_decay(rec, p, edges), (math.nan, math.nan))
     return out
 
@@ -177,17 +183,20 @@ def _fig3f(records: dict) -> Outcome:
                              interval_of_one=lambda r: fits[r.seed][name][1] if name in fits[r.seed] else None)
 
     nsim, true = est("nsim"), est("true")
-    controls = {"linear springs": est("linear"), "Lamé": est("lame")}
+    controls = {"linear springs": est("linear"), "linear springs, equilibrium frame": est("linear_equilibrium"),
+                "Lamé": est("lame")}
     gap = seed_estimate(recs, lambda r: fits[r.seed]["linear"][0] - fits[r.seed]["nsim"][0]
                         if "linear" in fits[r.seed] else math.nan)
     checks: list[Check] = [within(nsim, 1.5, 2.5, "NSIM decay exponent along the axis"),
                            at_least(gap, 0.0, "linear control's exponent minus NSIM's")]
     checks.append(at_least(gap, 0.0, "NSIM decays more slowly than the linear control", form="corrected"))
     return Outcome(nsim, tuple(checks),
-                   f"NSIM p = {nsim.text()}, true p = {true.text()} (equilibrium frame "
-                   f"{est('true_equilibrium').text()}); linear springs {controls['linear springs'].text()}, "
-                   f"Lamé {controls['Lamé'].text()}",
+                   f"NSIM p = {nsim.text()}, true p = {true.text()}; equilibrium frame: NSIM "
+                   f"{est('nsim_equilibrium').text()}, true {est('true_equilibrium').text()}; linear springs "
+                   f"{controls['linear springs'].text()} (equilibrium frame "
+                   f"{controls['linear springs, equilibrium frame'].text()}), Lamé {controls['Lamé'].text()}",
                    corrected=f"σ_NSIM ∝ r^-p with p = {nsim.text()}, slower than the linear control "
                              f"(gap {gap.text()})",
                    controls=controls, beside={"true stress": true, "true stress, equilibrium frame":
-                                              est("true_equilibrium"), "linear minus NSIM": gap})
+                                              est("true_equilibrium"), "NSIM stress, equilibrium frame":
+                                              est("nsim_equilibrium"), "linear minus NSIM": gap})

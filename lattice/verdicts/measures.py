@@ -42,6 +42,7 @@ class Probes:
     k0: float
     k_lin_baseline: np.ndarray | None
     linear_stress: np.ndarray | None
+    linear_r_eq: np.ndarray | None = None     # the linear control's own equilibrium distances
 
     @property
     def ok(self) -> np.ndarray:
@@ -60,7 +61,7 @@ def probes_of(rec: SceneRecord) -> Probes:
     cls = a["probe_class"].astype(str) if "probe_class" in a else np.full(n, "all")
     return Probes(a["probe_r"], r_eq, a["probe_k_lin"], a["probe_sigma_true"], a["probe_sigma_nsim"],
                   a["probe_sigma_theory"], a["probe_flag"].astype(str), cls, float(rec.summary["k0"]),
-                  a.get("probe_k_lin_baseline"), a.get("linear_stress"))
+                  a.get("probe_k_lin_baseline"), a.get("linear_stress"), a.get("linear_r_equilibrium"))
 
 
 def fraction_within(estimate: np.ndarray, truth: np.ndarray, factor: float) -> tuple[float, tuple[float, float], int]:

@@ -12,6 +12,7 @@ from typing import Sequence
 from ..scenes import CACHE_EPOCH
 from .core import REGISTRY, SceneVerdict
 from .evaluate import presets_in, verdicts_from_records
+from .figures import figure_names
 
 __all__ = ["RECORDS_FOLDER", "PAGE", "verdict_table", "result_pages"]
 
@@ -30,7 +31,8 @@ def _md(text: str) -> str:
 
 def verdict_table(verdicts: Sequence[SceneVerdict]) -> list[str]:
     """Markdown lines: one row per verdict."""
-    lines = ["| claim | statement (source) | paper | ours (mean [95 % interval], seeds) | controls | verdict | what holds |",
+    lines = ["| claim | statement (source) | paper | ours (mean [95 % interval], seeds) | controls | verdict "
+             "| what holds |",
              "|---|---|---|---|---|---|---|"]
     for v in verdicts:
         o = v.outcome
@@ -74,6 +76,9 @@ def result_pages(folder: str | Path) -> dict[str, str]:
         lines += ["", f"## Preset `{preset}`", "",
                   ", ".join(f"**{n}** {k}" for k, n in counts.items()) + f" of {len(verdicts)}.", ""]
         lines += verdict_table(verdicts)
+        figs = figure_names(preset)
+        lines += ["", f"![Fig. 3e from the {preset} records]({figs['fig3e']})",
+                  f"![the decays of Fig. 3f and SI Fig. 7e from the {preset} records]({figs['decays']})"]
         lines += ["", "Records:", ""] + _provenance(folder, preset)
     lines += ["", "## What each claim is judged on", ""]
     lines += [f"- `{c.id}` ({_md(', '.join(c.scenes))}): {_md(c.selection)}" for c in REGISTRY.values()]

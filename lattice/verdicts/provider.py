@@ -9,6 +9,7 @@ from typing import Callable, Iterable, Sequence
 
 from .core import REGISTRY, SceneVerdict
 from .evaluate import run_records, verdicts_from_records
+from .figures import write_figures
 from .pages import RECORDS_FOLDER, result_pages
 
 __all__ = ["SceneVerdicts", "PROVIDER"]
@@ -41,6 +42,11 @@ class SceneVerdicts:
         """The generated pages of the 3D verdicts, from the records under ``docs/records``."""
         folder = Path(docs) / RECORDS_FOLDER
         return result_pages(folder) if folder.is_dir() else {}
+
+    def figures(self, docs: str | Path) -> list[Path]:
+        """Draw the pages' figures from the records under ``docs/records`` into ``docs``."""
+        folder = Path(docs) / RECORDS_FOLDER
+        return write_figures(folder, docs) if folder.is_dir() else []
 
 
 PROVIDER = SceneVerdicts()

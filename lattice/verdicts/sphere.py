@@ -47,7 +47,9 @@ def _decays(rec, n_boot: int) -> dict:
            "lame": (lame_decay(rec, p, edges), (math.nan, math.nan))}
     if p.linear_stress is not None:
         out["linear"] = decay_of(p.r, p.linear_stress, edges, rec.seed, n_boot)
-        out["linear_equilibrium"] = decay_of(p.r_eq, p.linear_stress, edges_of(p.r_eq), rec.seed, n_boot)
+        if p.linear_r_eq is not None:
+            out["linear_equilibrium"] = decay_of(p.linear_r_eq, p.linear_stress, edges_of(p.linear_r_eq), rec.seed,
+                                                 n_boot)
     return out
 
 
@@ -70,7 +72,8 @@ def _fig7e(records: dict) -> Outcome:
                         if "linear" in fits[r.seed] else math.nan)
     controls = {"linear springs": est("linear"), "linear springs, equilibrium frame": est("linear_equilibrium"),
                 "Lamé": est("lame")}
-    checks = (within(true, 1.5, 2.5, "true decay exponent"), at_least(gap, 0.0, "linear control's exponent minus the true one"),
+    checks = (within(true, 1.5, 2.5, "true decay exponent"),
+              at_least(gap, 0.0, "linear control's exponent minus the true one"),
               at_least(gap, 0.0, "slower than the linear control", form="corrected"))
     return Outcome(true, checks,
                    f"true p = {true.text()} (equilibrium frame {est('true_equilibrium').text()}), NSIM p = "

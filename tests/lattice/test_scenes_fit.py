@@ -76,8 +76,8 @@ def test_check_scene_uses_the_signature_defaults():
 
 def test_sweep_refuses_before_running(tmp_path, capsys):
     out = tmp_path / "sweep"
-    assert main(["scene", "sweep", "pinned-sphere", "--radius", "8", "--seeds", "0", "--workers", "1",
-                 "--out", str(out)]) == 2
+    assert main(["scene", "sweep", "lattice.scenes.builders:pinned_sphere", "--radius", "8", "--seeds", "0",
+                 "--jobs", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "does not fit" in err and "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
