@@ -6,12 +6,14 @@ log-log. Here both shifts are done at equal stiffening ratio R = K/K0 = k_nl/k0:
 for each R in the range where both curves follow one shared power law,
 a(R) = σ(R) / F(R); a is their geometric mean and its uncertainty combines their
 scatter (the curves are not exactly parallel), the sensitivity of a to the choice of
-that range, and the errors of the vertical shift and of the reference.
+that range, and the errors of the vertical shift and of the reference. The same two curves,
+read at every R, give the local a(R) behind each location's method error.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -21,7 +23,7 @@ from scipy.optimize import minimize_scalar
 from ..errors import DataError
 from ._reference import ReferenceCurve, isotonic_increasing
 
-__all__ = ["MacroCurve", "macro_modulus", "Calibration", "calibrate"]
+__all__ = ["MacroCurve", "macro_modulus", "Calibration", "calibrate", "curves_at_ratio"]
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,11 @@ class Calibration:
     ratio_grid: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     a_of_ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
     in_range: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False)
+    # the local factor a(R) on a grid from just above R = 1 to the top of both curves (the method error)
+    local_ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    local_ln_a: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    local_ln_force: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)   # ln F(R), pN
+    local_drift_sd: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)   # bootstrap sd of ln(a(R)/a)
 
     @classmethod
     def given(cls, a_Pa_per_pN: float, a_err_Pa_per_pN: float = 0.0, source: str = "given") -> "Calibration":
@@ -133,6 +140,40 @@ class Calibration:
                             column="a_Pa_per_pN")
         return cls(True, "given", f"a = {a_Pa_per_pN:g} Pa/pN ({source})", a_Pa_per_pN, a_err_Pa_per_pN,
                    a_err_Pa_per_pN / a_Pa_per_pN)
+
+
+def curves_at_ratio(reference: ReferenceCurve, macro: MacroCurve,
+                    ratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ln σ(R), F(R)): the bulk stress where K/K0 = R and the remote force where k_nl/k0 = R.
+
+    Both stiffening curves are non-decreasing (isotonic); a ramp of 1e-9 makes their plateaus
+    strictly increasing so they invert. Outside a curve's range the value of its end is returned.
+    """
+    R = np.asarray(ratio, dtype=float)
+    sig, r_macro = macro.stiffening()
+    lnsig = np.interp(np.log(R), np.log(r_macro) + np.linspace(0, 1e-9, r_macro.size), np.log(sig))
+    r_micro = reference.k_nl_pN_per_um / reference.k0_pN_per_um
+    F = np.interp(R, r_micro + np.linspace(0, 1e-9, r_micro.size), reference.force_pN)
+    return lnsig, F
+
+
+def local_grid(reference: ReferenceCurve, macro: MacroCurve, points: int = 120,
+               start: float = 1.02) -> np.ndarray:
+    """Stiffening ratios from just above 1 (and above where either curve starts) to the top of both."""
+    r_micro = reference.k_nl_pN_per_um / reference.k0_pN_per_um
+    r_macro = macro.stiffening()[1]
+    lo = max(start, float(r_micro[0]) * 1.001, float(r_macro[0]) * 1.001)
+    hi = min(float(r_micro[-1]), float(r_macro[-1]))
+    return np.geomspace(lo, hi, points) if hi > lo * 1.01 else np.empty(0)
+
+
+def _local_ln_a(reference: ReferenceCurve, macro: MacroCurve, ratio: np.ndarray) -> np.ndarray:
+    """ln a(R) = ln σ(R) − ln F(R) at each R, NaN where R lies beyond either curve or F(R) = 0."""
+    lnsig, F = curves_at_ratio(reference, macro, ratio)
+    top = min(float(reference.k_nl_pN_per_um[-1] / reference.k0_pN_per_um), float(macro.stiffening()[1][-1]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = lnsig - np.log(F)
+    return np.where((F > 0) & (ratio <= top), out, np.nan)
 
 
 def _longest_run(good: np.ndarray, max_gap: int) -> tuple[int, int]:
@@ -156,7 +197,7 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
               min_exponent: float = 0.2, slope_tol: float = 0.2, min_points: int = 5,
               grid_points: int = 80, max_gap: int = 5,
               tolerance_factors: tuple[float, ...] = (0.5, 1.5), n_boot: int = 200,
-              rng: np.random.Generator | int | None = 0) -> Calibration:
+              rng: np.random.Generator | int | None = 0, local_points: int = 120) -> Calibration:
     """Find a by aligning micro k_nl(F) and macro K(σ) (SI §1.3).
 
     The shared power-law range is the longest run of stiffening ratios
@@ -180,6 +221,13 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     about the spline resampled, and k0 and K0 redrawn within their errors; each replicate
     picks its own range. The shift-and-range part of the error is the larger of the
     analytic one and the replicates' standard deviation of ln a. ``rng`` seeds them.
+
+    Besides the constant a, the local factor a(R) = σ(R)/F(R) is read on ``local_points``
+    ratios from just above R = 1 to the top of both curves (``local_ratio``, ``local_ln_a``,
+    ``local_ln_force``), with the replicates' standard deviation of ln(a_b(R)/a_b) at each R
+    (``local_drift_sd``; NaN where fewer than 10 replicates reach R): NSIM's method error at a
+    location is how far a(R) at its stiffening ratio lies from a
+    (:func:`~nsim_theory.inference.method_error`).
     """
     k0 = reference.k0_pN_per_um
     kref = reference.k_nl_pN_per_um
@@ -193,11 +241,7 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
                            f"{r_macro[-1]:.3g} (macro); a common nonlinear range needs R > {min_ratio * 1.2:.3g}",
                            **base)
     R = np.geomspace(min_ratio, top, grid_points)
-    ramp = np.linspace(0, 1e-9, r_macro.size)
-    lnsig = np.interp(np.log(R), np.log(r_macro) + ramp, np.log(sig))
-    Fm = reference.force_pN
-    rampm = np.linspace(0, 1e-9, r_micro.size)
-    F = np.interp(R, r_micro + rampm, Fm)
+    lnsig, F = curves_at_ratio(reference, macro, R)
     if np.any(F <= 0):
         return Calibration(False, "no_overlap", "the micro curve has no force above zero in the range", **base)
     lnF = np.log(F)
@@ -230,6 +274,8 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
         if b[1] - b[0] >= min_points:
             alts.append(float(np.mean(np.log(a_R[b[0]:b[1]]))))
     d_range = 0.5 * (max(alts) - min(alts))
+    RL = local_grid(reference, macro, local_points) if local_points > 0 else np.empty(0)
+    drifts: list[np.ndarray] = []
     boot_sd, n_used = math.nan, 0
     raw = np.asarray(macro.stress_raw_Pa, dtype=float)
     if n_boot > 0 and raw.size == macro.strain.size:
@@ -240,7 +286,7 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
         lam = macro.lam if math.isfinite(macro.lam) else _gcv_lambda(u, np.log(raw), np.log(macro.stress_Pa))
         opts = dict(min_ratio=min_ratio, min_exponent=min_exponent, slope_tol=slope_tol,
                     min_points=min_points, grid_points=grid_points, max_gap=max_gap,
-                    tolerance_factors=(), n_boot=0)
+                    tolerance_factors=(), n_boot=0, local_points=0)
         boots = []
         for _ in range(n_boot):
             s_star = macro.stress_Pa * np.exp(res[gen.integers(0, res.size, res.size)])
@@ -255,6 +301,8 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
             c = calibrate(ref_star, m_star, **opts)
             if c.success:
                 boots.append(math.log(c.a_Pa_per_pN))
+                if RL.size:
+                    drifts.append(_local_ln_a(ref_star, m_star, RL) - boots[-1])
         n_used = len(boots)
         if n_used >= 10:
             boot_sd = float(np.std(boots, ddof=1))
@@ -264,10 +312,23 @@ def calibrate(reference: ReferenceCurve, macro: MacroCurve, *, min_ratio: float 
     ln_err = math.sqrt(float(np.var(la, ddof=1)) + d_ref ** 2 + var_sr)
     a = math.exp(ln_a)
     i0, i1 = best[0], best[1] - 1
+    local: dict = {}
+    if RL.size:
+        ln_aL = _local_ln_a(reference, macro, RL)
+        sd = np.full(RL.size, np.nan)
+        if drifts:
+            D = np.array(drifts)
+            n_ok = np.sum(np.isfinite(D), axis=0)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                sd = np.where(n_ok >= 10, np.nanstd(D, axis=0, ddof=1), np.nan)
+        with np.errstate(divide="ignore"):
+            ln_force = np.log(curves_at_ratio(reference, macro, RL)[1])
+        local = dict(local_ratio=RL, local_ln_a=ln_aL, local_ln_force=ln_force, local_drift_sd=sd)
     return Calibration(True, "ok", f"a = {a:.4g} Pa/pN (±{100 * ln_err:.1f} %) over R = {R[i0]:.3g}..{R[i1]:.3g}",
                        a, a * ln_err, ln_err, stiffening_range=(float(R[i0]), float(R[i1])),
                        stress_range_Pa=(float(math.exp(lnsig[i0])), float(math.exp(lnsig[i1]))),
                        force_range_pN=(float(F[i0]), float(F[i1])),
                        exponent_macro=float(np.mean(s_macro[sel])), exponent_micro=float(np.mean(s_micro[sel])),
                        n_points=int(sel.sum()), ln_a_err_range=d_range, ln_a_err_boot=boot_sd,
-                       n_boot=n_used, **extra)
+                       n_boot=n_used, **extra, **local)

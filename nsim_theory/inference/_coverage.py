@@ -8,17 +8,21 @@ q = ``beyond_ratio`` (stiffer than any reference point) and two unstressed contr
 It runs traces → reference → calibration → stress map and counts
 
 * **applicable points**: where NSIM applies to the true field (``truth["applies_true"]``);
-* **covered**: applicable points carrying a stress whose interval holds the truth. The
-  truth is the *exact-NSIM* stress a_model · F_eff_true, where a_model is the generator's
-  exact a(R) = (S/F_s)·S(R k0)/S̃(R k0) (:func:`~nsim_theory.inference._synthetic.model_a`,
-  derived from its bulk and probe models, never from :func:`calibrate`) averaged in ln
-  over the stiffening range the calibration used; this tests the pipeline, not NSIM's
-  own weak-regime error;
-* **covered (input)** where NSIM's assumption holds: a location at stiffening ratio R has
-  exactly σ_in = a(R)·F_eff, so NSIM's one constant a is right there when
-  |a(R)/a_model − 1| <= ``assumption_tol``. Coverage of the input stress σ_in over those
-  points is what a user of NSIM gets; over all applicable points it is reported for
-  information (the weak-regime error of NSIM itself, largest where a(R) drifts);
+* **covered (input, total)**, the acceptance criterion: applicable points carrying a stress
+  whose total interval (measurement and calibration, and NSIM's method error) holds the input
+  stress σ_in, the stress the generator put there. This is what a user reads;
+* **covered (exact)**: applicable points whose measurement-and-calibration interval holds the
+  *exact-NSIM* stress a_model · F_eff_true, where a_model is the generator's exact
+  a(R) = (S/F_s)·S(R k0)/S̃(R k0) (:func:`~nsim_theory.inference._synthetic.model_a`, derived
+  from its bulk and probe models, never from :func:`calibrate`) averaged in ln over the
+  stiffening range the calibration used: the pipeline without NSIM's own error;
+* **covered (input, measurement part)**: the input stress inside the measurement-and-calibration
+  interval alone, for comparison (a location at stiffening ratio R has exactly
+  σ_in = a(R)·F_eff, so one constant a misses it where a(R) drifts); where NSIM's assumption
+  holds, |a(R)/a_model − 1| <= ``assumption_tol``, it is counted separately;
+* **widths**: high/low of the total and of the measurement intervals (median, 90th percentile);
+* **regime agreement**: the data's regime (:func:`~nsim_theory.inference.method_error`) equal to
+  the law-level theory's at the true stiffening ratio;
 * **strong regime**: points with |a(R)/a_∞ − 1| <= ``assumption_tol``, a_∞ = (S/F_s)/b
   from the law's symbolic strong regime;
 * **flag agreement**: the points flagged (not ``ok``) are exactly those where NSIM does not
@@ -40,6 +44,7 @@ import numpy as np
 from ..laws import Law, as_law
 from ._calibration import calibrate, macro_modulus
 from ._reference import combine_remote
+from ._method import regime_of, theory_local_factor
 from ._stress import infer_stress
 from ._synthetic import bracket_increasing, make_synthetic, solve_increasing
 from ._traces import process_traces
@@ -81,6 +86,15 @@ class CoverageRun:
     n_covered_assumption: int = 0   # ... whose interval holds the input stress
     n_strong: int = 0           # applicable points where |a(R)/a_strong - 1| <= assumption_tol
     n_covered_strong: int = 0   # ... whose interval holds the input stress
+    n_covered_total: int = 0    # applicable, recovered, total interval holds the input stress
+    n_regime: int = 0           # applicable points carrying a stress
+    n_regime_agree: int = 0     # ... whose data regime is the theory's at the true ratio
+    stress_meas_low_Pa: tuple[float, ...] = field(default=(), repr=False)    # measurement-and-calibration part
+    stress_meas_high_Pa: tuple[float, ...] = field(default=(), repr=False)
+    regime: tuple[str, ...] = field(default=(), repr=False)          # from the data
+    regime_true: tuple[str, ...] = field(default=(), repr=False)     # the theory's at the true ratio
+    exponent: tuple[float, ...] = field(default=(), repr=False)      # n = d ln σ / d ln F from the data
+    exponent_true: tuple[float, ...] = field(default=(), repr=False)  # the theory's at the true ratio
 
     @property
     def a_pull(self) -> float:
@@ -111,6 +125,20 @@ class CoverageCell:
     n_covered_assumption: int = 0
     n_strong: int = 0
     n_covered_strong: int = 0
+    n_covered_total: int = 0
+    width_total: tuple[float, float] = (math.nan, math.nan)   # median, 90th percentile of high/low
+    width_meas: tuple[float, float] = (math.nan, math.nan)
+    n_regime: int = 0
+    n_regime_agree: int = 0
+
+    @property
+    def coverage_total(self) -> float:
+        """Coverage of the input stress by the total intervals: the acceptance criterion."""
+        return self.n_covered_total / self.n_applicable if self.n_applicable else math.nan
+
+    @property
+    def regime_agreement(self) -> float:
+        return self.n_regime_agree / self.n_regime if self.n_regime else math.nan
 
     @property
     def coverage_assumption(self) -> float:
@@ -150,14 +178,14 @@ class CoverageResult:
         raise KeyError((law, noise))
 
     def passes(self, law: str | None = None) -> bool:
-        """Coverage >= ``target`` and exact flag agreement in every cell (of ``law``)."""
+        """In every cell (of ``law``): input coverage by the total intervals and exact-NSIM coverage by
+        the measurement part >= ``target``, and exact flag agreement."""
         cs = [c for c in self.cells if law is None or c.law == law]
         return bool(cs) and all(self._passes(c) for c in cs)
 
     def _passes(self, c: CoverageCell) -> bool:
-        """Pipeline coverage, flags, and input coverage where NSIM's assumption holds (if any point does)."""
-        return (c.coverage >= self.target and c.flags_agree
-                and (c.n_assumption == 0 or c.coverage_assumption >= self.target))
+        """Input coverage by the total intervals, exact-NSIM coverage by the measurement part, and flags."""
+        return c.coverage_total >= self.target and c.coverage >= self.target and c.flags_agree
 
     def to_dict(self) -> dict:
         cells = []
@@ -165,6 +193,7 @@ class CoverageResult:
             d = asdict(c)
             d.update(coverage=c.coverage, coverage_input=c.coverage_input, flags_agree=c.flags_agree,
                      coverage_assumption=c.coverage_assumption, coverage_strong=c.coverage_strong,
+                     coverage_total=c.coverage_total, regime_agreement=c.regime_agreement,
                      passes=self._passes(c))
             cells.append(d)
         runs = []
@@ -175,18 +204,25 @@ class CoverageResult:
         return {"target": self.target, "settings": dict(self.settings), "cells": cells, "runs": runs}
 
     def table(self) -> str:
-        """A plain-text table, one line per law × noise level."""
-        head = (f"{'law':18s} {'noise':>6s} {'seeds':>5s} {'appl':>5s} {'cover':>6s} {'(input)':>7s} "
-                f"{'assume':>6s} {'cover':>6s} {'strong':>6s} {'cover':>6s} "
-                f"{'flags':>6s} {'a/a_mod':>7s} {'max|dev|':>8s} {'a err':>6s} {'max pull':>8s}  pass")
+        """A plain-text table, one line per law × noise level.
+
+        ``input``: coverage of the input stress by the total intervals (the criterion) and by the
+        measurement part alone; ``exact``: of a_model·F_eff by the measurement part; ``width``:
+        median and 90th percentile of high/low, total and measurement part; ``regime``: the share
+        of points whose data regime is the theory's.
+        """
+        head = (f"{'law':18s} {'noise':>6s} {'seeds':>5s} {'appl':>5s} {'input':>6s} {'(meas)':>6s} "
+                f"{'exact':>6s} {'width':>6s} {'p90':>6s} {'(meas)':>6s} {'p90':>6s} {'regime':>6s} "
+                f"{'flags':>6s} {'a/a_mod':>7s} {'a err':>6s} {'max pull':>8s}  pass")
         lines = [head]
         for c in self.cells:
             lines.append(f"{c.law:18s} {c.noise:6.3g} {len(c.seeds):5d} {c.n_applicable:5d} "
-                         f"{c.coverage:6.3f} {c.coverage_input:7.3f} "
-                         f"{c.n_assumption:6d} {c.coverage_assumption:6.3f} {c.n_strong:6d} {c.coverage_strong:6.3f} "
+                         f"{c.coverage_total:6.3f} {c.coverage_input:6.3f} {c.coverage:6.3f} "
+                         f"{c.width_total[0]:6.3f} {c.width_total[1]:6.3f} {c.width_meas[0]:6.3f} "
+                         f"{c.width_meas[1]:6.3f} {c.regime_agreement:6.3f} "
                          f"{'ok' if c.flags_agree else str(c.n_flag_mismatch) + ' bad':>6s} "
-                         f"{c.a_ratio_mean:7.4f} {100 * c.a_ratio_max_dev:7.2f}% "
-                         f"{100 * c.a_rel_err_mean:5.2f}% {c.a_pull_max:8.2f}  {'yes' if self._passes(c) else 'NO'}")
+                         f"{c.a_ratio_mean:7.4f} {100 * c.a_rel_err_mean:5.2f}% {c.a_pull_max:8.2f}  "
+                         f"{'yes' if self._passes(c) else 'NO'}")
         return "\n".join(lines)
 
 
@@ -243,8 +279,13 @@ def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: t
                       ref, cal, k_lin_windows=[c.k_lin_windows for c in cells], **stress_options)
     ok = sm.applies
     with np.errstate(invalid="ignore"):
-        cov = ok & applies & (sm.stress_low_Pa <= exact) & (exact <= sm.stress_high_Pa)
-        cov_in = ok & applies & (sm.stress_low_Pa <= sig) & (sig <= sm.stress_high_Pa)
+        cov = ok & applies & (sm.stress_meas_low_Pa <= exact) & (exact <= sm.stress_meas_high_Pa)
+        cov_in = ok & applies & (sm.stress_meas_low_Pa <= sig) & (sig <= sm.stress_meas_high_Pa)
+        cov_tot = ok & applies & (sm.stress_low_Pa <= sig) & (sig <= sm.stress_high_Pa)
+    judged = ok & applies
+    n_true = np.full(n, np.nan)
+    n_true[judged] = theory_local_factor(law, ratio[judged])[1]
+    regime_true = np.where(judged, regime_of(n_true), "")
     return CoverageRun(law.name, noise, seed, cal.status, cal.a_Pa_per_pN, cal.a_err_Pa_per_pN,
                        a_model, cal.stiffening_range, n, int(applies.sum()), int(cov.sum()),
                        int(cov_in.sum()), int(np.sum(ok != applies)), tuple(float(x) for x in ratio),
@@ -254,7 +295,21 @@ def _one_run(law_name: str, noise: float, seed: int, points: int, ratio_range: t
                        tuple(float(x) for x in sm.stress_high_Pa), a_model_Pa_per_pN=a_model,
                        a_strong_Pa_per_pN=a_strong, n_assumption=int(assumed.sum()),
                        n_covered_assumption=int((cov_in & assumed).sum()), n_strong=int(strong.sum()),
-                       n_covered_strong=int((cov_in & strong).sum()))
+                       n_covered_strong=int((cov_in & strong).sum()), n_covered_total=int(cov_tot.sum()),
+                       n_regime=int(judged.sum()), n_regime_agree=int(np.sum(judged & (sm.regime == regime_true))),
+                       stress_meas_low_Pa=tuple(float(x) for x in sm.stress_meas_low_Pa),
+                       stress_meas_high_Pa=tuple(float(x) for x in sm.stress_meas_high_Pa),
+                       regime=tuple(str(x) for x in sm.regime), regime_true=tuple(str(x) for x in regime_true),
+                       exponent=tuple(float(x) for x in np.where(ok, sm.method.exponent, np.nan)),
+                       exponent_true=tuple(float(x) for x in n_true))
+
+
+def _widths(runs: list[CoverageRun], meas: bool) -> tuple[float, float]:
+    """Median and 90th percentile of high/low over the applicable points carrying a stress."""
+    w = [hi / lo for r in runs for f, a, lo, hi in zip(
+        r.flag, r.applies_true, r.stress_meas_low_Pa if meas else r.stress_low_Pa,
+        r.stress_meas_high_Pa if meas else r.stress_high_Pa) if f == "ok" and a]
+    return (float(np.median(w)), float(np.quantile(w, 0.9))) if w else (math.nan, math.nan)
 
 
 def _pool(law: str, noise: float, runs: list[CoverageRun]) -> CoverageCell:
@@ -268,7 +323,9 @@ def _pool(law: str, noise: float, runs: list[CoverageRun]) -> CoverageCell:
                         len(runs) - len(good), float(np.mean(ratios)), float(np.max(np.abs(ratios - 1))),
                         float(np.max(pulls)), float(np.mean(rel)),
                         sum(r.n_assumption for r in runs), sum(r.n_covered_assumption for r in runs),
-                        sum(r.n_strong for r in runs), sum(r.n_covered_strong for r in runs))
+                        sum(r.n_strong for r in runs), sum(r.n_covered_strong for r in runs),
+                        sum(r.n_covered_total for r in runs), _widths(runs, False), _widths(runs, True),
+                        sum(r.n_regime for r in runs), sum(r.n_regime_agree for r in runs))
 
 
 def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float] = (0.002, 0.005), *,
@@ -296,7 +353,8 @@ def measure_coverage(laws: Sequence[str] = DEFAULT_LAWS, noises: Sequence[float]
         (e.g. ``n_bins``) and :func:`infer_stress`.
     confidence, target
         Level of the stress intervals, and the coverage a cell must reach to pass
-        (:meth:`CoverageResult.passes`; also needs exact flag agreement).
+        (:meth:`CoverageResult.passes`: of the input stress by the total intervals and of the
+        exact-NSIM stress by the measurement part; also needs exact flag agreement).
     workers
         Processes to run the experiments in (results do not depend on it).
     """

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from ..laws import Law
 from ._calibration import Calibration, MacroCurve, calibrate, macro_modulus
 from ._io import Column, read_table
 from ._reference import ReferenceCurve, combine_remote
@@ -185,13 +186,14 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
                  macro: tuple[np.ndarray, np.ndarray, str] | None = None, *,
                  calibration: Calibration | None = None, confidence: float = 0.95, n_boot: int = 4000,
                  calibration_boot: int = 200, seed: int = 0,
-                 trace_options: dict | None = None) -> PipelineResult:
+                 trace_options: dict | None = None, law: Law | str | None = None) -> PipelineResult:
     """Traces -> curves -> remote reference -> a -> stress map -> decay and master curve.
 
     Give ``macro`` (strain, stress_Pa, file name) to calibrate a, or ``calibration``
     (e.g. ``Calibration.given(2.0, 0.5)``) to use a known factor, not both. ``n_boot``
-    replicates bootstrap the decay fit, ``calibration_boot`` the calibration of a; ``seed``
-    seeds both.
+    replicates bootstrap the decay fit, ``calibration_boot`` the calibration of a (and the error
+    of the data's a(R) behind each point's method error); ``seed`` seeds both. ``law``: a law
+    whose exact a(R) is reported beside the data's (:func:`~nsim_theory.inference.method_error`).
     """
     if macro is not None and calibration is not None:
         raise DataError("pass a bulk strain ramp (macro) or a known factor a (calibration), not both")
@@ -238,7 +240,7 @@ def run_pipeline(locations: dict[str, np.ndarray], traces: dict[str, tuple[np.nd
                 k[i], dk[i] = tr.k_lin_pN_per_um, tr.k_lin_err_pN_per_um
                 kw[i] = tr.k_lin_windows
     stress = infer_stress(locations["r_um"][cells], k, dk, reference, calibration, confidence=confidence,
-                          location_id=list(locations["location_id"][cells]), k_lin_windows=kw)
+                          location_id=list(locations["location_id"][cells]), k_lin_windows=kw, law=law)
     ok = stress.applies
     if ok.sum() >= 3:
         # every applicable point has 0 < low < high (infer_stress flags the others); the error of

@@ -10,7 +10,9 @@ import numpy as np
 from scipy import stats
 
 from ..errors import DataError
+from ..laws import Law
 from ._calibration import Calibration
+from ._method import MethodError, method_error
 from ._reference import ReferenceCurve
 
 __all__ = ["FLAGS", "StressMap", "infer_stress", "DecayFit", "fit_decay", "MasterCurve", "master_curve"]
@@ -29,11 +31,17 @@ FLAGS: dict[str, str] = {
 
 @dataclass(frozen=True)
 class StressMap:
-    """Local stress σ = a F_eff at each location, with a two-sided interval.
+    """Local stress σ = a F_eff at each location, with a two-sided interval on the input stress.
 
-    Intervals are at ``confidence`` and combine the k_lin error, the reference
-    curve's uncertainty and the error of a. Points whose ``flag`` is not ``ok`` have
-    NaN in the F_eff and stress columns (the flag says why).
+    Intervals are at ``confidence``. ``stress_low_Pa``/``stress_high_Pa`` (total) hold the stress
+    in the gel; they combine two named parts. The measurement-and-calibration part
+    (``stress_meas_low_Pa``/``stress_meas_high_Pa``) combines the k_lin error, the reference
+    curve's uncertainty and the error of a: it is an interval on NSIM's exact value a·F_eff.
+    The method part (``stress_method_low_Pa``/``stress_method_high_Pa``) is NSIM's own error at
+    the point's stiffening ratio (:func:`~nsim_theory.inference.method_error`): how far the
+    local a(R) over the R the point's k_lin can reach differs from the constant a. ``regime`` says
+    where Eq. 1 is exact (``strong``) and where it is an estimate (``crossover``, ``weak``).
+    Points whose ``flag`` is not ``ok`` have NaN in the F_eff and stress columns (the flag says why).
     """
 
     success: bool
@@ -53,6 +61,17 @@ class StressMap:
     confidence: float = 0.95
     a_Pa_per_pN: float = math.nan
     a_err_Pa_per_pN: float = math.nan
+    stress_meas_low_Pa: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    stress_meas_high_Pa: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    stress_method_low_Pa: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    stress_method_high_Pa: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    ratio: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)          # k_lin / k0
+    regime: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=object), repr=False)
+    a_local_Pa_per_pN: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)   # the data's a(R)
+    a_theory_Pa_per_pN: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)  # the law's (--law)
+    regime_theory: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=object), repr=False)
+    method_extrapolated: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False)
+    method: MethodError | None = field(default=None, repr=False)
 
     @property
     def applies(self) -> np.ndarray:
@@ -62,9 +81,14 @@ class StressMap:
         """The map as CSV columns (names carry units)."""
         return {"location_id": self.location_id, "r_um": self.r_um,
                 "k_lin_pN_per_um": self.k_lin_pN_per_um, "k_lin_err_pN_per_um": self.k_lin_err_pN_per_um,
+                "ratio": self.ratio, "regime": self.regime,
                 "F_eff_pN": self.F_eff_pN, "F_eff_low_pN": self.F_eff_low_pN, "F_eff_high_pN": self.F_eff_high_pN,
                 "stress_Pa": self.stress_Pa, "stress_low_Pa": self.stress_low_Pa,
-                "stress_high_Pa": self.stress_high_Pa, "applies": self.applies, "flag": self.flag}
+                "stress_high_Pa": self.stress_high_Pa, "stress_meas_low_Pa": self.stress_meas_low_Pa,
+                "stress_meas_high_Pa": self.stress_meas_high_Pa, "stress_method_low_Pa": self.stress_method_low_Pa,
+                "stress_method_high_Pa": self.stress_method_high_Pa, "a_local_Pa_per_pN": self.a_local_Pa_per_pN,
+                "a_theory_Pa_per_pN": self.a_theory_Pa_per_pN, "regime_theory": self.regime_theory,
+                "method_extrapolated": self.method_extrapolated, "applies": self.applies, "flag": self.flag}
 
 
 def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
@@ -72,8 +96,14 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
                  calibration: Calibration, *, confidence: float = 0.95,
                  reference_systematic: float = 0.02,
                  location_id: Sequence[str] | None = None,
-                 k_lin_windows: Sequence[np.ndarray] | None = None) -> StressMap:
+                 k_lin_windows: Sequence[np.ndarray] | None = None,
+                 law: Law | str | None = None) -> StressMap:
     """NSIM at each location: F_eff with k_nl(F_eff) = k_lin, then σ = a F_eff (Eq. 1).
+
+    The interval on σ has two named parts (:class:`StressMap`): the measurement-and-calibration
+    part described below, and the method part of :func:`method_error` (from the calibration's a(R);
+    with ``law`` the theory's a(R) is reported beside it, and used where the factor was given
+    without curves).
 
     A point is ``below_k0`` unless k_lin − z·hypot(δ, δ0) > k0, with δ its own error and
     δ0 combining the error of k0 and the remote locations' heterogeneity (z for
@@ -150,8 +180,22 @@ def infer_stress(r_um: Sequence[float], k_lin_pN_per_um: Sequence[float],
     n_ok = int(np.sum(flag == "ok"))
     counts = {f: int(np.sum(flag == f)) for f in FLAGS if np.any(flag == f)}
     msg = f"{n_ok} of {n} locations carry a stress ({', '.join(f'{v} {k}' for k, v in counts.items())})"
+    ok = flag == "ok"
+    me = method_error(np.where(ok, k, np.nan), reference, calibration,
+                      k_lin_err_pN_per_um=np.where(ok, dk, np.nan), confidence=confidence, law=law,
+                      reference_systematic=reference_systematic)
+    Tlo, Thi = me.total(S, Slo, Shi)
+    Mlo = np.where(ok, S * np.exp(me.ln_low), np.nan)
+    Mhi = np.where(ok, S * np.exp(me.ln_high), np.nan)
+    def at_ok(v: np.ndarray, fill: object) -> np.ndarray:
+        return np.where(ok, v, fill)
+    if n_ok:
+        msg += f"; {me.message}"
     return StressMap(n_ok > 0, "ok" if n_ok else "no_stress", msg, ids, r, k, dk, F, Flo, Fhi,
-                     S, Slo, Shi, flag, confidence, a, calibration.a_err_Pa_per_pN)
+                     S, at_ok(Tlo, np.nan), at_ok(Thi, np.nan), flag, confidence, a, calibration.a_err_Pa_per_pN,
+                     Slo, Shi, Mlo, Mhi, np.where(usable, k / k0, np.nan), at_ok(me.regime, ""), at_ok(me.a_local_Pa_per_pN, np.nan),
+                     at_ok(me.a_theory_Pa_per_pN, np.nan), at_ok(me.regime_theory, ""),
+                     at_ok(me.extrapolated, False), me)
 
 
 @dataclass(frozen=True)

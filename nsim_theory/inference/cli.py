@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,9 @@ from ..errors import NsimError
 from ._calibration import Calibration
 from ._example import table1_example
 from ._io import atomic_directory, atomic_write_text, json_text, write_csv
+from ._method import regime_of
 from ._pipeline import PipelineResult, read_locations, read_macro, read_traces, run_pipeline
+from ._stress import StressMap
 from ._synthetic import make_synthetic, power_law_field
 
 __all__ = ["register", "run_infer"]
@@ -19,14 +22,14 @@ __all__ = ["register", "run_infer"]
 
 #: Defaults of the options (None in the parser, so a flag typed on the command line can be told apart
 #: from one left alone: a flag that the chosen mode does not use is refused, never ignored).
-DEFAULTS = {"law": "exponential", "a_err": 0.0, "seeds": 3, "points": 12, "workers": 1, "model": "spline",
+DEFAULTS = {"a_err": 0.0, "seeds": 3, "points": 12, "workers": 1, "model": "spline",
             "confidence": 0.95, "n_boot": 4000, "calibration_boot": 200, "seed": 0}
 
 #: The options each mode uses (argparse dests); any other option given is an error.
 MODE_OPTIONS = {
     "analyse": {"traces", "locations", "macro", "a", "a_err", "out", "stage_speed", "beta", "trap_stiffness",
                 "model", "fallback_model", "confidence", "n_boot", "calibration_boot", "seed", "no_figures",
-                "json"},
+                "json", "law"},
     "example": {"example", "out", "confidence", "n_boot", "seed", "json"},
     "make_synthetic": {"make_synthetic", "law", "noise", "seed", "json"},
     "coverage": {"coverage", "laws", "noise", "seeds", "points", "workers", "confidence", "json"},
@@ -59,7 +62,9 @@ def register(subparsers) -> None:
     cal.add_argument("--a", type=float, help="known factor a in Pa/pN instead of calibrating with --macro")
     p.add_argument("--a-err", type=float, help="1-sigma error of --a (Pa/pN; default 0)")
     p.add_argument("--out", help="output folder (written atomically)")
-    p.add_argument("--law", help="law for --make-synthetic (catalog name; default exponential)")
+    p.add_argument("--law", help="a catalog law: for --make-synthetic the data's law (default exponential); "
+                                 "with --traces the law whose exact a(R) is reported beside the data's "
+                                 "(a_theory_Pa_per_pN, regime_theory in stress.csv)")
     p.add_argument("--noise", type=float, nargs="+", default=None,
                    help="QPD noise (fraction of the largest voltage): one value for --make-synthetic "
                         "(default 0.002), one or more for --coverage (default 0.002 0.005)")
@@ -139,7 +144,7 @@ def run_infer(args: argparse.Namespace) -> int:
     cal = Calibration.given(args.a, args.a_err, "--a") if args.a is not None else None
     res = run_pipeline(locations, traces, macro, calibration=cal, confidence=args.confidence,
                        n_boot=args.n_boot, calibration_boot=args.calibration_boot, seed=args.seed,
-                       trace_options={"model": args.model, "fallback": args.fallback_model})
+                       trace_options={"model": args.model, "fallback": args.fallback_model}, law=args.law)
     summary = _summary(res)
     with atomic_directory(args.out) as tmp:
         _write(res, tmp, summary)
@@ -147,15 +152,50 @@ def run_infer(args: argparse.Namespace) -> int:
             _figures(res, tmp)
     if args.json:
         from ..cli import dump_json
-        dump_json(summary)
+        dump_json(__import__("json").loads(json_text(summary)))     # NaN as null, numpy values as JSON's
     else:
         print(res.message)
+        print(stress_table(res.stress))
         print(f"wrote {args.out}")
     return 0
 
 
+def stress_table(s: StressMap) -> str:
+    """One line per location: its stiffening ratio and regime, the stress with its total interval,
+    and the two parts as percentages of the stress (measurement and calibration, method)."""
+    def pct(lo: float, hi: float, v: float) -> str:
+        return f"-{100 * (1 - lo / v):4.1f}/+{100 * (hi / v - 1):5.1f} %"
+    theory = bool(np.any(np.isfinite(s.a_theory_Pa_per_pN)))
+    total = f"total {100 * s.confidence:g} % interval"
+    lines = [f"{'location':12s} {'r_um':>7s} {'k/k0':>7s} {'regime':9s} {'stress_Pa':>10s} {total:>23s} "
+             f"{'measurement':>16s} {'method':>16s}" + (f" {'a_data':>7s} {'a_theory':>8s}" if theory else "")]
+    for i, lid in enumerate(s.location_id):
+        if s.flag[i] != "ok":
+            lines.append(f"{str(lid):12s} {s.r_um[i]:7.3g} {s.ratio[i]:7.3g} {s.flag[i]}")
+            continue
+        v = s.stress_Pa[i]
+        method = (pct(s.stress_method_low_Pa[i], s.stress_method_high_Pa[i], v)
+                  if math.isfinite(s.stress_method_low_Pa[i]) else "unknown")
+        line = (f"{str(lid):12s} {s.r_um[i]:7.3g} {s.ratio[i]:7.3g} {s.regime[i]:9s} {v:10.4g} "
+                f"[{s.stress_low_Pa[i]:10.4g}, {s.stress_high_Pa[i]:10.4g}] "
+                f"{pct(s.stress_meas_low_Pa[i], s.stress_meas_high_Pa[i], v)} {method:>16s}"
+                + ("*" if s.method_extrapolated[i] else ""))
+        if theory:
+            line += f" {s.a_local_Pa_per_pN[i]:7.4g} {s.a_theory_Pa_per_pN[i]:8.4g}"
+        lines.append(line)
+    if np.any(s.method_extrapolated):
+        lines.append("* the k_lin interval leaves the range of the data's a(R): the method part is extrapolated")
+    return "\n".join(lines)
+
+
+_POINT_KEYS = ("location_id", "r_um", "ratio", "regime", "stress_Pa", "stress_low_Pa", "stress_high_Pa",
+               "stress_meas_low_Pa", "stress_meas_high_Pa", "stress_method_low_Pa", "stress_method_high_Pa",
+               "a_local_Pa_per_pN", "a_theory_Pa_per_pN", "regime_theory", "method_extrapolated", "flag")
+
+
 def _summary(res: PipelineResult) -> dict:
     c, d, m = res.calibration, res.decay, res.master
+    me, cols, ok = res.stress.method, res.stress.columns(), res.stress.applies
     return {
         "message": res.message, "success": res.success,
         "traces": {s: sum(r.status == s for r in res.traces.values())
@@ -171,7 +211,12 @@ def _summary(res: PipelineResult) -> dict:
                         "exponent_micro": c.exponent_micro, "message": c.message},
         "stress": {"n_locations": int(res.stress.r_um.size), "n_applies": int(res.stress.applies.sum()),
                    "flags": {f: int(np.sum(res.stress.flag == f)) for f in sorted(set(res.stress.flag))},
-                   "confidence": res.stress.confidence},
+                   "regimes": {g: int(np.sum(res.stress.regime[ok] == g)) for g in sorted(set(res.stress.regime[ok]))},
+                   "method_source": me.source if me is not None else "none",
+                   "method_message": me.message if me is not None else "",
+                   "confidence": res.stress.confidence,
+                   "locations": [{k: v[i] for k, v in cols.items() if k in _POINT_KEYS}
+                                 for i in range(res.stress.r_um.size)]},
         "decay": {"success": d.success, "decay_exponent": d.decay_exponent, "ci": list(d.ci),
                   "ci_method": d.ci_method, "ci_bootstrap": list(d.ci_bootstrap), "ci_t": list(d.ci_t),
                   "consistent_with_r-2": d.success and d.consistent_with(2.0),
@@ -207,6 +252,12 @@ def _write(res: PipelineResult, out: Path, summary: dict) -> None:
         write_csv(out / "macro.csv", {"strain": res.macro.strain, "stress_Pa": res.macro.stress_Pa,
                                       "K_Pa": res.macro.K_Pa})
     write_csv(out / "stress.csv", res.stress.columns())
+    me = res.stress.method
+    if me is not None and me.curve_ratio.size:
+        th = me.curve_a_theory_Pa_per_pN if me.curve_a_theory_Pa_per_pN.size else np.full(me.curve_ratio.size, np.nan)
+        write_csv(out / "local_factor.csv", {
+            "ratio": me.curve_ratio, "a_Pa_per_pN": me.curve_a_Pa_per_pN, "ln_a_err": me.curve_err,
+            "exponent": me.curve_exponent, "regime": regime_of(me.curve_exponent), "a_theory_Pa_per_pN": th})
     atomic_write_text(out / "summary.json", json_text(summary))
 
 
@@ -253,6 +304,13 @@ def _figures(res: PipelineResult, out: Path) -> None:
         ax.plot(c.ratio_grid, c.a_of_ratio, "-", color="0.6", label="a(R)")
         ax.plot(c.ratio_grid[c.in_range], c.a_of_ratio[c.in_range], "o", ms=3, label="shared power law")
         ax.axhline(c.a_Pa_per_pN, color="k", lw=0.8)
+        me = res.stress.method
+        if me is not None and me.source == "data" and me.curve_ratio.size:
+            band = np.exp(me.z * me.curve_err)
+            ax.fill_between(me.curve_ratio, me.curve_a_Pa_per_pN / band, me.curve_a_Pa_per_pN * band,
+                            color="C1", alpha=0.25, label="local a(R), 95 %")
+            if me.curve_a_theory_Pa_per_pN.size:
+                ax.plot(me.curve_ratio, me.curve_a_theory_Pa_per_pN, "k--", lw=0.8, label="theory (--law)")
         ax.set(xscale="log", xlabel="stiffening ratio R = K/K0 = k_nl/k0", ylabel="a = σ/F (Pa/pN)",
                title="calibration (SI §1.3)")
         ax.legend(fontsize=7)
@@ -263,14 +321,18 @@ def _example(args: argparse.Namespace) -> int:
     gels = table1_example(n_boot=args.n_boot, confidence=args.confidence, seed=args.seed)
     summary = {"example": "table1", "source": "Han et al., Supplementary Table 1 and SI §1.3",
                "model": "sigma = a F_eff ~ r^-p, least squares in log-log; ci: bootstrap over rows; "
-                        "ci_t: OLS t-interval", "gels": [g.summary() for g in gels]}
+                        "ci_t: OLS t-interval", "gels": [g.summary() for g in gels],
+               "regime": "unknown", "method_error": None, "method_note": TABLE1_METHOD_NOTE}
     if args.out:
         with atomic_directory(args.out) as tmp:
             atomic_write_text(tmp / "table1_decay.json", json_text(summary))
             write_csv(tmp / "table1_stress.csv", {
                 "gel": [g.name for g in gels for _ in g.r_um], "r_um": np.concatenate([g.r_um for g in gels]),
                 "F_eff_pN": np.concatenate([g.F_eff_pN for g in gels]),
-                "stress_Pa": np.concatenate([g.stress_Pa for g in gels])})
+                "stress_Pa": np.concatenate([g.stress_Pa for g in gels]),
+                "regime": ["unknown" for g in gels for _ in g.r_um],
+                "stress_method_low_Pa": [np.nan for g in gels for _ in g.r_um],
+                "stress_method_high_Pa": [np.nan for g in gels for _ in g.r_um]})
     if args.json:
         from ..cli import dump_json
         dump_json(__import__("json").loads(json_text(summary)))
@@ -282,7 +344,14 @@ def _example(args: argparse.Namespace) -> int:
         print(f"{g.name:10s} {d.decay_exponent:6.2f}  [{d.ci[0]:5.2f}, {d.ci[1]:5.2f}] {tag}  "
               f"[{d.ci_t[0]:5.2f}, {d.ci_t[1]:5.2f}]    {'yes' if d.consistent_with(2) else 'no ':5s}"
               f"  {'yes' if d.consistent_with(3) else 'no'}")
+    print(f"regime and method error of each point: unknown. {TABLE1_METHOD_NOTE}")
     return 0
+
+
+#: Why the Table 1 example has no regime or method error per point.
+TABLE1_METHOD_NOTE = ("Supplementary Table 1 gives r and F_eff only; a point's regime and method error need "
+                      "its k_lin/k0, or the gel's remote k_nl(F) and bulk K(sigma) curves, which the paper does "
+                      "not tabulate (run nsim infer on the traces and the bulk ramp to get both)")
 
 
 def _synthetic(args: argparse.Namespace) -> int:
@@ -293,7 +362,7 @@ def _synthetic(args: argparse.Namespace) -> int:
     if args.noise is not None and len(args.noise) != 1:
         raise NsimError(f"--make-synthetic takes one --noise value, got {len(args.noise)}")
     noise = args.noise[0] if args.noise else 0.002
-    data = make_synthetic(args.law, r, sig, noise=noise, rng=args.seed)
+    data = make_synthetic(args.law or "exponential", r, sig, noise=noise, rng=args.seed)
     data.write(args.make_synthetic)
     info = {"wrote": args.make_synthetic, "law": str(data.law), "a_exact_Pa_per_pN": data.a_exact_Pa_per_pN,
             "a_asymptotic_Pa_per_pN": data.a_asymptotic_Pa_per_pN}
@@ -318,7 +387,9 @@ def _coverage(args: argparse.Namespace) -> int:
         from ..cli import dump_json
         dump_json(__import__("json").loads(json_text(res.to_dict())))
     else:
-        print(f"coverage of {100 * args.confidence:g} % stress intervals on synthetic data "
-              f"(truth: a_exact * F_eff_true; target >= {100 * res.target:g} % and exact flags)")
+        print(f"coverage of {100 * args.confidence:g} % stress intervals on synthetic data: input = the "
+              f"input stress in the total interval (the criterion), (meas) in the measurement part alone, "
+              f"exact = a_model * F_eff_true in the measurement part; width = high/low (median, p90); "
+              f"target >= {100 * res.target:g} % for input and exact, and exact flags")
         print(res.table())
     return 0 if res.passes() else 1

@@ -82,10 +82,25 @@ def test_seed_and_boot_reach_the_calibration(tmp_path, capsys):
     syn = tmp_path / "syn"
     base = ["infer", "--traces", str(syn / "traces"), "--locations", str(syn / "locations.csv"),
             "--macro", str(syn / "macro.csv"), "--n-boot", "50", "--no-figures", "--json"]
-    cals = []
-    for seed, boot in (("1", "12"), ("2", "12"), ("1", "0")):
+    cals, stresses = [], []
+    for seed, boot, law in (("1", "12", []), ("2", "12", []), ("1", "0", ["--law", "cubic"])):
         assert main([*base, "--out", str(tmp_path / f"o{seed}{boot}"), "--seed", seed,
-                     "--calibration-boot", boot]) == 0
-        cals.append(json.loads(capsys.readouterr().out)["calibration"])
+                     "--calibration-boot", boot, *law]) == 0
+        out = json.loads(capsys.readouterr().out)
+        cals.append(out["calibration"])
+        stresses.append(out["stress"])
     assert 10 <= cals[0]["n_boot"] <= 12 and cals[2]["n_boot"] == 0
     assert cals[0]["ln_a_err_boot"] != cals[1]["ln_a_err_boot"]          # the seed is used
+    # every location carrying a stress has its regime, its total interval and the two parts
+    for st, law in zip(stresses, (False, False, True)):
+        assert st["method_source"] == "data"
+        ok = [p for p in st["locations"] if p["flag"] == "ok"]
+        assert ok and sum(st["regimes"].values()) == len(ok)
+        for p in ok:
+            assert p["regime"] in ("weak", "crossover", "strong")
+            assert p["stress_low_Pa"] <= p["stress_meas_low_Pa"] < p["stress_Pa"] < p["stress_meas_high_Pa"] \
+                <= p["stress_high_Pa"]
+            assert p["stress_method_low_Pa"] <= p["stress_Pa"] <= p["stress_method_high_Pa"]
+            assert (p["a_theory_Pa_per_pN"] is not None) == law and (p["regime_theory"] == p["regime"]) == law
+    header = (tmp_path / "o10" / "stress.csv").read_text().splitlines()[0].split(",")
+    assert {"regime", "stress_meas_low_Pa", "stress_method_high_Pa", "a_theory_Pa_per_pN"} <= set(header)

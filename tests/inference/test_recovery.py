@@ -1,11 +1,12 @@
-"""End to end on synthetic data with a known answer: traces + bulk ramp -> stress (issue 4's criterion).
+"""End to end on synthetic data with a known answer: traces + bulk ramp -> stress.
 
 Each law runs at two QPD noise levels with 16 stressed locations per run (stiffening ratios
 2..20, log-uniform), one beyond the reference and two unstressed controls, so coverage is
 pooled over 32 applicable points per law. The truth is the exact-NSIM stress a_model·F_eff, a_model
 the generator's exact a(R) (derived from its bulk and probe models, never from calibrate()) over the
-calibrated range; and where NSIM's constant-a assumption holds (|a(R)/a_model - 1| <= 2 %), the input
-stress itself (see ``nsim_theory.inference._coverage``). Cheaper than the documented measurement: one seed,
+calibrated range; the input stress itself, inside the total interval (with NSIM's method error), at every
+applicable point; and where NSIM's constant-a assumption holds (|a(R)/a_model - 1| <= 2 %), inside the
+measurement part alone (see ``nsim_theory.inference._coverage``). Cheaper than the documented measurement: one seed,
 120 spline bins, 8 remote curves.
 """
 
@@ -45,6 +46,32 @@ def test_coverage(law):
 
 
 @pytest.mark.parametrize("law", ["exponential", "powerlaw_buckling", "cubic", "wlc"])
+def test_the_total_intervals_cover_the_input_stress(law):
+    # the acceptance criterion: the stress the generator put there, inside the total interval
+    # (measurement and calibration, and NSIM's method error at each point's stiffening ratio)
+    res = _coverage(law)
+    assert all(c.coverage_total >= 0.9 for c in res.cells), res.table()
+    assert all(res._passes(c) == (c.coverage_total >= 0.9 and c.coverage >= 0.9 and c.flags_agree)
+               for c in res.cells)
+
+
+@pytest.mark.parametrize("law", ["exponential", "powerlaw_buckling", "cubic", "wlc"])
+def test_the_data_regime_is_the_theorys(law):
+    # the regime read from the data's curves against the law-level theory's at the true stiffening ratio.
+    # The exponential law's points lie close to the thresholds (n = 1 + 1/R: 1.1 at R = 10, 1.5 at R = 2)
+    # and near the top of its bulk ramp, whose spline end biases n up by ~0.07 (docs/inference.md), so
+    # misses there are neighbouring regimes with n off by less than 0.25; never weak for strong
+    res = _coverage(law)
+    n = sum(c.n_regime for c in res.cells)
+    agree = sum(c.n_regime_agree for c in res.cells)
+    assert n >= 25 and agree / n >= 0.6, res.table()
+    for r in res.runs:
+        for g, g_true, x, x_true in zip(r.regime, r.regime_true, r.exponent, r.exponent_true):
+            if g_true:
+                assert abs(x - x_true) <= 0.25 and {g, g_true} != {"weak", "strong"}, (r.noise, g, g_true, x, x_true)
+
+
+@pytest.mark.parametrize("law", ["exponential", "powerlaw_buckling", "cubic", "wlc"])
 def test_coverage_of_the_input_stress_where_nsim_assumptions_hold(law):
     res = _coverage(law)
     n = sum(c.n_assumption for c in res.cells)
@@ -71,7 +98,7 @@ def test_the_generator_a_is_derived_not_calibrated():
 def test_lepski_outlier_window_is_a_false_alarm():
     # a plateau at 1.0 whose first (noisiest) window is 2.2 errors off (the 2nd +0.5): the all-pairs rule
     # stops at the 2nd window and the drift from the outlier makes the error ~0.16; the gross-failure check
-    # leaves the outlier out and reaches the plateau (issue 4: such points were beyond_reference)
+    # leaves the outlier out and reaches the plateau (such points were flagged beyond_reference)
     w = list(np.geomspace(0.03, 1.0, 14))
     e = [0.07 * (w[0] / x) ** 1.5 for x in w]
     v = [1.0 + 0.1 * ((-1) ** i) * e[i] for i in range(14)]
@@ -102,10 +129,11 @@ _WIDE = ("known: some intervals are wider than a factor 4 at this cheap setting 
     "exponential", "powerlaw_buckling",
     pytest.param("cubic", marks=pytest.mark.xfail(strict=True, reason=_WIDE)), "wlc"])
 def test_intervals_informative(law):
-    for r in _coverage(law).runs:          # narrower than a factor 2 either way
-        for lo, hi, f in zip(r.stress_low_Pa, r.stress_high_Pa, r.flag):
+    for r in _coverage(law).runs:          # narrower than a factor 2 either way, total and measurement part
+        for lo, hi, mlo, mhi, f in zip(r.stress_low_Pa, r.stress_high_Pa, r.stress_meas_low_Pa,
+                                       r.stress_meas_high_Pa, r.flag):
             if f == "ok":
-                assert hi / lo < 4.0, (r.noise, lo, hi)
+                assert hi / lo < 4.0 and lo <= mlo < mhi <= hi, (r.noise, lo, hi, mlo, mhi)
 
 
 _K_LIN_TAIL = ("known: at 0.5 % noise one cubic point at k_lin = 2.19 k0 is flagged below_k0 although "
