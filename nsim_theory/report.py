@@ -208,7 +208,7 @@ def strong_rates_markdown(rates: dict[str, dict], command: str) -> str:
         w = {t: (f"1e{v}" if v is not None else f"not by 1e{r['sigma_log10'][-1]}") for t, v in r["within"].items()}
         agree = ("agree to 1e-10" if r["exact_departs"] is None else
                  f"**differ from 1e{r['exact_departs']}** (max {r['exact_max_rel']:.2g})")
-        lines.append(f"| {name} | {r['b']} | {w[0.01]} | {w[0.001]} | {at(10)} | {at(100)} | {agree} |")
+        lines.append(f"| {name} | `{r['b']}` | {w[0.01]} | {w[0.001]} | {at(10)} | {at(100)} | {agree} |")
     lines += ["", "![|F_eff/sigma / b - 1| against sigma](strong_rate.png)", ""]
     return "\n".join(lines)
 

@@ -97,7 +97,8 @@ def _continuous(name: str) -> SearchStrategy[float]:
     """Full-precision floats over the parameter's default range (log-uniform for scales)."""
     lo, hi, log = _RANGES[name]
     if not log:
-        return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+        # no subnormals: a law refuses a number below float64's normal range (nsim_theory.magnitudes)
+        return st.floats(lo, hi, allow_nan=False, allow_infinity=False, allow_subnormal=False)
     return st.floats(math.log(lo), math.log(hi)).map(lambda u: min(max(math.exp(u), lo), hi))
 
 

@@ -101,7 +101,7 @@ def revert_series(coeffs: list, n: int) -> list:
 
 
 class SeriesTerm(NamedTuple):
-    """One term coefficient * sigma**power of the weak-regime series (unpacks as a pair)."""
+    """One term ``coefficient * sigma**power`` of the weak-regime series (unpacks as a pair)."""
 
     power: sp.Rational
     coefficient: sp.Expr

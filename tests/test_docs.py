@@ -21,7 +21,7 @@ def verdicts(all_verdicts):
 
 @pytest.fixture(scope="module")
 def pages(verdicts):
-    return generated_pages(verdicts=verdicts)
+    return generated_pages(verdicts=verdicts, source=DOCS)
 
 
 def test_the_committed_generated_pages_are_not_stale(pages):
@@ -67,18 +67,49 @@ def test_step_pages_render_the_computed_objects(pages):
         assert "## Verdicts of this step" in pages[f"derivation/step-{step}.md"]
 
 
-def test_the_strict_build_passes_and_converts_the_math(pages, tmp_path):
+def test_the_strict_build_passes_and_wraps_the_math(pages, tmp_path):
     summary = build(tmp_path / "site", source=DOCS, pages=pages, figures=False)
-    assert summary["warnings"] == []
+    assert summary["warnings"] == [] and summary["tutorials_run"] is False
     site = tmp_path / "site"
     eq23 = (site / "derivation" / "si-eq23.html").read_text()
-    assert "<math" in eq23 and "NSIMMATH" not in eq23 and "Verdict: corrected" in eq23
+    assert 'class="arithmatex"' in eq23 and "Verdict: corrected" in eq23
+    # the sympy string of the checks table is code, not emphasis
+    assert "<code>sqrt(a2)*sqrt(sigma)/sqrt(a3) + sigma**(3/2)*(a2**2*a3**2" in eq23
+    assert not re.search(r"<(em|strong)>[^<]*a\d", eq23)
     api = (site / "api" / "nsim_theory.html").read_text()
     assert "effective_force" in api and "F_eff(sigma)" in api      # from the docstring
-    for page in ("lattice", "inference", "numeric", "reference-data", "catalog", "claims-table"):
-        assert (site / f"{page}.html").exists()
+    for page in ("lattice", "inference", "numeric", "reference-data", "catalog", "claims-table", "nsim3d",
+                 "reference/cli", "notes/nsim3d-runs", "howto/run-a-scene", "generated/tutorials/t1_own_law"):
+        assert (site / f"{page}.html").exists(), page
     assert (site / "benchmarks" / "index.html").exists()
-    assert not re.search(r"NSIMMATH\d+X", (site / "catalog.html").read_text())
+    assert "katex.min.js" in (site / "index.html").read_text()
+
+
+def test_values_with_markdown_syntax_are_shown_as_code_or_escaped():
+    import markdown
+
+    from nsim_theory.docs.derivation import md_value
+    row = "| " + " | ".join(md_value(v) for v in ("a2**2*a5", "sqrt(2)/4", "k_lin over k_nl", "*not* bold",
+                                                   "a | b", True)) + " |"
+    html = markdown.markdown("| a | b | c | d | e | f |\n|---|---|---|---|---|---|\n" + row, extensions=["tables"])
+    assert "<em>" not in html and "<strong>" not in html
+    assert "<code>a2**2*a5</code>" in html and "<code>sqrt(2)/4</code>" in html
+    assert "k_lin over k_nl" in html and "*not* bold" in html and html.count("<td>") == 6
+
+
+def test_the_cli_reference_has_every_subcommand_with_its_help(pages):
+    from nsim_theory.docs.cli_reference import commands
+    page = pages["reference/cli.md"]
+    cmds = commands()
+    names = [name for name, _, _ in cmds]
+    assert {"nsim verify", "nsim infer", "nsim scene run", "nsim scene sweep", "nsim reference check",
+            "nsim docs"} <= set(names)
+    for name, parser, _ in cmds:
+        assert f"\n## {name}\n" in page, name
+        assert f"usage: {parser.prog}" in page                # its help, verbatim
+        for action in parser._actions:                       # every option of every command
+            for flag in action.option_strings:
+                assert flag in page, (name, flag)
 
 
 def test_flags_are_checked_before_any_work(capsys, tmp_path):

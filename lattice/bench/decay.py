@@ -334,7 +334,7 @@ def benchmark_page(records: list[dict]) -> str:
              "steps where the record has them, else the final step): "
              + "; ".join(_split(d) for d in records) + ".", "",
              "Records `(sweep)`: one task of `nsim scene sweep lattice.bench.decay:decay_record --seeds 0 1 "
-             "--radius R --set law=exponential,linear --workers 2 --out docs/decay/sweep-RR` (two tasks at a "
+             "--radius R --set law=exponential,linear --jobs 2 --out docs/decay/sweep-RR` (two tasks at a "
              "time, one per core, each worker with freed memory kept).", "",
              f"Machine: {records[0].get('machine', '?') if records else '?'}, shared with other jobs "
              "(load averages per row).", "", *rows, ""]

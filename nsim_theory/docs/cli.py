@@ -13,8 +13,10 @@ __all__ = ["register"]
 
 def register(sub) -> None:
     p = sub.add_parser("docs", help="build the docs site from the code (MkDocs, strict), or refresh its pages",
-                       description="Build the site into --out: docs/ plus freshly generated pages (derivation of "
-                                   "SI §4, catalog, API reference) and figures, with warnings as errors. "
+                       description="Build the site into --out: docs/ plus freshly generated pages (home, derivation "
+                                   "of SI §4, claims, 3D verdicts from docs/records, catalog, command-line and API "
+                                   "reference), figures and the tutorials run, with warnings as errors. Run it from "
+                                   "the repository root or pass --source. "
                                    "--update rewrites the generated pages committed under docs/; --check exits 1 "
                                    "if they are stale.")
     mode = p.add_mutually_exclusive_group(required=True)
@@ -23,7 +25,8 @@ def register(sub) -> None:
     mode.add_argument("--check", action="store_true", help="exit 1 if a generated page under --source is stale")
     p.add_argument("--source", type=Path, default=Path("docs"), help="the docs folder (default: docs)")
     p.add_argument("--series-order", default="5/2", help="highest power of sigma in the weak-series pages")
-    p.add_argument("--no-figures", action="store_true", help="skip the catalog figures (faster; --out only)")
+    p.add_argument("--no-figures", action="store_true",
+                   help="skip the catalog figures and show the tutorials without running them (faster; --out only)")
     p.set_defaults(handler=_docs)
 
 
@@ -35,7 +38,7 @@ def _docs(args: argparse.Namespace) -> int:
         raise NsimError("--no-figures applies to --out only")
     if not args.source.is_dir():
         raise NsimError(f"--source {args.source} is not a folder (run from the repository root)")
-    pages = generated_pages(str(order))
+    pages = generated_pages(str(order), source=args.source)
     if args.update:
         written = write_pages(args.source, pages)
         print(f"wrote {len(written)} generated pages under {args.source}")
@@ -48,6 +51,6 @@ def _docs(args: argparse.Namespace) -> int:
         return 1 if stale else 0
     from .site import build
     summary = build(args.out, source=args.source, pages=pages, figures=not args.no_figures)
-    print(f"built {summary['out']}: {summary['pages']} generated pages, {summary['figures']} figures, strict",
-          file=sys.stdout)
+    print(f"built {summary['out']}: {summary['pages']} generated pages, {summary['figures']} figures, tutorials "
+          f"{'run' if summary['tutorials_run'] else 'not run'}, KaTeX from {summary['katex']}, strict", file=sys.stdout)
     return 0

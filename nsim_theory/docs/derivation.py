@@ -41,6 +41,19 @@ def md_text(text: str) -> str:
     return text.replace("\n", " ").replace("[", "\\[").replace("]", "\\]").replace("|", "\\|")
 
 
+_EXPRESSION = re.compile(r"\*\*|\w\s*[*/^]\s*[\w(]|\w\(")
+_ESCAPE = re.compile(r"([\\`*_$])")
+
+
+def md_value(value) -> str:
+    """A value in a Markdown table cell: an expression (``a2**2*a5``, ``sqrt(2)/4``) as a code span,
+    prose with Markdown's special characters escaped (``k_lin`` stays ``k_lin``, not emphasis)."""
+    text = str(value).replace("\n", " ").strip()
+    if _EXPRESSION.search(text) or (text and " " not in text and _ESCAPE.search(text)):
+        return f"`{text}`" if "`" not in text else f"`` {text} ``"
+    return md_text(_ESCAPE.sub(r"\\\1", text)).replace("<", "&lt;").replace(">", "&gt;")
+
+
 def claim_slug(cid: str) -> str:
     return cid.replace(".", "-")
 
@@ -82,7 +95,7 @@ def _checks_markdown(verdict) -> list[str]:
     keys = list(dict.fromkeys(k for d in rows for k in d))
     out = ["## Checks", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     for d in rows:
-        out.append("| " + " | ".join(str(d.get(k, "")).replace("|", "\\|").replace("\n", " ") for k in keys) + " |")
+        out.append("| " + " | ".join(md_value(d.get(k, "")) for k in keys) + " |")
     return out + [""]
 
 

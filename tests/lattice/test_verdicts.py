@@ -246,3 +246,22 @@ def test_stored_records_carry_their_provenance():
         for rec in read_records(RECORDS, scene, QUICK):
             s = rec.summary
             assert s["library_version"] and s["cache_epoch"] >= 6 and s["command"].startswith("nsim ")
+
+
+def test_the_page_and_its_figures_come_from_the_records(tmp_path):
+    from lattice.verdicts import PROVIDER, result_pages
+    from lattice.verdicts.figures import figure_names
+    page = result_pages(RECORDS)["verdicts-3d.md"]
+    presets = [p for p in ("paper", "default", "quick") if (RECORDS / "pinned-sphere" / p).is_dir()]
+    for preset in presets:
+        table = page.split(f"## Preset `{preset}`")[1].split("## ")[0]
+        rows = [line for line in table.splitlines() if line.startswith("| `")]
+        assert [r.split("`")[1] for r in rows] == list(REGISTRY)
+        for name in figure_names(preset).values():
+            assert f"]({name})" in table
+    docs = tmp_path / "docs"
+    shutil.copytree(RECORDS, docs / "records")
+    written = PROVIDER.figures(docs)
+    assert sorted(p.relative_to(docs).as_posix() for p in written) == sorted(
+        n for preset in presets for n in figure_names(preset).values())
+    assert all(p.stat().st_size > 10_000 for p in written)
