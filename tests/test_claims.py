@@ -133,5 +133,5 @@ def test_strong_rate_table_is_computed(tmp_path):
     e = r["exponential"]
     assert e["within"][0.01] == 4 and e["exact_departs"] is None
     assert abs(e["gap"][0] - (3 ** 0.5 - 1)) < 1e-12                     # sigma = 1: sqrt(3)
-    assert "| exponential | 1 | 1e4 |" in strong_rates_markdown(r, "test")
+    assert "| exponential | `1` | 1e4 |" in strong_rates_markdown(r, "test")
     assert strong_rates_figure(tmp_path / "r.png", r).read_bytes()[:4] == b"\x89PNG"
