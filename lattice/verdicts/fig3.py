@@ -26,16 +26,20 @@ def _along_nonlinear(p) -> np.ndarray:
 @scene_claim("fig3b.reference_stiffens", "main text, Fig. 3b; SI §2",
              "the remote network stiffens with the probe force by orders of magnitude",
              "k_nl rises from k0 by ~10²-10³ over F = 10^-2 ... 10^5", ("reference-curve",),
-             "the reference curve's realisations (its seeds are fixed, so one record holds them all): "
-             "log10 of each realisation's k_nl at the largest force it reached over its own k0; "
-             "'orders of magnitude' read as at least 2")
+             "the reference curve (its realisations' seeds are fixed, so one record holds them all): log10 of "
+             "the realisations' geometric-mean k_nl at the largest force they reached over k0, with the "
+             "standard error of ln k_nl there; 'orders of magnitude' read as at least 2")
 def _reference_stiffens(records: dict) -> Outcome:
     rec = records_of(records, "reference-curve")[0]
-    each, k0s = rec.arrays["reference_k_nl_each"], rec.arrays["reference_k0_each"]
-    spans = [float(np.log10(np.nanmax(k) / k0)) if np.isfinite(k).any() else math.nan for k, k0 in zip(each, k0s)]
-    est = over_seeds(spans, [int(s) for s in rec.arrays["reference_seeds"]])
-    checks = (at_least(est, 2.0, "log10 k_nl(F_max)/k0 over the realisations"),)
-    return Outcome(est, checks, f"log10 of k_nl's rise over k0: {est.text()} over {est.n} realisations",
+    k, sem = rec.arrays["reference_k_nl"], rec.arrays["reference_log_sem"]
+    last = int(np.nonzero(np.isfinite(k))[0][-1])
+    span = float(np.log10(k[last] / rec.summary["k0"]))
+    half = 1.96 * float(sem[last]) / math.log(10) if np.isfinite(sem[last]) else math.nan
+    force = float(rec.arrays["reference_forces"][last])
+    est = over_seeds([span], [rec.seed], own_interval=(span - half, span + half))
+    checks = (at_least(est, 2.0, "log10 k_nl(F_max)/k0"),)
+    return Outcome(est, checks, f"log10 of k_nl's rise over k0 at F = {force:.3g}: {est.text()} "
+                                f"({int(rec.arrays['reference_n_curves'][last])} realisations reached it)",
                    corrected=f"k_nl rises by 10^{est.text()}")
 
 

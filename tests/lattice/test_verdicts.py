@@ -252,7 +252,8 @@ def test_the_page_and_its_figures_come_from_the_records(tmp_path):
     from lattice.verdicts import PROVIDER, result_pages
     from lattice.verdicts.figures import figure_names
     page = result_pages(RECORDS)["verdicts-3d.md"]
-    presets = [p for p in ("paper", "default", "quick") if (RECORDS / "pinned-sphere" / p).is_dir()]
+    presets = [p for p in ("paper", "default", "quick")
+               if any((RECORDS / scene / p).is_dir() for scene in ("ellipsoid-cell", "pinned-sphere"))]
     for preset in presets:
         table = page.split(f"## Preset `{preset}`")[1].split("## ")[0]
         rows = [line for line in table.splitlines() if line.startswith("| `")]
