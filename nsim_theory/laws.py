@@ -23,6 +23,7 @@ from .domain import law_domain, one_sided
 from .errors import LawError, NotMonotonicError, ParseError
 from .forms import (Bounded, Form, bind_mpmath, bind_numpy, bounded, form_of, is_zero, mp_number, mp_value,
                     signed_symbols, sup_numeric)
+from .magnitudes import NumberRefused, check_formed_numbers, number_text_problem, short
 from .parsing import X, parse_law_expression
 
 __all__ = ["Law", "NumericView", "X", "as_law", "clear_shape_caches"]
@@ -31,15 +32,27 @@ _parse = lru_cache(maxsize=1024)(parse_law_expression)   # parsing is pure: once
 _CALLABLES = ("f", "df", "d2f", "odd", "dodd", "d2odd", "energy")
 
 
-def _exact(value: float | int | str | sp.Expr) -> sp.Expr:
-    """A parameter value as an exact sympy number (0.1 means 1/10, as typed)."""
-    if isinstance(value, sp.Basic):
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise LawError(f"parameter values must be numbers, got {value!r}")
+def _exact(name: str, value: float | int | str | sp.Expr) -> sp.Expr:
+    """The value of parameter ``name`` as an exact sympy number (0.1 means 1/10, as typed); a
+    :class:`LawError` if it is not a number or not one float64 can carry (``"1e400"``, ``10**5000``,
+    the subnormal ``5e-324``), checked on its text or its integers before anything converts it."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float, str)) or getattr(value, "is_number", False)):
+        raise LawError(f"parameter values must be numbers, got {name}={short(repr(value), 60)}")
     if isinstance(value, float) and not math.isfinite(value):
-        raise LawError(f"parameter values must be finite, got {value!r}")
-    return sp.Rational(str(value)) if not isinstance(value, int) else sp.Integer(value)
+        raise LawError(f"parameter values must be finite, got {name}={value!r}")
+    parts = value.split("/", 1) if isinstance(value, str) else ()   # as text: Fraction would form 10**999999999
+    problem = next(filter(None, map(number_text_problem, parts)), None)
+    if problem:
+        raise LawError(f"parameter {name}: {problem}")
+    try:
+        exact = value if isinstance(value, sp.Basic) else sp.Rational(value if isinstance(value, int) else str(value))
+    except (TypeError, ValueError, ZeroDivisionError):
+        raise LawError(f"parameter {name}: {short(repr(value), 60)} is not a number") from None
+    try:
+        check_formed_numbers(exact, f"parameter {name} is")
+    except NumberRefused as exc:
+        raise LawError(f"{exc}; a law holds only numbers float64 can carry") from None
+    return exact
 
 
 @lru_cache(maxsize=256)
@@ -141,8 +154,9 @@ class Law:
     Raises
     ------
     ParseError, LawError, NotMonotonicError
-        If the expression is malformed, a parameter is missing, f(0) != 0,
-        f'(0) <= 0, f' jumps at 0, or f is not increasing in tension (x > 0).
+        If the expression is malformed, it or a parameter holds a number float64 cannot carry
+        (:mod:`nsim_theory.magnitudes`), a parameter is missing, f(0) != 0, f'(0) <= 0, f' jumps at 0,
+        or f is not increasing in tension (x > 0).
         A law that decreases somewhere in compression is accepted, since the 1D NSIM
         chain needs f^-1 only for x >= 0, but ``law.validation.stable`` is False and
         the lattice refuses it.
@@ -161,6 +175,10 @@ class Law:
         elif isinstance(expr, str):
             symbolic = _parse(expr)
         elif isinstance(expr, sp.Expr):
+            try:                            # before anything evaluates or prints it
+                check_formed_numbers(expr, "the expression holds")
+            except NumberRefused as exc:
+                raise ParseError(f"{exc}; a law holds only numbers float64 can carry") from None
             symbolic = expr.subs({s: X for s in expr.free_symbols if s.name == "x" and s != X})
         else:
             raise ParseError(f"a law is a string or a sympy expression, got {type(expr).__name__}")
@@ -174,11 +192,11 @@ class Law:
         if extra:
             raise LawError(f"parameter(s) {', '.join(extra)} do not appear in f(x) = {symbolic}")
         self.symbolic: sp.Expr = symbolic
-        self.params: dict[str, float] = {k: float(v) for k, v in params.items()}
         names = sorted(free)
         #: the parameters as symbols, and their values exact (as typed) and as floats
         self._symbols: tuple[sp.Symbol, ...] = tuple(free[k] for k in names)
-        self._exact: tuple[sp.Expr, ...] = tuple(_exact(params[k]) for k in names)
+        self._exact: tuple[sp.Expr, ...] = tuple(_exact(k, params[k]) for k in names)
+        self.params: dict[str, float] = {k: float(self._exact[names.index(k)]) for k in params}
         self._floats: tuple[float, ...] = tuple(float(v) for v in self._exact)
         self._values: dict = dict(zip(self._symbols, self._exact))
         self._form: Form = form_of(symbolic, self._symbols)

@@ -31,7 +31,7 @@ from .errors import abbreviate_numbers
 
 __all__ = ["FLOAT_MAX", "FLOAT_TINY", "MAX_DIGITS", "MAX_FORMED_DIGITS", "MAX_EXPRESSION_CHARS",
            "NumberRefused", "decimal_parts", "number_text_problem", "check_tree_numbers", "check_formed_numbers",
-           "short", "len_digits"]
+           "number_problem", "power_problem", "short", "len_digits"]
 
 #: the largest finite float64 and the smallest normal one
 FLOAT_MAX, FLOAT_TINY = sys.float_info.max, sys.float_info.min
@@ -251,27 +251,65 @@ def check_tree_numbers(tree: ast.AST, source: str) -> None:
         _Walk(source).run(tree.body if isinstance(tree, ast.Expression) else tree)
 
 
-def check_formed_numbers(expr: sp.Expr) -> None:
-    """Raise :class:`NumberRefused` if sympy, evaluating a law string, formed a number float64 cannot
-    carry (``1e300*x*1e300*x`` is ``1e600*x**2``) or one of more than :data:`MAX_DIGITS` digits."""
+def number_problem(num: sp.Number) -> str | None:
+    """Why the sympy number ``num`` is not one float64 carries, read without printing it (None: it
+    is one): ``"the number 1000...000 (401 digits), beyond float64 ..."``, or ``"a number of about
+    5001 digits (at most 1000)"``."""
+    if num.is_zero or not num.is_finite:
+        return None
+    if num.is_Rational:
+        p, q = abs(int(num.p)), int(num.q)
+        value = Fraction(p, q)
+        if value > _EXACT_MAX:
+            return f"the number {_shown(num, p, q)}, {_BEYOND}"
+        if value < _EXACT_TINY:
+            return f"the number {_shown(num, p, q)}, {_BELOW}"
+        if max(p.bit_length(), q.bit_length()) > MAX_DIGITS * 3.33:
+            return f"a number of about {max(len_digits(p), len_digits(q))} digits (at most {MAX_DIGITS})"
+    elif num.is_Float:
+        value = abs(mpmath.mpf(num._mpf_))
+        if value > FLOAT_MAX or value < FLOAT_TINY:
+            return f"the number {mpmath.nstr(value, 5)}, {_BEYOND if value > 1 else _BELOW}"
+    return None
+
+
+def _shown(num: sp.Rational, p: int, q: int) -> str:
+    """``num`` for a message; one whose integers Python will not print is given by its size."""
+    if max(len_digits(p), len_digits(q)) < 4000:
+        return short(str(num), 40)
+    return f"~10^{round(math.log10(p) - math.log10(q))}"
+
+
+def power_problem(power: sp.Pow) -> str | None:
+    """Why the power ``power`` of two numbers, left unevaluated, would be a number float64 does not
+    carry once sympy evaluates it (``Pow(10, 10**8, evaluate=False)``: 10^8 digits), or None."""
+    base, exponent = power.args
+    if not (base.is_Number and exponent.is_Number and base.is_finite and exponent.is_finite) or base.is_zero:
+        return None
+    if number_problem(base) or number_problem(exponent):
+        return None                          # the numbers themselves are refused
+    size = float(exponent) * math.log10(abs(float(base)))
+    if size > _LOG10_MAX + 0.01:
+        return f"the power {short(str(power), 40)}, {_BEYOND}"
+    if size < _LOG10_TINY - 0.01:
+        return f"the power {short(str(power), 40)}, {_BELOW}"
+    return None
+
+
+def check_formed_numbers(expr: sp.Basic, holder: str = "sympy makes it hold") -> None:
+    """Raise :class:`NumberRefused` if ``expr`` (a law string as sympy evaluated it, or an expression
+    handed over as such) holds a number float64 cannot carry (``1e300*x*1e300*x`` is ``1e600*x**2``),
+    one of more than :data:`MAX_DIGITS` digits, or an unevaluated power of numbers that would be
+    one; checked on the expression's atoms and powers, without printing or evaluating them. The
+    message begins with ``holder``."""
     for num in expr.atoms(sp.Number):
-        if num.is_zero or not num.is_finite:
-            continue
-        if num.is_Rational:
-            p, q = abs(int(num.p)), int(num.q)
-            value = Fraction(p, q)
-            if value > _EXACT_MAX:
-                raise NumberRefused(f"sympy makes it hold the number {short(str(num), 40)}, {_BEYOND}")
-            if value < _EXACT_TINY:
-                raise NumberRefused(f"sympy makes it hold the number {short(str(num), 40)}, {_BELOW}")
-            if max(p.bit_length(), q.bit_length()) > MAX_DIGITS * 3.33:
-                raise NumberRefused(f"sympy makes it hold a number of about {max(len_digits(p), len_digits(q))} "
-                                    f"digits (at most {MAX_DIGITS})")
-        elif num.is_Float:
-            value = abs(mpmath.mpf(num._mpf_))
-            if value > FLOAT_MAX or value < FLOAT_TINY:
-                raise NumberRefused(f"sympy makes it hold the number {mpmath.nstr(value, 5)}, "
-                                    f"{_BEYOND if value > 1 else _BELOW}")
+        problem = number_problem(num)
+        if problem:
+            raise NumberRefused(f"{holder} {problem}")
+    for power in expr.atoms(sp.Pow):
+        problem = power_problem(power)
+        if problem:
+            raise NumberRefused(f"{holder} {problem}")
 
 
 def len_digits(n: int) -> int:

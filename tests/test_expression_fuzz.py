@@ -19,6 +19,7 @@ from contextlib import contextmanager
 import mpmath
 import numpy as np
 import pytest
+import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,7 +27,7 @@ from nsim_theory.errors import DomainError, LawError, NsimError
 from nsim_theory.exact import feff_exact
 from nsim_theory.laws import Law
 from nsim_theory.numeric import BEYOND_KNL, OK, evaluate
-from nsim_theory.parsing import ALLOWED_FUNCTIONS
+from nsim_theory.parsing import ALLOWED_FUNCTIONS, X
 
 EXAMPLE_SECONDS = 25
 _UNARY = ["exp", "log", "sqrt", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sin", "cos", "tan",
@@ -110,21 +111,70 @@ def test_every_accepted_expression_evaluates_or_is_refused_with_a_typed_error(tr
                 assert math.isclose(res.feff[i], ref, rel_tol=1e-9, abs_tol=1e-300), (text, s, res.feff[i], ref)
 
 
-@pytest.mark.parametrize("text", [
-    "x*Abs(x) + x",                      # its f'' has a DiracDelta
-    "x + Heaviside(x)*x**2",
-    "x + sign(x)*x**3",
-    "tan(x)",                             # a pole at pi/2: natural domain
-    "1/(4*(1 - x)**2) - 1/4 + x",         # the worm-like chain, typed
-    "x + Abs(x - 1)/2 - 1/2",             # a kink away from 0
-])
+def _bisect(g, top) -> mpmath.mpf:
+    """The root of the increasing ``g`` on (0, top), by 400 halvings (to 1e-120 of ``top``)."""
+    lo, hi = mpmath.mpf(0), top
+    for _ in range(400):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if g(mid) < 0 else (lo, mid)
+    return (lo + hi) / 2
+
+
+def _feff_by_bisection(f, df, sigma, top) -> mpmath.mpf:
+    """F_eff from its defining equations, each solved by bisection in mpmath at 130 digits:
+    f(gamma) = sigma, k_lin = f'(gamma), (f'(x) + f'(-x))/2 = k_lin, F_eff = (f(x) - f(-x))/2.
+    ``f`` and ``df`` are written by hand (not the law's compiled callables), ``top`` bounds both roots."""
+    with mpmath.workdps(130):
+        sigma = mpmath.mpf(sigma)
+        gamma = _bisect(lambda x: f(x) - sigma, top)
+        k_lin = df(gamma)
+        x_eff = _bisect(lambda x: (df(x) + df(-x)) / 2 - k_lin, top)
+        return (f(x_eff) - f(-x_eff)) / 2
+
+
+_HALF_PI = mpmath.pi / 2
+#: f and f' written out, and the exact F_eff where it is known in closed form (None: by findroot)
+_HARD = {
+    "x*Abs(x) + x": (lambda x: x * abs(x) + x, lambda x: 2 * abs(x) + 1, lambda s: s),          # odd: F = sigma
+    # f~ = x + x^2/2, so k_nl = 1 + x = 1 + 2 gamma gives x_eff = 2 gamma and F_eff = 2 (gamma + gamma^2) = 2 sigma
+    "x + Heaviside(x)*x**2": (lambda x: x + (x * x if x > 0 else 0), lambda x: 1 + (2 * x if x > 0 else 0),
+                              lambda s: 2 * s),
+    "tan(x)": (mpmath.tan, lambda x: mpmath.sec(x) ** 2, lambda s: s),                           # odd
+    "1/(4*(1 - x)**2) - 1/4 + x": (lambda x: 1 / (4 * (1 - x) ** 2) - mpmath.mpf(1) / 4 + x,
+                                   lambda x: 1 / (2 * (1 - x) ** 3) + 1, None),
+}
+
+
+@pytest.mark.parametrize("text", sorted(_HARD))
 def test_known_hard_expressions_answer(text):
+    """A DiracDelta in f'' (Abs, Heaviside), a pole at pi/2 (tan: its natural domain) and the
+    worm-like chain typed out, against F_eff from the defining equations."""
+    f, df, closed = _HARD[text]
+    res = evaluate(Law(text), SIGMAS, errors="flag")
+    top = _HALF_PI if text == "tan(x)" else mpmath.mpf(1) if "(1 - x)" in text else mpmath.mpf(200)
+    assert np.all(res.status == OK), res.status
+    for s, got in zip(SIGMAS, res.feff):
+        with mpmath.workdps(130):
+            truth = _feff_by_bisection(f, df, repr(float(s)), top - mpmath.mpf(10) ** -110)
+            if closed is not None:
+                assert mpmath.almosteq(truth, closed(mpmath.mpf(repr(float(s)))), 1e-40), (text, s, truth)
+        assert got == pytest.approx(float(truth), rel=1e-12), (text, s)
+
+
+@pytest.mark.parametrize("text, why", [
+    ("x + sign(x)*x**3", "f = x + |x|^3: its odd part is x, k_nl = 1"),
+    # f~ = x/2 up to x = 1, then x - 1/2: f' = 1/2 = k0 for sigma < 1/2 and 3/2 > sup k_nl = 1 beyond
+    ("x + Abs(x - 1)/2 - 1/2", "k_lin is k0 or beyond every k_nl"),
+])
+def test_known_hard_expressions_without_an_answer_answer_none(text, why):
     law = Law(text)
-    try:
-        res = evaluate(law, SIGMAS, errors="flag")
-    except NsimError:
-        return
-    assert res.status.shape == SIGMAS.shape
+    res = evaluate(law, SIGMAS, errors="flag")
+    assert np.all(res.status != OK) and np.all(np.isnan(res.feff)), (why, res.status)
+    with mpmath.workdps(30):
+        for x in (mpmath.mpf("0.25"), mpmath.mpf(3)):
+            fx, fm = (mpmath.mpf(float(law.f.subs(X, v))) for v in (sp.Rational(str(x)), -sp.Rational(str(x))))
+            k = (fx - fm) / (2 * x)
+            assert k == (1 if "sign" in text else mpmath.mpf(1) / 2 if x < 1 else (x - mpmath.mpf(1) / 2) / x)
 
 
 def test_a_stiffness_beyond_a_bounded_knl_is_an_error_not_a_hang():

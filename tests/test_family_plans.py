@@ -1,4 +1,4 @@
-"""A new law of a family reuses its family's plan (issue 15): the values are those of the law
+"""A new law of a family reuses its family's plan: the values are those of the law
 prepared on its own, and what each law now skips is decided by an independent route."""
 
 from __future__ import annotations
@@ -8,9 +8,11 @@ import math
 import mpmath
 import numpy as np
 import pytest
+import sympy as sp
 from hypothesis import HealthCheck, given, settings
 
 from nsim_theory import Law, existence, shape_cache
+from nsim_theory.parsing import X
 from nsim_theory import numeric as N
 from nsim_theory.numeric import kernels, preparation
 from nsim_theory.bench.laws import FAMILY_DRAWS, clear_shape_caches, property_test
@@ -66,12 +68,27 @@ def _fresh_plan(law: Law) -> N.Plan:
         return preparation.build_plan(law, "none")    # not the cached one: its series must be unbuilt
 
 
+def _weak_series_by_sympy(law: Law) -> tuple[bool, bool]:
+    """Whether f has a weak series, from sympy's series expansion (not the plan's Taylor
+    coefficients): ``(both branches of f at 0 are power series, k_lin - k0 and k_nl - k0 start
+    with a positive term)``. The branches are f at x = t and x = -t for t > 0."""
+    t = sp.Symbol("t", positive=True)
+    view = law.numeric_view
+    right, left = (view.substitute(view.branch(side)).subs(X, side * t) for side in (+1, -1))
+    heads = [sp.series(piece, t, 0, 12).removeO() for piece in (right, left)]
+    if not all(h.is_polynomial(t) and not h.has(sp.log, sp.Abs, sp.sign) for h in heads):
+        return False, False
+    odd = sp.expand((heads[0] - heads[1]) / 2)             # (f(t) - f(-t)) / 2
+    k0 = sp.diff(heads[0], t).subs(t, 0)
+    lead = [sp.Poly(sp.expand(sp.diff(h, t) - k0), t).terms()[-1][1] for h in (heads[0], odd)]
+    return True, all(c > 0 for c in lead)
+
+
 @pytest.mark.parametrize("expr", _SERIES_LAWS)
 def test_the_float64_series_bound_is_above_the_radius_of_the_40_digit_series(expr):
     """The weak series is built only below the bound: the bound must not cut into its radius."""
     plan = _fresh_plan(Law(expr))
-    if plan.lazy_series is None:
-        pytest.skip("no weak series input (not invertible)")
+    assert plan.lazy_series is not None, "no weak series input"
     assert plan.series_bound >= plan.trusted_series_radius()
 
 
@@ -84,13 +101,17 @@ def test_the_float64_series_bound_is_above_the_radius_for_drawn_laws(law):
 
 @pytest.mark.parametrize("expr", _SERIES_LAWS)
 def test_the_limit_of_feff_over_sigma_at_0_needs_no_series_and_is_the_series_limit(expr):
-    plan = _fresh_plan(Law(expr))
-    if plan.lazy_series is None:
-        pytest.skip("no weak series input (not invertible)")
+    """Also: every law here has Taylor branches at 0, so the plan holds a weak series input, and
+    the series is built exactly where k_lin - k0 and k_nl - k0 start with a positive term."""
+    law = Law(expr)
+    taylor, positive = _weak_series_by_sympy(law)
+    plan = _fresh_plan(law)
+    assert taylor and plan.lazy_series is not None, "no weak series input"
     assert not plan.lazy_series.built
     cheap = plan.ratio_at_zero
     assert not plan.lazy_series.built            # it did not build the series to say so
     ws = plan.series
+    assert (ws is not None) == positive
     assert cheap == (ws.ratio_at_zero if ws is not None else math.inf)
     assert plan.ratio_at_zero == cheap          # and the plan says the same once the series is built
 

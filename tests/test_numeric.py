@@ -85,8 +85,11 @@ def test_weak_regime_is_sqrt_sigma_with_the_derived_prefactor(law):
     """F_eff ~ sqrt(k0 a2/a3) sqrt(sigma) (SI Eq. 23 prints it without sqrt(a2/a3))."""
     pref = _weak_prefactor(law)
     s = np.array([1e-14, 1e-12, 1e-10])
-    ratio = evaluate(law, s).feff / np.sqrt(s)
-    assert np.allclose(ratio, pref, rtol=1e-4)
+    feff = evaluate(law, s).feff
+    assert np.allclose(feff / np.sqrt(s), pref, rtol=1e-4)      # the leading term: the next is ~sqrt(sigma)
+    # each value to the promised accuracy against 20 digits of the exact route
+    exact = [float(feff_exact(law, repr(float(v)), 20).feff) for v in s]
+    assert np.allclose(feff, exact, rtol=N.TARGET_RTOL, atol=0)
     # and the series the evaluator uses starts with the same term
     ws = prepare(law).series
     assert ws.leading_power == 0.5
@@ -125,9 +128,14 @@ def test_ratio_tends_to_the_strong_regime_limit(family, data):
 
 
 def test_strong_limit_matches_the_symbolic_module():
+    """F_eff / sigma approaches b slowly (2 % at 1e15), so the values themselves are checked
+    against 20 digits of the exact route, to the promised accuracy."""
     for name in ("exponential", "wlc", "powerlaw_buckling"):
         b = float(symbolic.strong_regime(name).b)
-        assert evaluate(name, [1e15]).ratio[0] == pytest.approx(b, rel=2e-2)
+        res = evaluate(name, [1e10, 1e15])
+        assert res.ratio[1] == pytest.approx(b, rel=2e-2)
+        exact = [float(feff_exact(name, s, 20).feff) for s in ("1e10", "1e15")]
+        assert res.feff == pytest.approx(exact, rel=N.TARGET_RTOL)
 
 
 def test_series_matches_the_symbolic_weak_series():

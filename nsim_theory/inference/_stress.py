@@ -302,7 +302,8 @@ def fit_decay(r_um: Sequence[float], stress: Sequence[float], *, log_err: Sequen
     sxx0 = float(xc @ xc)
     e_cap = np.minimum(np.asarray(log_err, dtype=float), float(np.std(y))) if log_err is not None else np.zeros(n)
     se_stated = math.sqrt(float(res.stderr) ** 2 + float(np.sum(xc ** 2 * e_cap ** 2)) / sxx0 ** 2)
-    width_ref = max(width_t, 2 * tq * se_stated)
+    # points without scatter leave both widths at rounding level: that level is the floor
+    width_ref = max(width_t, 2 * tq * se_stated, 1e-12 * max(1.0, abs(p)))
     why = ""
     if n_boot <= 0:
         why = "no bootstrap replicates asked for"

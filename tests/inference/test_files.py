@@ -1,6 +1,9 @@
 """Bad files give a DataError naming file, column and row; nothing is written half."""
 
+import csv
+import io
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +12,8 @@ import numpy as np
 import pytest
 
 from nsim_theory.errors import DataError
-from nsim_theory.inference import atomic_directory, read_locations, read_macro, read_traces
+from nsim_theory.inference import (atomic_directory, load_conversion_factors, load_table1, read_locations, read_macro,
+                                   read_traces)
 from nsim_theory.inference.cli import register
 from nsim_theory.cli import main
 
@@ -81,14 +85,27 @@ def test_cli_bad_macro_writes_nothing(tmp_path, capsys):
     assert "macro.csv" in err and "stress_Pa" in err and "row 2" in err
 
 
+def _ols_exponent(r, stress) -> float:
+    """p of ln stress = ln A - p ln r by the closed-form least-squares slope, in plain Python."""
+    x = [math.log(v) for v in r]
+    y = [math.log(v) for v in stress]
+    xm, ym = math.fsum(x) / len(x), math.fsum(y) / len(y)
+    return -math.fsum((a - xm) * (b - ym) for a, b in zip(x, y)) / math.fsum((a - xm) ** 2 for a in x)
+
+
 def test_cli_table1_json(capsys):
     assert main(["infer", "--example", "table1", "--json", "--n-boot", "500"]) == 0
     data = json.loads(capsys.readouterr().out)
     names = [g["name"] for g in data["gels"]]
     assert names == ["collagen", "fibrin", "matrigel"]
-    for g in data["gels"]:
+    table, factors = load_table1(), load_conversion_factors()
+    for g, paper in zip(data["gels"], (2.30, 2.86, 1.65)):       # the exponents the paper reports
         lo, hi = g["ci"]
         assert lo < g["decay_exponent"] < hi
+        cols = table[g["name"]]
+        ols = _ols_exponent(cols["r_um"], factors[g["name"]] * cols["F_eff_pN"])
+        assert g["decay_exponent"] == pytest.approx(ols, rel=1e-12)
+        assert round(g["decay_exponent"], 2) == paper
 
 
 def test_cli_pipeline_end_to_end(tmp_path, capsys):
@@ -104,6 +121,18 @@ def test_cli_pipeline_end_to_end(tmp_path, capsys):
     stress = (out / "stress.csv").read_text().splitlines()
     assert all(",false," in line for line in stress[-2:])
     assert summary["stress"]["n_applies"] >= 5
+    # the decay exponent is the least-squares slope of the stresses written, and near the truth (r^-2)
+    rows = list(csv.DictReader(io.StringIO("\n".join(stress))))
+    used = [row for row in rows if row["applies"] == "true"]
+    assert len(used) == summary["stress"]["n_applies"]
+    p = summary["decay"]["decay_exponent"]
+    assert p == pytest.approx(_ols_exponent([float(row["r_um"]) for row in used],
+                                            [float(row["stress_Pa"]) for row in used]), rel=1e-12)
+    truth = list(csv.DictReader((tmp_path / "syn" / "truth.csv").open()))
+    assert _ols_exponent([float(t["r_um"]) for t in truth if t["applies_true"] == "true"],
+                         [float(t["stress_true_Pa"]) for t in truth if t["applies_true"] == "true"]) == \
+        pytest.approx(2.0, rel=1e-9)
+    assert p == pytest.approx(2.0, abs=0.1)
 
 
 def test_cli_coverage_json(capsys):
@@ -112,5 +141,12 @@ def test_cli_coverage_json(capsys):
     out = json.loads(capsys.readouterr().out)
     (cell,) = out["cells"]
     assert cell["law"] == "cubic" and cell["noise"] == 0.002 and cell["n_applicable"] == 2
-    assert rc == (0 if cell["passes"] else 1)
+    # at noise 0.002 both stresses lie in their intervals: the check passes and says so by its status
+    assert cell["passes"] is True and rc == 0
+    assert cell["n_covered_total"] == 2 and cell["coverage_total"] == 1.0
     assert len(out["runs"]) == 1 and out["settings"]["points"] == 2
+    # recounted from the intervals and input stresses the run reports
+    (run,) = out["runs"]
+    covered = [lo <= s <= hi for lo, s, hi, a in zip(run["stress_low_Pa"], run["input_Pa"], run["stress_high_Pa"],
+                                                     run["applies_true"]) if a]
+    assert covered == [True, True]

@@ -1,7 +1,5 @@
 """The lattice bench suite's cases: the linear-spring variant and the recorded cost."""
 
-import inspect
-
 import pytest
 
 from lattice.bench import suites as bench
@@ -23,9 +21,24 @@ def test_law_only_for_the_pinned_sphere():
         bench.run_case("homogeneous-prestrain", 6.0, baseline=False, law="50*x")
 
 
-def test_large_radii_only_in_the_full_run():
-    src = inspect.getsource(bench.run_lattice)
-    assert bench.LARGE_RADII == (40.0, 55.0) and "if not quick" in src
+def test_large_radii_only_in_the_full_run(monkeypatch):
+    """The cases each run asks for, recorded by a stand-in for run_case (nothing is solved)."""
+    asked = []
+
+    def run_case(scene, radius, **options):
+        asked.append((scene, radius, options.get("law"), options.get("baseline")))
+        return {"scene": scene, "radius": radius, "params": {}, "newton": {"success": False}}
+    monkeypatch.setattr(bench, "run_case", run_case)
+    monkeypatch.setattr(bench, "malloc_policy", lambda: "not changed by the test")
+    quick = bench.run_lattice(quick=True)
+    assert max(case[1] for case in asked) == 10.0 and len(asked) == len(quick["cases"]) == 4
+    asked.clear()
+    bench.run_lattice(quick=False)
+    large = [case for case in asked if case[1] in bench.LARGE_RADII]
+    assert bench.LARGE_RADII == (40.0, 55.0)
+    assert sorted(large, key=str) == sorted((("pinned-sphere", r, law, False) for r in (40.0, 55.0)
+                                             for law in (None, "50*x")), key=str)
+    assert max(case[1] for case in asked if case not in large) == 25.5
     assert bench.TARGETS[("pinned-sphere", 55.0)] == 900.0
 
 

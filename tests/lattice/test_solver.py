@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -29,9 +31,10 @@ def test_result_is_frozen_and_reports():
     assert res.success and len(seen) == res.iterations
     assert seen[-1].max_residual == pytest.approx(res.max_residual)
     assert repr(res).startswith("MinimizeResult(message=")
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         res.success = False
-    with pytest.raises(ValueError):
+    assert res.success
+    with pytest.raises(ValueError, match="read-only"):
         res.positions[0, 0] = 0.0
     s = res.summary()
     for key in ("success", "status", "message", "iterations", "energy", "max_residual", "max_bond_force",
