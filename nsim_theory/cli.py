@@ -219,6 +219,10 @@ def register_verify(sub) -> None:
                    help="the seeds to run when the scenes run now (default 0 1)")
     g.add_argument("--write-records", type=Path, metavar="DIR",
                    help="when the scenes run now, keep their records in DIR (to judge again with --records)")
+    g.add_argument("--reference-record", type=Path, metavar="FILE",
+                   help="with --records: judge the cell scenes' claims again with NSIM against this remote "
+                        "reference (a reference-curve record, ROOT/reference-curve/PRESET/seed-S.json, e.g. one "
+                        "of another radius), printed after the scenes' own verdicts")
     p.set_defaults(handler=_verify)
 
 
@@ -239,6 +243,10 @@ def _verify_scenes(args: argparse.Namespace, ids: list[str]) -> list:
         raise NsimError(f"--records {args.records}: not a folder")
     if args.records is not None and args.write_records is not None:
         raise NsimError("--write-records keeps the records of scenes run now; with --records nothing runs")
+    if args.reference_record is not None and args.records is None:
+        raise NsimError("--reference-record re-judges stored records: add --records DIR")
+    if args.reference_record is not None and not args.reference_record.is_file():
+        raise NsimError(f"--reference-record {args.reference_record}: no such file")
     unknown = [i for i in ids if not any(i in prov.ids for prov in providers)]
     if unknown:
         raise NsimError(f"unknown claim id(s) {', '.join(unknown)}; 3D claims: "
@@ -248,16 +256,22 @@ def _verify_scenes(args: argparse.Namespace, ids: list[str]) -> list:
         mine = [i for i in ids if i in prov.ids]
         if ids and not mine:
             continue
+        extra = {"reference": args.reference_record} if args.reference_record is not None else {}
         out += prov.verify(records=args.records, preset=args.preset, seeds=args.seeds, ids=mine or None,
                            command=command_line(), write_records=args.write_records,
-                           progress=lambda what: print(f"running {what}", file=sys.stderr))
+                           progress=lambda what: print(f"running {what}", file=sys.stderr), **extra)
     return out
 
 
 def _print_scene_verdicts(verdicts: list) -> None:
     width = max([len(v.id) for v in verdicts] + [5])
-    print(f"\n{'3D claim':{width}}  {'preset':7}  {'verdict':9}  evidence")
+    shown = None
     for v in verdicts:
+        reference = getattr(v, "reference", None)
+        if reference != shown or v is verdicts[0]:
+            title = "" if reference is None else f" (NSIM against the reference {reference})"
+            print(f"\n{'3D claim':{width}}  {'preset':7}  {'verdict':9}  evidence{title}")
+            shown = reference
         print(f"{v.id:{width}}  {v.preset:7}  {v.verdict:9}  {v.evidence}")
         if v.correct_form:
             print(f"{'':{width}}  {'':7}  {'':9}  what holds: {v.correct_form}")
@@ -268,9 +282,10 @@ def _print_scene_verdicts(verdicts: list) -> None:
 def _verify(args: argparse.Namespace) -> int:
     from .claims import REGISTRY, verify
     scenes = args.scenes or args.scenes_only
-    if not scenes and (args.records is not None or args.preset is not None or args.write_records is not None):
-        raise NsimError("--records, --preset and --write-records judge the 3D claims: add --scenes "
-                        "(or --scenes-only)")
+    if not scenes and (args.records is not None or args.preset is not None or args.write_records is not None
+                       or args.reference_record is not None):
+        raise NsimError("--records, --preset, --write-records and --reference-record judge the 3D claims: add "
+                        "--scenes (or --scenes-only)")
     ids4 = [i for i in args.id if i in REGISTRY] if args.id else None
     ids3 = [i for i in args.id or () if i not in REGISTRY]
     if ids3 and not scenes:

@@ -193,6 +193,8 @@ class SceneVerdict:
     outcome: Outcome
     verdict: str
     seconds: float
+    #: the remote reference NSIM was judged against, when not the scenes' own (lattice.verdicts.rereference)
+    reference: str | None = None
 
     @property
     def id(self) -> str:
@@ -215,7 +217,8 @@ class SceneVerdict:
                 "corrected": self.correct_form, "evidence": o.evidence,
                 "checks": [c.as_dict() for c in o.checks],
                 "controls": {k: v.as_dict() for k, v in o.controls.items()},
-                "beside": {k: v.as_dict() for k, v in o.beside.items()}, "seconds": round(self.seconds, 3)}
+                "beside": {k: v.as_dict() for k, v in o.beside.items()}, "reference": self.reference,
+                "seconds": round(self.seconds, 3)}
 
 
 #: claim id -> claim, in the paper's order (filled by the claim modules on import)

@@ -13,9 +13,10 @@ from nsim_theory.errors import DataError, DomainError
 from ..network import check_seed
 from ..scenes import PRESETS, read_records, run_scene, write_record
 from .core import REGISTRY, SceneVerdict
+from .rereference import REREFERENCED_SCENES, judge_with_reference, read_reference_record
 
 __all__ = ["PRESET_ORDER", "scenes_needed", "load_records", "presets_in", "judge", "verdicts_from_records",
-           "run_records"]
+           "verdicts_with_reference", "run_records"]
 
 #: the presets a verdict table shows, in this order
 PRESET_ORDER = ("paper", "default", "quick")
@@ -71,6 +72,19 @@ def verdicts_from_records(folder: str | Path, presets: Sequence[str] | None = No
         raise DataError(f"--records {folder}: no scene records there (expected SCENE/PRESET/seed-S.json)")
     scenes = scenes_needed(chosen)
     return [v for preset in presets for v in judge(load_records(folder, preset, scenes), preset, chosen)]
+
+
+def verdicts_with_reference(folder: str | Path, reference: str | Path, presets: Sequence[str] | None = None,
+                            ids: Iterable[str] | None = None) -> list[SceneVerdict]:
+    """The verdicts of the cell scenes' claims under ``folder`` with NSIM recomputed against the
+    reference-curve record ``reference`` (a JSON file of a record), preset by preset
+    (:func:`lattice.verdicts.rereference.judge_with_reference`)."""
+    chosen = _chosen(ids)
+    ref = read_reference_record(reference)
+    presets = presets_in(folder) if presets is None else list(presets)
+    scenes = [*REREFERENCED_SCENES, "macro-calibration"]
+    return [v for preset in presets for v in judge_with_reference(load_records(folder, preset, scenes), preset, ref,
+                                                                  chosen)]
 
 
 def run_records(preset: str, seeds: Sequence[int], out: str | Path, *, cache_dir: str | Path | None = None,

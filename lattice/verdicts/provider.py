@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from .core import REGISTRY, SceneVerdict
-from .evaluate import run_records, verdicts_from_records
+from .evaluate import run_records, verdicts_from_records, verdicts_with_reference
 from .figures import write_figures
 from .pages import RECORDS_FOLDER, result_pages
 
@@ -25,12 +25,19 @@ class SceneVerdicts:
     def verify(self, *, records: str | Path | None = None, preset: str | None = None,
                seeds: Sequence[int] = (0, 1), ids: Iterable[str] | None = None, workers: int = 1,
                command: str = "", write_records: str | Path | None = None,
-               progress: Callable[[str], None] | None = None) -> list[SceneVerdict]:
+               progress: Callable[[str], None] | None = None,
+               reference: str | Path | None = None) -> list[SceneVerdict]:
         """Verdicts from the records under ``records`` (every preset there, or ``preset``), or,
         without ``records``, from runs of ``preset`` (default ``quick``) over ``seeds`` made now,
-        their records kept in ``write_records`` when given."""
+        their records kept in ``write_records`` when given. ``reference`` (a reference-curve
+        record's JSON file): the cell scenes' claims are judged again with NSIM against it, and
+        those verdicts follow the scenes' own."""
         if records is not None:
-            return verdicts_from_records(records, None if preset is None else [preset], ids)
+            presets = None if preset is None else [preset]
+            own = verdicts_from_records(records, presets, ids)
+            if reference is None:
+                return own
+            return own + verdicts_with_reference(records, reference, presets, ids)
         preset = preset or "quick"
         with tempfile.TemporaryDirectory(prefix="nsim-verdict-records-") as tmp:
             out = Path(write_records) if write_records is not None else Path(tmp)
