@@ -112,6 +112,27 @@ def test_the_cli_reference_has_every_subcommand_with_its_help(pages):
                 assert flag in page, (name, flag)
 
 
+def test_the_cli_reference_has_each_scenes_own_options(pages, capsys, monkeypatch):
+    from lattice.run import preset_options
+    from lattice.scenes import PRESETS
+
+    from nsim_theory.docs.cli_reference import WIDTH
+    page = pages["reference/cli.md"]
+    monkeypatch.setenv("COLUMNS", str(WIDTH + 2))        # the page's width
+    for scene in PRESETS:
+        for verb in ("run", "sweep"):
+            assert main(["scene", verb, scene, "--help"]) == 0
+            shown = capsys.readouterr().out.rstrip()
+            assert f"usage: nsim scene {verb} {scene} " in shown
+            heading = f"\n### nsim scene {verb} {scene}\n"
+            assert heading in page, heading
+            assert f"(#nsim-scene-{verb}-{scene})" in page              # linked from the scenes' table
+            section = page.split(heading, 1)[1].split("\n#", 1)[0]
+            assert f"```text\n{shown}\n```" in section, (verb, scene)  # its help, verbatim
+            for key in preset_options(scene):                          # every key of the scene's presets
+                assert f"--{key.replace('_', '-')}" in section, (verb, scene, key)
+
+
 def test_flags_are_checked_before_any_work(capsys, tmp_path):
     for argv, msg in [(["docs", "--update", "--no-figures"], "--no-figures applies to --out only"),
                       (["docs", "--out", str(tmp_path), "--series-order", "x"], "--series-order expects"),

@@ -6,7 +6,7 @@ One *record* per (radius, law): the pinned sphere relaxed (:func:`lattice.scenes
 with no probes), the true radial stress at every free node between the cell and the shell fitted
 by :func:`lattice.nsim.binned_decay`, the Lamé solution of the same geometry over the same bins,
 the solver's outcome and its cost. Records are JSON-able dicts, stored one file per run
-(:func:`save_record`); the table and the figure of ``docs/lattice.md`` are drawn from those files
+(:func:`save_record`); the table and the figure of ``docs/notes/lattice-runs.md`` are drawn from those files
 only (:func:`decay_table`, :func:`decay_figure`, :func:`update_doc`).
 
 Face: ``python -m lattice.bench.decay run --radius 40 --law exponential --out DIR`` and
@@ -360,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
                      help="serve allocations from the heap and keep freed pages (lattice._lib.memory.keep_freed_memory)")
     ren = sub.add_parser("render", help="table into the doc and the figure, from the stored records")
     ren.add_argument("folder", type=Path)
-    ren.add_argument("--doc", type=Path, default=Path("docs/lattice.md"))
+    ren.add_argument("--doc", type=Path, default=Path("docs/notes/lattice-runs.md"))
     ren.add_argument("--figure", type=Path, default=Path("docs/decay_vs_radius.png"))
     ren.add_argument("--bench", type=Path, default=Path("docs/benchmarks/lattice-large.md"))
     args = ap.parse_args(argv)

@@ -1,11 +1,13 @@
 """The docs page of the 3D verdicts, generated from the records under ``docs/records`` (nothing in it
-is typed by hand): one table per preset, each claim with the paper's value, ours over seeds, the
-controls and the verdict, then the records it came from.
+is typed by hand): one table per preset, each claim with ours over seeds, the paper's value and the
+verdict, then the records it came from; after the presets, one section per claim with its
+statement, what it is judged on and, per preset, the controls, the checks and what holds.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Sequence
 
@@ -14,7 +16,7 @@ from .core import REGISTRY, SceneVerdict
 from .evaluate import presets_in, verdicts_from_records
 from .figures import figure_names
 
-__all__ = ["RECORDS_FOLDER", "PAGE", "verdict_table", "result_pages"]
+__all__ = ["RECORDS_FOLDER", "PAGE", "verdict_table", "claim_sections", "result_pages"]
 
 #: the records' folder under docs/, and the generated page's path there
 RECORDS_FOLDER = "records"
@@ -29,19 +31,65 @@ def _md(text: str) -> str:
     return out
 
 
+def claim_anchor(cid: str) -> str:
+    """The anchor MkDocs (Python-Markdown's toc) gives the heading ``### `cid` ``."""
+    return re.sub(r"[-\s]+", "-", re.sub(r"[^\w\s-]", "", cid).strip().lower())
+
+
 def verdict_table(verdicts: Sequence[SceneVerdict]) -> list[str]:
-    """Markdown lines: one row per verdict."""
-    lines = ["| claim | statement (source) | paper | ours (mean [95 % interval], seeds) | controls | verdict "
-             "| what holds |",
-             "|---|---|---|---|---|---|---|"]
+    """Markdown lines: one row per verdict (claim, ours, the paper's, verdict linked to the claim's section)."""
+    lines = ["| claim | ours (mean [95 % interval], seeds) | paper | verdict |", "|---|---|---|---|"]
     for v in verdicts:
         o = v.outcome
         ours = f"{o.ours.text()} ({o.ours.n})" if o.ours is not None else "-"
-        controls = "; ".join(f"{k}: {e.text()}" for k, e in o.controls.items()) or "-"
-        holds = v.correct_form or ("as printed" if v.verdict == "holds" else o.evidence)
-        lines.append(f"| `{v.id}` | {_md(v.claim.statement)} ({_md(v.claim.source)}) | {_md(v.claim.paper)} "
-                     f"| {_md(ours)} | {_md(controls)} "
-                     f"| **{v.verdict}** | {_md(holds)} |")
+        lines.append(f"| `{v.id}` | {_md(ours)} | {_md(v.claim.paper)} "
+                     f"| [**{v.verdict}**](#{claim_anchor(v.id)}) |")
+    return lines
+
+
+_PASSED = {True: "passed", False: "failed", None: "open"}
+
+
+def _preset_items(v: SceneVerdict) -> list[str]:
+    """Markdown list lines: what ``v`` found at its preset."""
+    o = v.outcome
+    head = f"- **Preset `{v.preset}`: {v.verdict}.**"
+    if o.ours is not None:
+        seeds = ", ".join(map(str, o.ours.seeds))
+        head += f" Ours: {_md(o.ours.text())} — {_md(o.ours.interval_kind)}; seeds {seeds}."
+    elif o.evidence:
+        head += f" {_md(o.evidence)}."
+    lines = [head]
+    sub = []
+    if o.controls:
+        sub.append("Controls: " + "; ".join(f"{_md(k)}: {_md(e.text())}" for k, e in o.controls.items()))
+    if o.beside:
+        sub.append("Beside it: " + "; ".join(f"{_md(k)}: {_md(e.text())}" for k, e in o.beside.items()))
+    for c in o.checks:
+        form = "" if c.form == "printed" else f" ({_md(c.form)} form)"
+        sub.append(f"Check{form}: `{c.method}` on {_md(c.value)}: **{_PASSED[c.passed]}**")
+    if o.ours is not None:
+        sub.append("What holds: " + _md(v.correct_form or ("as printed" if v.verdict == "holds" else o.evidence)))
+    lines += [f"    - {s}" for s in sub]
+    return lines
+
+
+def claim_sections(verdicts: Sequence[SceneVerdict]) -> list[str]:
+    """Markdown lines: one section per claim (in the order of ``verdicts``' first preset) with its
+    statement, source, the paper's value, what it is judged on and each preset's findings."""
+    by_claim: dict[str, list[SceneVerdict]] = {}
+    for v in verdicts:
+        by_claim.setdefault(v.id, []).append(v)
+    lines: list[str] = []
+    for cid, vs in by_claim.items():
+        c = vs[0].claim
+        lines += [f"### `{cid}`", "",
+                  f"- **Statement** ({_md(c.source)}): {_md(c.statement)}",
+                  f"- **Paper:** {_md(c.paper)}",
+                  f"- **Judged on** ({_md(', '.join(c.scenes))}): {_md(c.selection)}"]
+        for v in vs:
+            lines += _preset_items(v)
+        lines.append("")
     return lines
 
 
@@ -68,18 +116,26 @@ def result_pages(folder: str | Path) -> dict[str, str]:
              "column of `--json`); the interval is Student's t over the seeds (one seed: its own 95 % "
              "interval). A check passes when the whole interval lies on the statement's side, fails when it "
              "lies wholly on the other, and is open otherwise: `holds` needs every check passed, `deviates` "
-             "has one failed (the last column then says what the records support), `undecided` has one open.",
+             "has one failed (its claim's section below then says what the records support), `undecided` has "
+             "one open.",
              "", f"Records made at cache epoch {CACHE_EPOCH} or earlier; each preset's table names its runs."]
+    judged: list[SceneVerdict] = []
     for preset in presets_in(folder):
         verdicts = verdicts_from_records(folder, [preset])
+        judged += verdicts
         counts = {k: sum(v.verdict == k for v in verdicts) for k in ("holds", "deviates", "undecided")}
         lines += ["", f"## Preset `{preset}`", "",
-                  ", ".join(f"**{n}** {k}" for k, n in counts.items()) + f" of {len(verdicts)}.", ""]
+                  ", ".join(f"**{n}** {k}" for k, n in counts.items()) + f" of {len(verdicts)}; each "
+                  "verdict links to its claim's statement, controls and checks below.", ""]
         lines += verdict_table(verdicts)
         figs = figure_names(preset)
         lines += ["", f"![Fig. 3e from the {preset} records]({figs['fig3e']})",
                   f"![the decays of Fig. 3f and SI Fig. 7e from the {preset} records]({figs['decays']})"]
         lines += ["", "Records:", ""] + _provenance(folder, preset)
-    lines += ["", "## What each claim is judged on", ""]
-    lines += [f"- `{c.id}` ({_md(', '.join(c.scenes))}): {_md(c.selection)}" for c in REGISTRY.values()]
-    return {PAGE: "\n".join(lines) + "\n"}
+    lines += ["", "## The claims", "",
+              "Each claim's statement, the paper's value and what it is judged on; then, per preset, our value, "
+              "the controls beside it, each check (passed, failed, or open when the interval holds the bound) "
+              "and what the records support.", ""]
+    lines += claim_sections(judged) if judged else \
+        [f"- `{c.id}` ({_md(', '.join(c.scenes))}): {_md(c.selection)}" for c in REGISTRY.values()]
+    return {PAGE: "\n".join(lines).rstrip() + "\n"}
