@@ -183,11 +183,21 @@ def _row(force: float, success: bool, path: str, iterations: int, attempts: tupl
 
 class CurveTracer:
     """Walks a probe node up a list of forces with :func:`lattice.solve.robust_step` and keeps,
-    per force, what each step reached; :meth:`curve` assembles the result."""
+    per force, what each step reached; :meth:`curve` assembles the result.
+
+    ``boundary_field`` ``(N, 3)``, when given, makes the boundary follow the force: at force ``F``
+    the fixed rows are held at ``x + F U`` (e.g. :func:`lattice.measure.exterior.exterior_probe`'s
+    field, an unbounded exterior), and a step from ``F1`` to ``F2`` starts the free nodes from the
+    minimum at ``F1`` plus ``(F2 - F1) U``. Without it the fixed rows stay where ``x`` holds them."""
 
     def __init__(self, energy, x, fixed, node, e, *, rtol, retry, cross_check, max_iter=CURVE_MAX_ITER,
-                 path_tol=1e-5, precondition="amg"):
+                 path_tol=1e-5, precondition="amg", boundary_field=None):
         self.energy, self.x, self.fixed, self.node, self.e = energy, np.asarray(x, float), fixed, node, e
+        self.field = None
+        if boundary_field is not None:
+            self.field = np.asarray(boundary_field, dtype=float)
+            if self.field.shape != self.x.shape or not np.all(np.isfinite(self.field)):
+                raise DomainError(f"boundary_field must be finite with the shape of x {self.x.shape}")
         self.rtol, self.retry, self.cross_check, self.path_tol = rtol, retry, cross_check, path_tol
         self.max_iter = max_iter
         self.options = {}
@@ -209,7 +219,21 @@ class CurveTracer:
     def problem(self, f: float):
         ext = np.zeros_like(self.x)
         ext[self.node] = f * self.e
-        return self.x, ext
+        return (self.x if self.field is None else self.x + f * self.field), ext
+
+    def guess(self, state: np.ndarray, f_from: float, f_to: float) -> np.ndarray:
+        """A first guess at ``f_to`` from a minimum at ``f_from``: the state moved by the boundary
+        field's increment (every row; the fixed rows are then set by :meth:`problem`)."""
+        return state + (f_to - f_from) * self.field
+
+    def start(self, f: float) -> np.ndarray:
+        """The state a minimisation at ``f`` starts from: the last minimum, moved along the
+        boundary field when there is one."""
+        if self.field is None:
+            return self.state
+        out = self.guess(self.state, self.f_done, f)
+        out[self.fixed] = self.problem(f)[0][self.fixed]
+        return out
 
     def displacement(self, positions) -> float:
         return float((positions[self.node] - self.x[self.node]) @ self.e)
@@ -225,13 +249,14 @@ class CurveTracer:
                 continue
             if self.retry:
                 step = robust_step(self.energy, self.fixed, self.problem, f, start=self.state,
-                                   load_from=self.f_done, rest=self.x, rest_load=0.0, rtol=self.rtol,
+                                   load_from=self.f_done, rest=self.x, rest_load=0.0,
+                                   guess=None if self.field is None else self.guess, rtol=self.rtol,
                                    atol=lambda s: self.rtol * s, cross_check=self.cross_check,
                                    max_iter=self.max_iter, **self.options)
                 res, path, attempts, alt = step.result, step.path, step.attempts, step.alternate
                 iters = step.iterations
             else:
-                res = minimize(self.energy, self.state, self.fixed, external=self.problem(f)[1],
+                res = minimize(self.energy, self.start(f), self.fixed, external=self.problem(f)[1],
                                rtol=self.rtol, atol=self.rtol * f, max_iter=self.max_iter, **self.options)
                 path = "direct" if res.success else "failed"
                 attempts = ({"path": "direct", "success": bool(res.success), "iterations": res.iterations,
@@ -277,7 +302,8 @@ class CurveTracer:
 def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndarray, node: int,
                              direction=None, *, forces=None, rtol: float = 1e-8, retry: bool = True,
                              cross_check: bool | str = True, max_iter: int = CURVE_MAX_ITER,
-                             precondition: str = "amg") -> ForceDisplacementCurve:
+                             precondition: str = "amg",
+                             boundary_field: np.ndarray | None = None) -> ForceDisplacementCurve:
     """Minimise under point forces ``forces`` (default 22 log steps from 1e-2 to 1e5, SI §2),
     each step starting from the previous force's minimum (quasi-static continuation).
 
@@ -290,7 +316,9 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises
     the Hessian at rest once and preconditions every Newton step's CG with it (it does not pay at
     the default forces: docs/lattice.md); ``"amg"`` (default) hands one AMG
-    hierarchy from force to force, refreshed or rebuilt only when CG slows.
+    hierarchy from force to force, refreshed or rebuilt only when CG slows. ``boundary_field``
+    ``(N, 3)``: the fixed rows move with the force, held at ``x + F U`` (an unbounded exterior,
+    :mod:`lattice.measure.exterior`; see :class:`CurveTracer`); default: held at ``x``.
     """
     t0 = time.perf_counter()
     fixed = np.asarray(fixed, dtype=bool)
@@ -298,7 +326,7 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     e = unit_directions(x, nodes, direction)[0]
     forces = _check_forces(forces)
     tracer = CurveTracer(energy, x, fixed, int(node), e, rtol=rtol, retry=retry, cross_check=cross_check,
-                     max_iter=max_iter, precondition=precondition)
+                     max_iter=max_iter, precondition=precondition, boundary_field=boundary_field)
     tracer.t0 = t0
     tracer.run(forces)
     return tracer.curve()

@@ -43,6 +43,7 @@ EXPLANATION = [("NSIM checked in 3D", "nsim3d.md"), ("The lattice: 3D spring net
 NOTES = [("About these notes", "notes/index.md"), ("NSIM in 3D: runs and cost studies", "notes/nsim3d-runs.md"),
          ("The lattice: runs and cost studies", "notes/lattice-runs.md"), ("Benchmarks", "benchmarks/index.md"),
          ("Beyond the paper's size (R = 40, 55)", "benchmarks/lattice-large.md"),
+         ("The lattice Green's function and the exterior boundary", "notes/green.md"),
          ("Screenshots of the site", "notes/screenshots.md")]
 
 
