@@ -110,3 +110,33 @@ def test_a_closed_form_outside_its_trusted_range_is_flagged_low_accuracy():
     res = evaluate("exponential", [1.0, hi * 10], method="closed", estimate_error=True)
     assert res.error_estimate[0] == 4 * plan.closed_error and res.status[0] == OK
     assert res.error_estimate[1] == math.inf and res.status[1] == LOW_ACCURACY
+
+
+def test_two_invalid_points_name_the_other_one():
+    with pytest.raises(DomainError) as info:
+        evaluate("cubic", [-1.0, math.nan, 1.0])
+    assert str(info.value).endswith("(1 more invalid point(s); pass errors='flag' to get them flagged)")
+
+
+def test_the_closed_form_is_trusted_up_to_and_at_the_end_of_its_range():
+    plan = prepare("exponential")
+    hi = plan.closed_trust[1]
+    res = evaluate("exponential", [hi, math.nextafter(hi, math.inf)], method="closed", estimate_error=True)
+    assert list(res.status) == [OK, LOW_ACCURACY]
+    assert res.error_estimate[0] == 4 * plan.closed_error and res.error_estimate[1] == math.inf
+
+
+@pytest.mark.parametrize("law, scale, base", [("wlc", 1.0, "wlc"), ("exponential", 1.0, "exponential"),
+                                              ("1000*(exp(x) - 1)", 1000.0, "exp(x) - 1")])
+def test_the_series_error_estimate_bounds_the_error_beyond_its_radius_and_tracks_it(law, scale, base):
+    """Asked for the series past its trusted radius, the estimate (the series' last two terms over
+    F_eff) must cover the error made, against 30 digits of the exact route, and stay within a factor
+    100 of it: a bound that says nothing would be no estimate. f scaled by 1000 has the relative
+    error of f at 1000 times the stress, so an estimate that is not relative shows there."""
+    sigma = scale * prepare(base).trusted_series_radius() * np.array([10.0, 30.0])
+    res = evaluate(law, sigma, method="series", estimate_error=True)
+    exact = np.array([float(feff_exact(law, repr(float(s)), 30).feff) for s in sigma])
+    err = np.abs(res.feff / exact - 1)
+    assert np.all(err > 1e-11), err                      # truncation, not rounding, sets the error here
+    assert np.all(err <= res.error_estimate) and np.all(res.error_estimate <= 100 * err), (err, res.error_estimate)
+    assert np.all(res.status == LOW_ACCURACY)
