@@ -47,9 +47,12 @@ class NonlinearZone:
 
 
 def nonlinear_zone(energy: SpringEnergy, positions: np.ndarray, center, *, level: float = 2.0,
-                   quantiles=(0.5, 0.9, 0.99, 1.0), outer_width: float = 2.0) -> NonlinearZone:
+                   quantiles=(0.5, 0.9, 0.99, 1.0), outer_width: float = 2.0,
+                   softened: bool = False) -> NonlinearZone:
     """The zone of bonds that the equilibrium ``positions`` stiffens to ``level`` x k0, measured
-    from ``center`` (a point in the reference frame, e.g. the probe's rest position).
+    from ``center`` (a point in the reference frame, e.g. the probe's rest position); with
+    ``softened`` also the bonds whose stiffness fell to k0 / ``level`` or below (compressed
+    springs of a buckling law): every bond that has left the linear range by that factor.
 
     The stiffening of a bond is f'(extension) / f'(0) of the energy's law; distances are those of
     the bond midpoints at rest, so the zone is comparable between forces and radii."""
@@ -66,7 +69,8 @@ def nonlinear_zone(energy: SpringEnergy, positions: np.ndarray, center, *, level
     k0 = float(df(np.zeros(1))[0])
     d = energy.bond_vectors(x)
     extension = np.sqrt(np.einsum("ij,ij->i", d, d)) - 1.0
-    stiffened = np.asarray(df(extension), dtype=float) >= level * k0
+    ratio = np.asarray(df(extension), dtype=float) / k0
+    stiffened = (ratio >= level) | ((ratio <= 1.0 / level) if softened else False)
     bonds = energy.network.bonds
     mid = 0.5 * (rest[bonds[:, 0]] + rest[bonds[:, 1]])
     dist = np.linalg.norm(mid - np.asarray(center, dtype=float), axis=1)

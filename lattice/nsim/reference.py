@@ -22,11 +22,24 @@ from nsim_theory.errors import DomainError
 from nsim_theory.inference import ReferenceCurve, isotonic_increasing
 
 from .._lib.progress import log
-from ..measure import DEFAULT_FORCES, force_displacement_curve, linear_stiffness
-from ..network import AXIS_111, SpringEnergy, fcc_sphere
+from ..measure import (DEFAULT_FORCES, CurveTracer, exterior_probe, force_displacement_curve, linear_stiffness,
+                       network_elastic_constants, nonlinear_zone, unit_force_field)
+from ..network import AXIS_111, SpringEnergy, cubic_green, fcc_box, fcc_sphere
+from ..network.green import CubicConstants
 from .records import json_float, json_floats
 
-__all__ = ["Reference3D", "reference_curve", "reference_params", "reference_realisation", "RealisationRule"]
+__all__ = ["Reference3D", "reference_curve", "reference_params", "reference_realisation", "RealisationRule",
+           "BOUNDARIES", "EXTERIOR_LINEAR_LEVEL", "exterior_constants"]
+
+#: the reference sphere's shell: ``clamped`` at rest (the paper's), or ``exterior``: held where an
+#: unbounded linear medium of the network's own elastic constants puts it under the probe's force
+#: (:mod:`lattice.measure.exterior`), so the sphere stands in for an infinite gel while the strains
+#: at its shell stay linear
+BOUNDARIES = ("clamped", "exterior")
+#: an exterior reference stops at the first force whose equilibrium has a bond within two
+#: spacings of the shell stiffened (or softened) by this factor: the medium outside is then no
+#: longer linear, and the forces from there on are left unreached
+EXTERIOR_LINEAR_LEVEL = 1.1
 
 
 @dataclass(frozen=True, repr=False)
@@ -164,8 +177,27 @@ def _sem(v: np.ndarray) -> float:
     return _sd(v) / math.sqrt(len(v)) if len(v) > 1 else 0.0
 
 
+def exterior_constants(law: Law | str, fiber_length: int | None, seed: int, **law_params: float) -> CubicConstants:
+    """The cubic elastic constants at rest of the network a reference sphere is cut from, measured by
+    linear response on a periodic box of the same fibre length and seed
+    (:func:`lattice.measure.network_elastic_constants`). The box has ``n`` cells per side with ``2 n``
+    a multiple of ``L_f + 1``, the sizes whose periodic fibres follow the open network's cutting rule
+    (docs/notes/green.md), and at least 10: the perfect lattice (no fibre length) takes n = 10."""
+    period = 1 if fiber_length is None else int(fiber_length) + 1
+    step = period if period % 2 else period // 2
+    n = step * max(1, math.ceil(10 / step))
+    energy = SpringEnergy(fcc_box(n, fiber_length=fiber_length, seed=seed), law, **law_params)
+    return network_elastic_constants(energy).cubic
+
+
+def _check_boundary(boundary: str) -> None:
+    if boundary not in BOUNDARIES:
+        raise DomainError(f"boundary must be one of {', '.join(BOUNDARIES)}; got {boundary!r}")
+
+
 def reference_realisation(law: Law | str, radius: float, fiber_length: int | None, seed: int, *,
-                          forces=None, rtol: float = 1e-8, **law_params: float) -> dict:
+                          forces=None, rtol: float = 1e-8, boundary: str = "clamped",
+                          **law_params: float) -> dict:
     """One realisation of the reference: the probe at the free node nearest the centre, pushed
     along (111) (a central node has no direction towards the centre), ``forces`` applied by
     continuation (:func:`lattice.measure.force_displacement_curve`); k0 by linear response.
@@ -173,7 +205,12 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
     A step that needs a retry is not cross-checked from rest: the curve keeps the quasi-static
     minimum either way, k_nl on the other path differs by <= 1.5e-3 (R = 16, docs/lattice.md)
     against a spread of ~0.15 between realisations, and at R = 25.5 that ramp costs more than
-    the step itself (docs/nsim3d.md, "The reference curve's cost, force by force")."""
+    the step itself (docs/notes/nsim3d-runs.md, "The reference curve's cost, force by force").
+
+    ``boundary="exterior"``: the shell follows the force as an unbounded linear medium would
+    (:data:`BOUNDARIES`), with the constants of :func:`exterior_constants` for this seed; k0 is
+    then the probe's linear response with that boundary."""
+    _check_boundary(boundary)
     c0 = time.process_time()
     net = fcc_sphere(radius, fiber_length=fiber_length, seed=seed)
     energy = SpringEnergy(net, law, **law_params)
@@ -181,13 +218,49 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
     r = np.linalg.norm(net.positions, axis=1)
     r = np.where(fixed, np.inf, r)
     node = int(np.argmin(r))
-    k0 = float(linear_stiffness(energy, net.positions, fixed, [node], AXIS_111).k[0])
-    curve = force_displacement_curve(energy, net.positions, fixed, node, AXIS_111,
-                                     forces=DEFAULT_FORCES if forces is None else forces, rtol=rtol,
-                                     cross_check=False)
-    k = np.where(curve.k_nl_valid, curve.k_nl, np.nan)
-    return {"seed": int(seed), "k0": k0, "k_nl": k, "displacements": curve.displacements,
-            "forces": curve.forces, "node": node, "wall_s": curve.wall_s, "cpu_s": time.process_time() - c0}
+    fs = np.asarray(DEFAULT_FORCES if forces is None else forces, dtype=float)
+    if boundary == "clamped":
+        k0 = float(linear_stiffness(energy, net.positions, fixed, [node], AXIS_111).k[0])
+        curve = force_displacement_curve(energy, net.positions, fixed, node, AXIS_111, forces=fs, rtol=rtol,
+                                         cross_check=False)
+        k, u, wall, linear_to = np.where(curve.k_nl_valid, curve.k_nl, np.nan), curve.displacements, curve.wall_s, None
+    else:
+        constants = exterior_constants(law, fiber_length, seed, **law_params)
+        shell = unit_force_field(net.positions, node, AXIS_111, lambda d: cubic_green(d, constants), rows=fixed)
+        probe = exterior_probe(energy, net.positions, fixed, node, AXIS_111, shell)
+        k0 = probe.k0
+        k, u, wall, linear_to = _exterior_curve(energy, net.positions, fixed, node, probe.field, fs, rtol)
+    out = {"seed": int(seed), "k0": k0, "k_nl": k, "displacements": u, "forces": fs, "node": node, "wall_s": wall,
+           "cpu_s": time.process_time() - c0}
+    if linear_to is not None:
+        out["exterior_linear_to"] = linear_to
+    return out
+
+
+def _exterior_curve(energy, x, fixed, node, field, forces, rtol):
+    """k_nl(F) with the shell on the exterior ``field``, force by force while the bonds near the
+    shell stay within :data:`EXTERIOR_LINEAR_LEVEL` of k0; (k_nl, displacements, wall seconds, the
+    largest force kept) with NaN at the forces not kept."""
+    t0 = time.perf_counter()
+    tracer = CurveTracer(energy, x, fixed, node, AXIS_111, rtol=rtol, retry=True, cross_check=False,
+                         boundary_field=field)
+    kept = 0
+    for f in forces:
+        tracer.run([f])
+        if not tracer.rows[-1]["success"]:
+            break
+        zone = nonlinear_zone(energy, tracer.state, x[node], level=EXTERIOR_LINEAR_LEVEL, softened=True)
+        if zone.reaches_boundary:
+            break
+        kept += 1
+    k = np.full(len(forces), np.nan)
+    u = np.full(len(forces), np.nan)
+    if kept:
+        tracer.rows = tracer.rows[:kept]
+        curve = tracer.curve()
+        k[:kept] = np.where(curve.k_nl_valid, curve.k_nl, np.nan)
+        u[:kept] = curve.displacements
+    return k, u, time.perf_counter() - t0, float(forces[kept - 1]) if kept else 0.0
 
 
 @dataclass(frozen=True)
@@ -240,12 +313,15 @@ class RealisationRule:
 
 
 def reference_params(law: str, radius: float, fiber_length: int | None, forces=None, rtol: float = 1e-8,
-                     rule: RealisationRule | None = None, n_seeds: int = 0) -> dict:
+                     rule: RealisationRule | None = None, n_seeds: int = 0, boundary: str = "clamped") -> dict:
     """What a reference curve was computed with (its ``params``): the law, the sphere, the curve's
-    tolerance and forces, and the realisation rule if any. A reference read back from a cache
-    reports the same, so a run's result does not depend on whether its reference was cached."""
+    tolerance and forces, the realisation rule if any, and the shell's boundary when it is not
+    clamped. A reference read back from a cache reports the same, so a run's result does not
+    depend on whether its reference was cached."""
     fs = DEFAULT_FORCES if forces is None else np.asarray(forces, dtype=float)
     params = {"law": law, "radius": float(radius), "fiber_length": fiber_length, "rtol": rtol, "forces": fs.tolist()}
+    if boundary != "clamped":
+        params["boundary"] = boundary
     if rule is not None:
         params["rule"] = rule.to_dict(n_seeds)
     return params
@@ -253,7 +329,7 @@ def reference_params(law: str, radius: float, fiber_length: int | None, forces=N
 
 def reference_curve(law: Law | str, radius: float, fiber_length: int | None, seeds: Sequence[int], *,
                     forces=None, rtol: float = 1e-8, executor=None, rule: RealisationRule | None = None,
-                    batch: int = 1, **law_params: float) -> Reference3D:
+                    batch: int = 1, boundary: str = "clamped", **law_params: float) -> Reference3D:
     """SI §2's remote reference over the realisations ``seeds`` (an ``executor``'s ``map``
     spreads them, e.g. a process pool; default serial).
 
@@ -264,7 +340,9 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     serial run's) -- each running the forces up to the
     last one the rule keeps open (plus its support forces);
     ``len(seeds)`` is the maximum per force. The result's ``n_curves``, ``log_sem`` and
-    ``stop_reason`` (and :meth:`Reference3D.per_force`) say what each force got."""
+    ``stop_reason`` (and :meth:`Reference3D.per_force`) say what each force got. ``boundary``: the
+    shell of every realisation (:data:`BOUNDARIES`)."""
+    _check_boundary(boundary)
     t0 = time.perf_counter()
     seeds = tuple(int(s) for s in seeds)
     if len(seeds) < 1:
@@ -274,11 +352,11 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
     law = as_law(law, **law_params)
     fs = DEFAULT_FORCES if forces is None else np.asarray(forces, dtype=float)
     mapper = map if executor is None else executor.map
-    params = reference_params(str(law.f), radius, fiber_length, fs, rtol, rule, len(seeds))
+    params = reference_params(str(law.f), radius, fiber_length, fs, rtol, rule, len(seeds), boundary)
     m = len(fs)
     if rule is None:
         rows = []
-        for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs, rtol) for s in seeds]):
+        for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs, rtol, boundary) for s in seeds]):
             rows.append(row)
             _log_realisation(radius, row, len(rows), len(seeds), m)
         used, reasons, runs = seeds, ("fixed",) * m, [m] * len(rows)
@@ -292,7 +370,8 @@ def reference_curve(law: Law | str, radius: float, fiber_length: int | None, see
             # the minimum at once, rounded up to whole batches (no worker idles through a full curve)
             size = int(batch) if used else -(-int(rule.min_realisations) // int(batch)) * int(batch)
             chunk = seeds[len(used):len(used) + size]
-            for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs[:stop], rtol) for s in chunk]):
+            for row in mapper(_reference_job, [(law, radius, fiber_length, s, fs[:stop], rtol, boundary)
+                                             for s in chunk]):
                 # beyond the last open force: spline support only
                 row["k_nl"] = np.concatenate([row["k_nl"][:last + 1], np.full(m - last - 1, np.nan)])
                 row["displacements"] = np.concatenate([row["displacements"], np.full(m - stop, np.nan)])
@@ -329,10 +408,10 @@ def _log_realisation(radius, row, done: int, most: int, forces: int) -> None:
 def _reference_job(job) -> dict:
     """One realisation; one that raises is returned as reaching no force, with the error, so the
     others (hours of work at R = 25.5) are kept and the reference says which seed failed."""
-    law, radius, fiber_length, seed, fs, rtol = job
+    law, radius, fiber_length, seed, fs, rtol, boundary = job
     c0 = time.process_time()
     try:
-        return reference_realisation(law, radius, fiber_length, seed, forces=fs, rtol=rtol)
+        return reference_realisation(law, radius, fiber_length, seed, forces=fs, rtol=rtol, boundary=boundary)
     except (MemoryError, KeyboardInterrupt):
         raise
     except Exception as exc:            # noqa: BLE001 -- recorded with its type, never silent

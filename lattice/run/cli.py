@@ -358,7 +358,8 @@ def preset_options(scene: str) -> dict:
             lengths = {len(v[key]) for v in presets.values() if key in v}
             out[key] = ParamSpec(key, float, value, lengths.pop() if len(lengths) == 1 else None)
         else:
-            kind = bool if isinstance(value, bool) else int if isinstance(value, int) else float
+            kind = (bool if isinstance(value, bool) else int if isinstance(value, int) else
+                    str if isinstance(value, str) else float)
             out[key] = ParamSpec(key, kind, value)
     return out
 

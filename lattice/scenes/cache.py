@@ -77,11 +77,13 @@ def reference_rule(p: dict):
     return RealisationRule(target) if target > 0 else None
 
 
-def _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule) -> tuple[dict, Path | None]:
+def _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule, boundary="clamped") -> tuple[dict, Path | None]:
     """The reference's cache payload and file (None without a cache)."""
     payload = {"law": str(law.f), "radius": float(radius), "fiber_length": fiber_length, "seeds": list(seeds)}
     if rule is not None:        # fixed-count and adaptive references are cached apart
         payload["rule"] = rule.to_dict(len(seeds))
+    if boundary != "clamped":   # so are the boundaries (a clamped reference keeps its key)
+        payload["boundary"] = boundary
     return payload, None if cache_dir is None else Path(cache_dir) / (_cache_key("reference", payload) + ".npz")
 
 
@@ -130,16 +132,19 @@ def _read_reference(path: Path | None, payload: dict, seeds: tuple, rule) -> Ref
         arrays = _reference_arrays(read_npz_entry(path, "reference", REFERENCE_SCHEMA, _keyed(payload)),
                                    tuple(seeds), rule)
         return Reference3D.from_arrays(arrays, reference_params(payload["law"], payload["radius"],
-                                                                payload["fiber_length"], rule=rule, n_seeds=len(seeds)))
+                                                                payload["fiber_length"], rule=rule, n_seeds=len(seeds),
+                                                                boundary=payload.get("boundary", "clamped")))
     except EntryError as exc:
         warn_unusable(path, exc)
         return None
 
 
-def cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None, pool=None):
+def cached_reference(law, radius, fiber_length, seeds, cache_dir, timings, workers=1, rule=None, pool=None,
+                     boundary="clamped"):
     """The reference curve from the cache, else computed (its realisations on ``pool``, or on a
-    spawn pool of ``workers`` processes when > 1) and cached."""
-    payload, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule)
+    spawn pool of ``workers`` processes when > 1) and cached; ``boundary``: its shell
+    (:data:`lattice.nsim.BOUNDARIES`)."""
+    payload, path = _reference_cache(law, radius, fiber_length, seeds, cache_dir, rule, boundary)
     t0 = time.perf_counter()
     ref = _read_reference(path, payload, seeds, rule)
     if ref is not None:
@@ -158,13 +163,16 @@ def _computed_reference(law, radius, fiber_length, seeds, rule, payload, path, t
     """The reference curve computed (on ``pool``, or a spawn pool of ``workers`` > 1) and cached in ``path``."""
     log.info("reference curve R = %g, L_f = %s, %d seeds: computing on %d process%s", radius, fiber_length,
              len(seeds), workers, "es" if workers > 1 else "")
+    boundary = payload.get("boundary", "clamped")
     if pool is not None:
-        ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers)
+        ref = reference_curve(law, radius, fiber_length, seeds, executor=pool, rule=rule, batch=workers,
+                              boundary=boundary)
     elif workers > 1:
         with _reference_pool(workers) as own:
-            ref = reference_curve(law, radius, fiber_length, seeds, executor=own, rule=rule, batch=workers)
+            ref = reference_curve(law, radius, fiber_length, seeds, executor=own, rule=rule, batch=workers,
+                                  boundary=boundary)
     else:
-        ref = reference_curve(law, radius, fiber_length, seeds, rule=rule)
+        ref = reference_curve(law, radius, fiber_length, seeds, rule=rule, boundary=boundary)
     timings["reference_workers"] = int(workers)
     if path is not None:
         _write_entry(path, write_npz_entry, "reference", REFERENCE_SCHEMA, _keyed(payload), ref.arrays())

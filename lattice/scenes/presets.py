@@ -10,6 +10,7 @@ import math
 from nsim_theory.errors import DomainError
 
 from ..network import check_box_fits, check_sphere_fits
+from ..nsim import BOUNDARIES
 from .checks import check_ellipsoid_cell, check_pinned_sphere, check_prestrain
 
 __all__ = ["PRESETS", "preset_params", "validate_params"]
@@ -21,12 +22,16 @@ __all__ = ["PRESETS", "preset_params", "validate_params"]
 #: ``realisations``, ``reference_target`` and ``reference_radius`` (the reference curve: at most
 #: ``realisations`` per force, fewer where the standard error of ln k_nl reaches
 #: ``reference_target`` -- 0 runs all of them at every force, the paper's fixed count), ``box`` and ``strains``
-#: (the isotropic macro calibration box and its number of strain steps).
+#: (the isotropic macro calibration box and its number of strain steps); the reference curve's
+#: ``boundary``: its shell clamped (the paper's) or on an unbounded linear exterior (lattice.nsim.BOUNDARIES).
 PRESETS: dict[str, dict[str, dict]] = {
     "reference-curve": {
-        "paper": dict(radius=25.5, mu=50.0, fiber_length=10, realisations=20, reference_target=0.0),
-        "default": dict(radius=12.0, mu=50.0, fiber_length=10, realisations=4, reference_target=0.0),
-        "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2, reference_target=0.0),
+        "paper": dict(radius=25.5, mu=50.0, fiber_length=10, realisations=20,
+                      reference_target=0.0, boundary="clamped"),
+        "default": dict(radius=12.0, mu=50.0, fiber_length=10, realisations=4,
+                      reference_target=0.0, boundary="clamped"),
+        "quick": dict(radius=6.0, mu=50.0, fiber_length=5, realisations=2,
+                      reference_target=0.0, boundary="clamped"),
     },
     "macro-calibration": {
         "paper": dict(box=40, mu=50.0, fiber_length=10, strains=30, realisations=20, reference_target=0.0,
@@ -104,6 +109,8 @@ def preset_params(scene: str, preset: str = "default", overrides: dict | None = 
                 if k == "semi_axes" and len(vals) != 3:
                     raise DomainError(f"semi_axes needs three numbers (a,b,c), got {len(vals)}")
                 p[k] = vals
+            elif isinstance(old, str):
+                p[k] = str(v)
             elif isinstance(v, (tuple, list)):
                 raise DomainError(f"parameter {k} takes one number, got {len(v)}")
             else:
@@ -132,6 +139,8 @@ def validate_params(p: dict) -> None:
             raise DomainError(f"{key} must be an integer >= {2 if key != 'strains' else 8}, got {p[key]!r}")
     if "box" in p:
         check_box_fits(p["box"])
+    if "boundary" in p and p["boundary"] not in BOUNDARIES:
+        raise DomainError(f"boundary must be one of {', '.join(BOUNDARIES)}; got {p['boundary']!r}")
     if "mu" in p and not p["mu"] > 0:
         raise DomainError(f"mu must be positive, got {p['mu']!r}")
     if "reference_target" in p and not (math.isfinite(p["reference_target"]) and p["reference_target"] >= 0):

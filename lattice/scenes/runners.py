@@ -246,7 +246,7 @@ def run_ellipsoid_cell(p: dict, law, seed: int, cache_dir, timings, workers: int
 def run_reference_curve(p: dict, law, seed: int, cache_dir, timings, workers: int = 1) -> tuple:
     seeds = tuple(range(1000, 1000 + int(p["realisations"])))
     ref = cached_reference(law, p["radius"], p["fiber_length"], seeds, cache_dir, timings, workers,
-                            rule=reference_rule(p))
+                            rule=reference_rule(p), boundary=p.get("boundary", "clamped"))
     th = theory_reference(law, ref.k0)
     res = {"reference": ref.to_dict(), "k0": ref.k0, "k0_err": ref.k0_err, "k0_spread": ref.k0_spread,
            "forces_reached_by_all": int(np.sum(ref.n_curves == len(ref.seeds))),

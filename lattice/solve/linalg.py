@@ -283,7 +283,9 @@ def pcg(a: sps.spmatrix, b: np.ndarray, precondition=None, *, rtol: float = 1e-6
 
     With ``stop_on_negative_curvature`` the loop returns the current iterate as soon as a
     search direction ``p`` has ``p.a.p <= 0`` (the iterate so far is still a descent
-    direction for the quadratic model), with status ``negative_curvature``.
+    direction for the quadratic model), with status ``negative_curvature``. A preconditioned
+    residual with ``r.z <= 0`` (or not finite: a preconditioner that is not positive definite on
+    ``r``) ends the solve with status ``breakdown`` and the iterate so far.
     """
     x = np.zeros_like(b)
     r = b.copy()
@@ -293,6 +295,8 @@ def pcg(a: sps.spmatrix, b: np.ndarray, precondition=None, *, rtol: float = 1e-6
     z = precondition(r) if precondition is not None else r.copy()
     p = z.copy()
     rz = _dot(r, z)
+    if not (rz > 0.0 and np.isfinite(rz)):
+        return x, CGInfo("breakdown", 0, 1.0)
     target = rtol * bnorm
     rnorm = bnorm
     for k in range(1, maxiter + 1):
@@ -310,6 +314,8 @@ def pcg(a: sps.spmatrix, b: np.ndarray, precondition=None, *, rtol: float = 1e-6
             return x, CGInfo("converged", k, rnorm / bnorm)
         z = precondition(r) if precondition is not None else r
         rz_new = _dot(r, z)
+        if not (rz_new > 0.0 and np.isfinite(rz_new)):
+            return x, CGInfo("breakdown", k, rnorm / bnorm)
         p *= rz_new / rz
         p += z
         rz = rz_new

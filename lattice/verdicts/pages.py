@@ -11,16 +11,24 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-from ..scenes import CACHE_EPOCH
-from .core import REGISTRY, SceneVerdict
-from .evaluate import presets_in, verdicts_from_records
-from .figures import figure_names
+from nsim_theory.errors import DataError
 
-__all__ = ["RECORDS_FOLDER", "PAGE", "verdict_table", "claim_sections", "result_pages"]
+from ..scenes import CACHE_EPOCH, SceneRecord
+from .core import REGISTRY, SceneVerdict
+from .evaluate import load_records, presets_in, verdicts_from_records
+from .figures import figure_names
+from .rereference import (REREFERENCED_SCENES, judge_with_reference, read_reference_record, reference_label,
+                          rereferenced_ids)
+
+__all__ = ["RECORDS_FOLDER", "REFERENCES_FOLDER", "PAGE", "verdict_table", "claim_sections", "reference_records",
+           "reference_section", "result_pages"]
 
 #: the records' folder under docs/, and the generated page's path there
 RECORDS_FOLDER = "records"
 PAGE = "verdicts-3d.md"
+#: under the records' folder: reference-curve records of other sizes or boundaries, one root each
+#: (``references/NAME/reference-curve/PRESET/seed-S.json``), judged against by reference_section
+REFERENCES_FOLDER = "references"
 
 
 def _md(text: str) -> str:
@@ -106,6 +114,71 @@ def _provenance(folder: Path, preset: str) -> list[str]:
     return rows
 
 
+def reference_records(folder: str | Path) -> list[tuple[Path, SceneRecord]]:
+    """The reference-curve records the cell scenes can be judged against, by radius: those under
+    ``folder/references/`` and every preset's own reference curve."""
+    folder = Path(folder)
+    paths = sorted((folder / REFERENCES_FOLDER).glob("*/reference-curve/*/seed-*.json"))
+    paths += sorted(folder.glob("reference-curve/*/seed-*.json"))
+    found = [(p, read_reference_record(p)) for p in paths]
+    return sorted(found, key=lambda pr: (float(pr[1].summary["params"]["radius"]), len(pr[1].arrays["reference_seeds"])))
+
+
+def _short_label(rec: SceneRecord) -> str:
+    """A column head for a reference: its radius, and its boundary when the shell is not clamped."""
+    p = rec.summary["params"]
+    boundary = p.get("boundary", "clamped")
+    return f"R = {float(p['radius']):g}" + ("" if boundary == "clamped" else f", {boundary}")
+
+
+def _cell(v: SceneVerdict) -> str:
+    o = v.outcome
+    return f"**{v.verdict}** {_md(f'{o.ours.value:.3g}')}" if o.ours is not None else f"**{v.verdict}**"
+
+
+def reference_section(folder: str | Path) -> list[str]:
+    """Markdown lines: per preset, the cell scenes' claims judged with their own reference and with
+    every other reference record of the same law and fibre length (:func:`reference_records`)."""
+    folder = Path(folder)
+    refs = reference_records(folder)
+    lines: list[str] = []
+    for preset in presets_in(folder):
+        records = load_records(folder, preset, [*REREFERENCED_SCENES, "macro-calibration", "reference-curve"])
+        own_paths = {p.resolve() for p in folder.glob(f"reference-curve/{preset}/seed-*.json")}
+        ids = rereferenced_ids()
+        columns = []
+        for path, ref in refs:
+            if path.resolve() in own_paths:
+                continue
+            try:
+                columns.append((ref, {v.id: v for v in judge_with_reference(records, preset, ref, ids)}))
+            except DataError:
+                continue                   # another law or fibre length, or no box for the preset
+        if not columns or not records.get("reference-curve"):
+            continue
+        own = {v.id: v for v in verdicts_from_records(folder, [preset], ids)}
+        own_label = reference_label(records["reference-curve"][0])
+        heads = [f"own: {_short_label(records['reference-curve'][0])}"] + [_short_label(r) for r, _ in columns]
+        lines += ["", f"### Preset `{preset}`", "",
+                  f"The scenes' records of preset `{preset}`, NSIM recomputed against each reference (value: "
+                  f"the claim's mean over seeds). Their own: {own_label}. The others' records: "
+                  + "; ".join(f"{reference_label(r)}: `{r.summary.get('command', '')}`" for r, _ in columns) + ".",
+                  "", "| claim | " + " | ".join(_md(h) for h in heads) + " |",
+                  "|---|" + "---|" * len(heads)]
+        for cid in ids:
+            cells = [_cell(own[cid])] + [_cell(vs[cid]) for _, vs in columns]
+            lines.append(f"| `{cid}` | " + " | ".join(cells) + " |")
+    if not lines:
+        return []
+    return (["", "## Against other remote references", "",
+             "A verdict rests on the remote reference k_nl(F): F_eff is read from it and the factor a is "
+             "calibrated against it, and a clamped sphere's strong-regime k_nl falls with its radius. Here the "
+             "claims that use NSIM's stress are judged again on the same stored probes, true stresses and macro "
+             "box with the reference curve swapped (`nsim verify --scenes --records docs/records "
+             "--reference-record FILE`; nothing is re-simulated). A claim whose verdict changes between "
+             "columns rests on the reference's size."] + lines)
+
+
 def result_pages(folder: str | Path) -> dict[str, str]:
     """``{PAGE: markdown}`` for the records under ``folder``."""
     folder = Path(folder)
@@ -132,6 +205,7 @@ def result_pages(folder: str | Path) -> dict[str, str]:
         lines += ["", f"![Fig. 3e from the {preset} records]({figs['fig3e']})",
                   f"![the decays of Fig. 3f and SI Fig. 7e from the {preset} records]({figs['decays']})"]
         lines += ["", "Records:", ""] + _provenance(folder, preset)
+    lines += reference_section(folder)
     lines += ["", "## The claims", "",
               "Each claim's statement, the paper's value and what it is judged on; then, per preset, our value, "
               "the controls beside it, each check (passed, failed, or open when the interval holds the bound) "

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from lattice.scenes import read_record, read_records
+from lattice.verdicts.pages import reference_records, reference_section
 from lattice.verdicts.rereference import (judge_with_reference, read_reference_record, rereferenced_ids,
                                           with_reference)
 from nsim_theory.cli import main
@@ -102,3 +103,19 @@ def test_cli_prints_both_tables_and_the_json_names_the_reference(capsys):
 def test_cli_refuses_a_reference_record_it_cannot_use(args, message, capsys):
     assert main(["verify", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_page_section_compares_the_stored_references():
+    """docs/verdicts-3d.md's section: the default preset's claims under every stored reference of
+    its law, by radius; the paper preset has no macro box among the records, so no table."""
+    refs = [float(r.summary["params"]["radius"]) for _, r in reference_records(RECORDS)]
+    assert refs == sorted(refs) and {12.0, 16.0, 20.5, 25.5} <= set(refs)
+    lines = reference_section(RECORDS)
+    text = "\n".join(lines)
+    assert "### Preset `default`" in text and "### Preset `paper`" not in text
+    head = next(line for line in lines if line.startswith("| claim |"))
+    columns = [c.strip() for c in head.strip("|").split("|")]
+    assert columns[1] == "own: R = 12" and "R = 25.5" in columns
+    row = next(line for line in lines if line.startswith("| `si.fig7c` |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "**holds** 0.986" and cells[columns.index("R = 25.5")] == "**deviates** 0.794"

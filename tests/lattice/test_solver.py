@@ -327,3 +327,25 @@ def test_on_growth_refreshes_a_handed_hierarchy_once_cg_slows():
                    amg_refresh="on-growth", callback=seen.append)
     assert res.success and max(i.cg_iterations for i in seen) > 2 * 1 + 4      # a solve the rule calls slow
     assert res.preconditioner.refreshes > refreshes or res.amg_setups > 0
+
+
+def test_cg_with_a_preconditioner_that_is_not_positive_definite_ends_in_breakdown():
+    """z = M r with r.z <= 0 (M zero, or negative on r) cannot drive CG: the solve stops with its
+    iterate and the status ``breakdown`` instead of dividing by r.z = 0."""
+    import scipy.sparse as sps
+    from lattice.solve.linalg import pcg
+    a = sps.diags(np.arange(1.0, 11.0)).tocsr()
+    b = np.ones(10)
+    for name, m in (("zero", lambda r: np.zeros_like(r)), ("negative", lambda r: -r)):
+        x, info = pcg(a, b, m, rtol=1e-10)
+        assert info.status == "breakdown" and info.iterations == 0 and not x.any(), name
+    # a preconditioner that loses positivity after the first step: the first step is kept
+    calls = []
+
+    def late(r):
+        calls.append(1)
+        return r if len(calls) == 1 else np.zeros_like(r)
+    x, info = pcg(a, b, late, rtol=1e-10)
+    assert info.status == "breakdown" and info.iterations == 1 and np.all(x > 0)
+    x, info = pcg(a, b, None, rtol=1e-12)
+    assert info.status == "converged" and np.allclose(x, 1.0 / np.arange(1.0, 11.0))
