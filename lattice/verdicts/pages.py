@@ -11,6 +11,8 @@ import re
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from nsim_theory.errors import DataError
 
 from ..scenes import CACHE_EPOCH, SceneRecord
@@ -133,7 +135,9 @@ def _short_label(rec: SceneRecord) -> str:
 
 def _cell(v: SceneVerdict) -> str:
     o = v.outcome
-    return f"**{v.verdict}** {_md(f'{o.ours.value:.3g}')}" if o.ours is not None else f"**{v.verdict}**"
+    if o.ours is None or not np.isfinite(o.ours.value):
+        return f"**{v.verdict}**"
+    return f"**{v.verdict}** {_md(f'{o.ours.value:.3g}')}"
 
 
 def reference_section(folder: str | Path) -> list[str]:
@@ -146,14 +150,14 @@ def reference_section(folder: str | Path) -> list[str]:
         records = load_records(folder, preset, [*REREFERENCED_SCENES, "macro-calibration", "reference-curve"])
         own_paths = {p.resolve() for p in folder.glob(f"reference-curve/{preset}/seed-*.json")}
         ids = rereferenced_ids()
-        columns = []
+        columns, refused = [], []
         for path, ref in refs:
             if path.resolve() in own_paths:
                 continue
             try:
                 columns.append((ref, {v.id: v for v in judge_with_reference(records, preset, ref, ids)}))
-            except DataError:
-                continue                   # another law or fibre length, or no box for the preset
+            except DataError as exc:
+                refused.append((ref, str(exc)))    # another law or fibre length, no box, or no calibration
         if not columns or not records.get("reference-curve"):
             continue
         own = {v.id: v for v in verdicts_from_records(folder, [preset], ids)}
@@ -168,6 +172,10 @@ def reference_section(folder: str | Path) -> list[str]:
         for cid in ids:
             cells = [_cell(own[cid])] + [_cell(vs[cid]) for _, vs in columns]
             lines.append(f"| `{cid}` | " + " | ".join(cells) + " |")
+        same_law = [(r, why) for r, why in refused if "fiber_length" not in why and " law " not in why]
+        if same_law:
+            lines += ["", "Not judged against: " + "; ".join(f"{reference_label(r)} ({_md(why)})" for r, why in same_law)
+                      + "."]
     if not lines:
         return []
     return (["", "## Against other remote references", "",
