@@ -140,3 +140,14 @@ def test_the_series_error_estimate_bounds_the_error_beyond_its_radius_and_tracks
     assert np.all(err > 1e-11), err                      # truncation, not rounding, sets the error here
     assert np.all(err <= res.error_estimate) and np.all(res.error_estimate <= 100 * err), (err, res.error_estimate)
     assert np.all(res.status == LOW_ACCURACY)
+
+
+def test_the_automatic_routes_include_the_ends_of_their_ranges():
+    """At exactly the end of the closed form's trusted range, and at exactly the series' trusted
+    radius, the automatic route still takes them; one ulp past, it does not."""
+    hi = prepare("exponential").closed_trust[1]
+    res = evaluate("exponential", [hi, math.nextafter(hi, math.inf)])
+    assert res.route[0] == CLOSED and res.route[1] != CLOSED
+    radius = prepare("wlc").trusted_series_radius()
+    res = evaluate("wlc", [radius, math.nextafter(radius, math.inf)])
+    assert list(res.route) == [SERIES, ROOT]
