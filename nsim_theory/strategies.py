@@ -327,7 +327,7 @@ def kink_laws(*, kinds: Iterable[str] | None = None) -> SearchStrategy[Law]:
     def piecewise(t, jump_slope: bool) -> Law:
         k0, (g, pg), x0, s2, J = t
         gx0 = g.replace("x", "x0").replace("ex0p", "exp")
-        slope = f"k0*(1 + a2*x0 + a3*x0**2)" if "a2" in pg else "k0*exp(amu*x0)"
+        slope = "k0*(1 + a2*x0 + a3*x0**2)" if "a2" in pg else "k0*exp(amu*x0)"
         s1 = f"J*{slope}" if jump_slope else slope
         sign = "+" if x0 > 0 else "-"
         cont = f"{gx0} + {s1}*(x - x0) {sign} s2*(x - x0)**2"

@@ -11,7 +11,6 @@ its own bracketing at a precision that pays for the distance to the end).
 
 from __future__ import annotations
 
-import math
 from functools import cache
 
 import numpy as np

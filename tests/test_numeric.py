@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from nsim_theory import CATALOG, ConvergenceError, DomainError, Law, NotInvertibleError, X
@@ -17,7 +17,7 @@ from nsim_theory import numeric as N
 from nsim_theory.numeric import newton, root
 from nsim_theory.numeric import (CLOSED, LOW_ACCURACY, OK, SERIES, STATUS_MESSAGES, ROUTE_NAMES,
                                  FeffArrays, evaluate, prepare)
-from nsim_theory.strategies import law_from_family, laws, stresses
+from nsim_theory.strategies import laws, stresses
 
 FAST = settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 CATALOG_LAWS = [name for name in CATALOG if name != "linear"]

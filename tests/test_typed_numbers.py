@@ -17,7 +17,7 @@ import sympy as sp
 
 from nsim_theory.claims._tools import chain
 from nsim_theory.exact import feff_exact
-from nsim_theory.laws import Law, X
+from nsim_theory.laws import Law
 from nsim_theory.numeric import evaluate
 from nsim_theory.parsing import parse_law_expression
 from nsim_theory.reference.theory import independent_chain

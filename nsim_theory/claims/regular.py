@@ -71,7 +71,6 @@ def _ratios(lw, sigmas):
 def iff_outcome() -> Outcome:
     q = sp.Rational(1, 2)
     # ---- symbolic: what Eq. 33 needs, on each kind of S
-    alpha = sp.Symbol("alpha", positive=True)
     slow = {"log k": sp.log(k_), "1/log k": 1 / sp.log(k_), "log log k": sp.log(sp.log(k_))}
     lims = {n: sp.limit(L.subs(k_, k_ / q) / L, k_, sp.oo) for n, L in slow.items()}
     phi = lambda period: 1 + sp.cos(2 * sp.pi * sp.log(k_) / period) / 10   # noqa: E731

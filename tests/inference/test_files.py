@@ -4,17 +4,13 @@ import csv
 import io
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from nsim_theory.errors import DataError
 from nsim_theory.inference import (atomic_directory, load_conversion_factors, load_table1, read_locations, read_macro,
                                    read_traces)
-from nsim_theory.inference.cli import register
 from nsim_theory.cli import main
 
 

@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from lattice import SpringEnergy, fcc_sphere, fixed_shell, minimize, prestrain_111

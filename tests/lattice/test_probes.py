@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import scipy.sparse as sps
 
 from nsim_theory.errors import ConvergenceError, DomainError
 from lattice import (BodyEnergy, SpringEnergy, ellipsoid_body, fcc_sphere, finite_displacement_stiffness,

@@ -1,14 +1,13 @@
 """A cell that does not fit its sphere is refused; a non-physical relaxed scene never reports success;
 one definition of the local residual."""
 
-import json
 import math
 
 import numpy as np
 import pytest
 
 from nsim_theory.cli import main
-from nsim_theory.errors import DomainError, NsimError
+from nsim_theory.errors import DomainError
 from lattice.scenes import checks as scene_checks
 from lattice.network.energy import SpringEnergy
 from lattice.network.geometry import GeometryError, fcc_sphere
