@@ -47,6 +47,28 @@ def at(ref, force):
     return float(ref.k_nl[i] / ref.k0), float(ref.log_sem[i])
 
 
+def extrapolated(refs, radii, force):
+    """k_inf ± its standard error from k_nl/k0 = k_inf + b/R over the clamped spheres, weighted by
+    each curve's relative error (its standard error of ln k_nl, at least the k0 error's)."""
+    pts = []
+    for r in radii:
+        ref = refs[(r, "clamped")][0]
+        v, se = at(ref, force)
+        if math.isfinite(v):
+            rel = math.hypot(se, ref.k0_err / ref.k0)
+            pts.append((1.0 / r, v, max(rel, 1e-3) * v))
+    if len(pts) < 3:
+        return "-"
+    x, y, s = (np.array(c) for c in zip(*pts))
+    a = np.column_stack([np.ones_like(x), x]) / s[:, None]
+    coef, *_ = np.linalg.lstsq(a, y / s, rcond=None)
+    cov = np.linalg.inv(a.T @ a)
+    chi2 = float(np.sum(((a @ coef) - y / s) ** 2)) / max(len(pts) - 2, 1)
+    if coef[0] <= 0:
+        return f"the 1/R form fails (k_inf = {coef[0]:.3g} <= 0)"
+    return f"{coef[0]:.3g} ± {math.sqrt(cov[0, 0] * max(chi2, 1.0)):.2g}"
+
+
 def zones():
     out = {}
     for p in sorted(here.glob("zone-R*.json")):
@@ -146,8 +168,12 @@ def main():
               "r(1.1x). Where exterior spheres of two or more radii reach a force, their values give the remote "
               "limit (their mean, with the largest standard error); elsewhere the radius it would need, "
               "R > r(1.1x), follows from the fit.", ""]
-    lines += ["| F | regime | exterior radii that reach it | remote k_nl/k0 | R needed (r(1.1x) from the fit) |",
-              "|---|---|---|---|---|"]
+    lines += ["The clamped spheres extrapolated as k_nl/k0 = k_inf + b/R (least squares over every clamped "
+              "radius, each weighted by its standard error; the 1/R of a linear exterior's missing compliance) "
+              "are the cross-check: where the medium beyond the zone is linear they must agree with the exterior "
+              "spheres.", ""]
+    lines += ["| F | regime | exterior radii that reach it | remote k_nl/k0 (exterior) | clamped, extrapolated to "
+              "1/R = 0 | R needed (r(1.1x) from the fit) |", "|---|---|---|---|---|---|"]
     for f in FORCES:
         vals = [(r, *at(refs[(r, "exterior")][0], f)) for r in ext]
         vals = [v for v in vals if math.isfinite(v[1])]
@@ -162,7 +188,7 @@ def main():
         else:
             remote = "not reached"
         lines.append(f"| {f:g} | {regime} | {', '.join(f'{v[0]:g}' for v in vals) or '-'} | {remote} | "
-                     f"{need:.0f} |")
+                     f"{extrapolated(refs, radii, f)} | {need:.0f} |")
     lines += ["", "![the reference against its radius and the nonlinear zone against the force]"
               "(../nsim3d-paper/finite-size/finite-size.png)", ""]
     page.write_text("\n".join(lines) + "\n")
