@@ -64,14 +64,26 @@ def _num(v: float) -> float | None:
 
 
 def over_seeds(values: Sequence[float], seeds: Sequence[int], *,
-               own_interval: tuple[float, float] | None = None, confidence: float = 0.95) -> Estimate:
+               own_interval: tuple[float, float] | None = None, confidence: float = 0.95,
+               log: bool = False) -> Estimate:
     """The :class:`Estimate` of per-seed ``values`` (NaN values are left out, with their seeds);
-    ``own_interval`` is the single seed's interval, used when only one seed has a value."""
-    pairs = [(float(v), int(s)) for v, s in zip(values, seeds) if v is not None and math.isfinite(v)]
+    ``own_interval`` is the single seed's interval, used when only one seed has a value.
+
+    ``log``: for a positive quantity that varies by factors between seeds (a ratio of
+    stiffnesses): the geometric mean, with the Student t interval of the mean of the logs taken
+    back (a ratio's interval then never reaches below 0)."""
+    pairs = [(float(v), int(s)) for v, s in zip(values, seeds) if v is not None and math.isfinite(v)
+             and (v > 0 or not log)]
     vals = np.array([v for v, _ in pairs])
     used = tuple(s for _, s in pairs)
     if len(vals) == 0:
         return Estimate(math.nan, (math.nan, math.nan), (), (), "no seed gave a value")
+    if log and len(vals) > 1:
+        lv = np.log(vals)
+        half = float(stats.t.ppf(0.5 + confidence / 2, len(vals) - 1) * lv.std(ddof=1) / math.sqrt(len(vals)))
+        m = float(lv.mean())
+        return Estimate(math.exp(m), (math.exp(m - half), math.exp(m + half)), tuple(vals), used,
+                        f"geometric mean, Student t of the logs over {len(vals)} seeds (95 %)")
     mean = float(vals.mean())
     if len(vals) == 1:
         if own_interval is not None and all(math.isfinite(x) for x in own_interval):

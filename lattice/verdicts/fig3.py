@@ -47,7 +47,8 @@ def _reference_stiffens(records: dict) -> Outcome:
              "k_lin near the cell is much larger along the contraction direction than perpendicular to it",
              "along: up to ~10² k0 near the cell; perpendicular: ~k0", _SCENE,
              "the 3 probes of each class nearest the cell (median k_lin/k0): the paper's red and yellow "
-             "symbols at the smallest r; 'much larger' read as at least 10x")
+             "symbols at the smallest r; 'much larger' read as at least 10x; the ratios of the seeds are "
+             "averaged as logs (a geometric mean: they differ by factors)")
 def _along_vs_across(records: dict) -> Outcome:
     recs = records_of(records, "ellipsoid-cell")
 
@@ -55,14 +56,14 @@ def _along_vs_across(records: dict) -> Outcome:
         p = probes_of(rec)
         return stiffening_near(p, "along") / stiffening_near(p, "perpendicular")
 
-    est = seed_estimate(recs, ratio)
-    along = seed_estimate(recs, lambda r: stiffening_near(probes_of(r), "along"))
-    across = seed_estimate(recs, lambda r: stiffening_near(probes_of(r), "perpendicular"))
+    est = seed_estimate(recs, ratio, log=True)
+    along = seed_estimate(recs, lambda r: stiffening_near(probes_of(r), "along"), log=True)
+    across = seed_estimate(recs, lambda r: stiffening_near(probes_of(r), "perpendicular"), log=True)
     controls = {}
     if all(r.arrays.get("probe_k_lin_baseline") is not None for r in recs):
         controls["non-contracting cell, along/across"] = seed_estimate(recs, lambda r: stiffening_near(
             probes_of(r), "along", probes_of(r).k_lin_baseline) / stiffening_near(
-            probes_of(r), "perpendicular", probes_of(r).k_lin_baseline))
+            probes_of(r), "perpendicular", probes_of(r).k_lin_baseline), log=True)
     checks = (at_least(est, 10.0, "k_lin along / across nearest the cell"),)
     return Outcome(est, checks, f"along {along.text()} k0, across {across.text()} k0; ratio {est.text()}",
                    corrected=f"k_lin along / across = {est.text()} (not 10x)", controls=controls,

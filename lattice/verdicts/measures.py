@@ -111,12 +111,12 @@ def lame_decay(rec: SceneRecord, p: Probes, edges: np.ndarray) -> float:
     return binned_decay(p.r, lame.sigma_rr(p.r), bins=edges, n_boot=0).p
 
 
-def seed_estimate(records: list[SceneRecord], per_seed, *, interval_of_one=None) -> Estimate:
+def seed_estimate(records: list[SceneRecord], per_seed, *, interval_of_one=None, log: bool = False) -> Estimate:
     """:func:`over_seeds` of ``per_seed(record)`` over the records; ``interval_of_one(record)`` gives
-    a lone seed's own interval."""
+    a lone seed's own interval; ``log``: a geometric mean (:func:`over_seeds`)."""
     values = [per_seed(r) for r in records]
     own = interval_of_one(records[0]) if interval_of_one is not None and len(records) == 1 else None
-    return over_seeds(values, [r.seed for r in records], own_interval=own)
+    return over_seeds(values, [r.seed for r in records], own_interval=own, log=log)
 
 
 def regression(x: np.ndarray, y: np.ndarray):

@@ -66,7 +66,7 @@ def test_a_larger_reference_moves_the_pinned_sphere_verdict():
     verdicts = {v.id: v for v in judge_with_reference(records, "default", paper)}
     assert verdicts["si.fig7c"].verdict == "deviates"
     assert verdicts["si.fig7c"].outcome.ours.value == pytest.approx(0.794, abs=5e-4)
-    assert verdicts["fig3c.along_vs_across"].outcome.ours.value == pytest.approx(411, rel=2e-3)
+    assert verdicts["fig3c.along_vs_across"].outcome.ours.value == pytest.approx(387, rel=2e-3)
     assert all(v.reference == "R = 25.5, 20 realisations, clamped shell" for v in verdicts.values())
 
 

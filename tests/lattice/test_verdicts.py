@@ -101,7 +101,11 @@ def test_fig3c_ratio_is_along_over_across_nearest_the_cell(stored):
     for s in _seeds("ellipsoid-cell"):
         a, k0 = _npz("ellipsoid-cell", s), _summary("ellipsoid-cell", s)["k0"]
         ratios.append(near(a, "along", k0) / near(a, "perpendicular", k0))
-    assert stored["fig3c.along_vs_across"].outcome.ours.value == pytest.approx(np.mean(ratios), rel=1e-12)
+    # ratios of seeds differ by factors: their geometric mean, and the t interval of the logs
+    est = stored["fig3c.along_vs_across"].outcome.ours
+    assert est.value == pytest.approx(np.exp(np.mean(np.log(ratios))), rel=1e-12)
+    half = stats.t.ppf(0.975, len(ratios) - 1) * np.std(np.log(ratios), ddof=1) / np.sqrt(len(ratios))
+    assert est.interval == pytest.approx((est.value * np.exp(-half), est.value * np.exp(half)), rel=1e-12)
 
 
 def test_si33_correlations_and_regression_by_numpy(stored):
