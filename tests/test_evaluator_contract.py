@@ -151,3 +151,26 @@ def test_the_automatic_routes_include_the_ends_of_their_ranges():
     radius = prepare("wlc").trusted_series_radius()
     res = evaluate("wlc", [radius, math.nextafter(radius, math.inf)])
     assert list(res.route) == [SERIES, ROOT]
+
+
+def test_a_stiffness_with_several_preimages_is_not_invertible_and_one_with_one_is_answered():
+    """f = x + x^3 - x^5/2 + 7x^7/100 is odd, so k_nl = f' = 1 + 3x^2 - 5x^4/2 + 49x^6/100 rises,
+    falls below k0 and rises again. F_eff at sigma = f(gamma) exists iff k_nl = k_lin = f'(gamma)
+    has one root (then F_eff = sigma, the law being odd); the roots are counted here by numpy's
+    polynomial roots in y = x^2, not by the evaluator's k_nl profile. The weak stresses are served
+    by the series, which cannot see the other preimages: the profile must flag them."""
+    from nsim_theory.numeric import NOT_INVERTIBLE, SOFTENED
+    law = "x + x**3 - x**5/2 + 7*x**7/100"
+    gamma = np.array([1e-3, 1e-2, 0.2, 0.5, 1.0, 1.5, 1.8, 2.0, 2.5, 3.0])
+    sigma = gamma + gamma ** 3 - gamma ** 5 / 2 + 0.07 * gamma ** 7
+    res = evaluate(law, sigma, errors="flag")
+    for g, s, st, fe in zip(gamma, sigma, res.status, res.feff):
+        k_lin = 1 + 3 * g ** 2 - 2.5 * g ** 4 + 0.49 * g ** 6
+        roots = [y for y in np.roots([0.49, -2.5, 3.0, 1.0 - k_lin]) if abs(y.imag) < 1e-9 and y.real > 0]
+        if k_lin <= 1.0:
+            assert st == SOFTENED, (g, st)
+        elif len(roots) == 1:
+            assert st == OK and fe == pytest.approx(s, rel=1e-12), (g, st, fe, s)
+        else:
+            assert len(roots) == 3 and st == NOT_INVERTIBLE and np.isnan(fe), (g, st, len(roots))
+    assert list(res.status).count(OK) == 3 and list(res.status).count(NOT_INVERTIBLE) == 6
