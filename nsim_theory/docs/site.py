@@ -45,6 +45,7 @@ NOTES = [("About these notes", "notes/index.md"), ("NSIM in 3D: runs and cost st
          ("Beyond the paper's size (R = 40, 55)", "benchmarks/lattice-large.md"),
          ("The lattice Green's function and the exterior boundary", "notes/green.md"),
          ("Is the remote reference remote? (finite size)", "notes/finite-size.md"),
+         ("Mutation testing: planted bugs the tests catch", "mutation.md"),
          ("Screenshots of the site", "notes/screenshots.md")]
 
 
