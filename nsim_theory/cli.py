@@ -9,6 +9,7 @@ parser and sets ``handler=callable(args) -> int``. So ``nsim_theory`` never impo
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import re
@@ -265,16 +266,13 @@ def _verify_scenes(args: argparse.Namespace, ids: list[str]) -> list:
 
 def _print_scene_verdicts(verdicts: list) -> None:
     width = max([len(v.id) for v in verdicts] + [5])
-    shown = None
-    for v in verdicts:
-        reference = getattr(v, "reference", None)
-        if reference != shown or v is verdicts[0]:
-            title = "" if reference is None else f" (NSIM against the reference {reference})"
-            print(f"\n{'3D claim':{width}}  {'preset':7}  {'verdict':9}  evidence{title}")
-            shown = reference
-        print(f"{v.id:{width}}  {v.preset:7}  {v.verdict:9}  {v.evidence}")
-        if v.correct_form:
-            print(f"{'':{width}}  {'':7}  {'':9}  what holds: {v.correct_form}")
+    for reference, group in itertools.groupby(verdicts, key=lambda v: getattr(v, "reference", None)):
+        title = "" if reference is None else f" (NSIM against the reference {reference})"
+        print(f"\n{'3D claim':{width}}  {'preset':7}  {'verdict':9}  evidence{title}")
+        for v in group:
+            print(f"{v.id:{width}}  {v.preset:7}  {v.verdict:9}  {v.evidence}")
+            if v.correct_form:
+                print(f"{'':{width}}  {'':7}  {'':9}  what holds: {v.correct_form}")
     counts = {k: sum(v.verdict == k for v in verdicts) for k in ("holds", "deviates", "undecided")}
     print("\n" + ", ".join(f"{n} {k}" for k, n in counts.items()) + f" ({len(verdicts)} 3D verdicts)")
 

@@ -78,19 +78,17 @@ def over_seeds(values: Sequence[float], seeds: Sequence[int], *,
     used = tuple(s for _, s in pairs)
     if len(vals) == 0:
         return Estimate(math.nan, (math.nan, math.nan), (), (), "no seed gave a value")
-    if log and len(vals) > 1:
-        lv = np.log(vals)
-        half = float(stats.t.ppf(0.5 + confidence / 2, len(vals) - 1) * lv.std(ddof=1) / math.sqrt(len(vals)))
-        m = float(lv.mean())
-        return Estimate(math.exp(m), (math.exp(m - half), math.exp(m + half)), tuple(vals), used,
-                        f"geometric mean, Student t of the logs over {len(vals)} seeds (95 %)")
-    mean = float(vals.mean())
+    mean = float(np.exp(np.log(vals).mean())) if log else float(vals.mean())
     if len(vals) == 1:
         if own_interval is not None and all(math.isfinite(x) for x in own_interval):
             return Estimate(mean, (float(own_interval[0]), float(own_interval[1])), tuple(vals), used,
                             f"seed {used[0]}'s own 95 % interval")
         return Estimate(mean, (math.nan, math.nan), tuple(vals), used, "one seed: no interval")
-    half = float(stats.t.ppf(0.5 + confidence / 2, len(vals) - 1) * vals.std(ddof=1) / math.sqrt(len(vals)))
+    t = np.log(vals) if log else vals
+    half = float(stats.t.ppf(0.5 + confidence / 2, len(vals) - 1) * t.std(ddof=1) / math.sqrt(len(vals)))
+    if log:
+        return Estimate(mean, (mean * math.exp(-half), mean * math.exp(half)), tuple(vals), used,
+                        f"geometric mean, Student t of the logs over {len(vals)} seeds (95 %)")
     return Estimate(mean, (mean - half, mean + half), tuple(vals), used,
                     f"Student t over {len(vals)} seeds (95 %)")
 

@@ -19,8 +19,8 @@ from ..scenes import CACHE_EPOCH, SceneRecord
 from .core import REGISTRY, SceneVerdict
 from .evaluate import load_records, presets_in, verdicts_from_records
 from .figures import figure_names
-from .rereference import (REREFERENCED_SCENES, judge_with_reference, read_reference_record, reference_label,
-                          rereferenced_ids)
+from .rereference import (REREFERENCED_SCENES, judge_with_reference, mismatch, read_reference_record,
+                          reference_label, rereferenced_ids)
 
 __all__ = ["RECORDS_FOLDER", "REFERENCES_FOLDER", "PAGE", "verdict_table", "claim_sections", "reference_records",
            "reference_section", "result_pages"]
@@ -126,13 +126,6 @@ def reference_records(folder: str | Path) -> list[tuple[Path, SceneRecord]]:
     return sorted(found, key=lambda pr: (float(pr[1].summary["params"]["radius"]), len(pr[1].arrays["reference_seeds"])))
 
 
-def _short_label(rec: SceneRecord) -> str:
-    """A column head for a reference: its radius, and its boundary when the shell is not clamped."""
-    p = rec.summary["params"]
-    boundary = p.get("boundary", "clamped")
-    return f"R = {float(p['radius']):g}" + ("" if boundary == "clamped" else f", {boundary}")
-
-
 def _cell(v: SceneVerdict) -> str:
     o = v.outcome
     if o.ours is None or not np.isfinite(o.ours.value):
@@ -140,41 +133,43 @@ def _cell(v: SceneVerdict) -> str:
     return f"**{v.verdict}** {_md(f'{o.ours.value:.3g}')}"
 
 
-def reference_section(folder: str | Path) -> list[str]:
-    """Markdown lines: per preset, the cell scenes' claims judged with their own reference and with
-    every other reference record of the same law and fibre length (:func:`reference_records`)."""
+def reference_section(folder: str | Path, judged: dict[str, list[SceneVerdict]]) -> list[str]:
+    """Markdown lines: per preset of ``judged`` (preset -> its verdicts on the records under
+    ``folder``), the cell scenes' claims with their own reference beside each other reference
+    record of the same law and fibre length (:func:`reference_records`)."""
     folder = Path(folder)
     refs = reference_records(folder)
+    ids = rereferenced_ids()
     lines: list[str] = []
-    for preset in presets_in(folder):
+    for preset, verdicts in judged.items():
         records = load_records(folder, preset, [*REREFERENCED_SCENES, "macro-calibration", "reference-curve"])
+        if not records.get("reference-curve"):
+            continue
         own_paths = {p.resolve() for p in folder.glob(f"reference-curve/{preset}/seed-*.json")}
-        ids = rereferenced_ids()
         columns, refused = [], []
         for path, ref in refs:
-            if path.resolve() in own_paths:
-                continue
+            if path.resolve() in own_paths or mismatch(records, ref):
+                continue                           # the scenes' own, or a reference of another network
             try:
                 columns.append((ref, {v.id: v for v in judge_with_reference(records, preset, ref, ids)}))
             except DataError as exc:
-                refused.append((ref, str(exc)))    # another law or fibre length, no box, or no calibration
-        if not columns or not records.get("reference-curve"):
+                refused.append((ref, str(exc)))    # no box for the preset, or no calibration on it
+        if not columns:
             continue
-        own = {v.id: v for v in verdicts_from_records(folder, [preset], ids)}
-        own_label = reference_label(records["reference-curve"][0])
-        heads = [f"own: {_short_label(records['reference-curve'][0])}"] + [_short_label(r) for r, _ in columns]
+        own = {v.id: v for v in verdicts}
+        own_ref = records["reference-curve"][0]
+        heads = [f"own: {reference_label(own_ref, short=True)}"] + [reference_label(r, short=True) for r, _ in columns]
         lines += ["", f"### Preset `{preset}`", "",
                   f"The scenes' records of preset `{preset}`, NSIM recomputed against each reference (value: "
-                  f"the claim's mean over seeds). Their own: {own_label}. The others' records: "
+                  f"the claim's mean over seeds). Their own: {reference_label(own_ref)}. The others' records: "
                   + "; ".join(f"{reference_label(r)}: `{r.summary.get('command', '')}`" for r, _ in columns) + ".",
                   "", "| claim | " + " | ".join(_md(h) for h in heads) + " |",
                   "|---|" + "---|" * len(heads)]
         for cid in ids:
             cells = [_cell(own[cid])] + [_cell(vs[cid]) for _, vs in columns]
             lines.append(f"| `{cid}` | " + " | ".join(cells) + " |")
-        same_law = [(r, why) for r, why in refused if "fiber_length" not in why and " law " not in why]
-        if same_law:
-            lines += ["", "Not judged against: " + "; ".join(f"{reference_label(r)} ({_md(why)})" for r, why in same_law)
+        if refused:
+            lines += ["", "Not judged against: " + "; ".join(f"{reference_label(r)} ({_md(why)})" for r, why in refused)
                       + "."]
     if not lines:
         return []
@@ -200,10 +195,9 @@ def result_pages(folder: str | Path) -> dict[str, str]:
              "has one failed (its claim's section below then says what the records support), `undecided` has "
              "one open.",
              "", f"Records made at cache epoch {CACHE_EPOCH} or earlier; each preset's table names its runs."]
-    judged: list[SceneVerdict] = []
+    judged: dict[str, list[SceneVerdict]] = {}
     for preset in presets_in(folder):
-        verdicts = verdicts_from_records(folder, [preset])
-        judged += verdicts
+        verdicts = judged[preset] = verdicts_from_records(folder, [preset])
         counts = {k: sum(v.verdict == k for v in verdicts) for k in ("holds", "deviates", "undecided")}
         lines += ["", f"## Preset `{preset}`", "",
                   ", ".join(f"**{n}** {k}" for k, n in counts.items()) + f" of {len(verdicts)}; each "
@@ -213,11 +207,11 @@ def result_pages(folder: str | Path) -> dict[str, str]:
         lines += ["", f"![Fig. 3e from the {preset} records]({figs['fig3e']})",
                   f"![the decays of Fig. 3f and SI Fig. 7e from the {preset} records]({figs['decays']})"]
         lines += ["", "Records:", ""] + _provenance(folder, preset)
-    lines += reference_section(folder)
+    lines += reference_section(folder, judged)
     lines += ["", "## The claims", "",
               "Each claim's statement, the paper's value and what it is judged on; then, per preset, our value, "
               "the controls beside it, each check (passed, failed, or open when the interval holds the bound) "
               "and what the records support.", ""]
-    lines += claim_sections(judged) if judged else \
+    lines += claim_sections([v for vs in judged.values() for v in vs]) if judged else \
         [f"- `{c.id}` ({_md(', '.join(c.scenes))}): {_md(c.selection)}" for c in REGISTRY.values()]
     return {PAGE: "\n".join(lines).rstrip() + "\n"}

@@ -24,8 +24,8 @@ from ..nsim import Reference3D, calibrate_3d, infer_probes
 from ..scenes import SceneRecord, read_record
 from .core import REGISTRY, SceneVerdict, records_of
 
-__all__ = ["REREFERENCED_SCENES", "reference_of_record", "macro_of_record", "with_reference", "reference_label",
-           "read_reference_record", "rereferenced_ids", "judge_with_reference"]
+__all__ = ["REREFERENCED_SCENES", "reference_of_record", "macro_of_record", "mismatch", "with_reference",
+           "reference_label", "read_reference_record", "rereferenced_ids", "judge_with_reference"]
 
 #: the scenes whose probes NSIM answers against the remote reference (their claims move with it)
 REREFERENCED_SCENES = ("pinned-sphere", "ellipsoid-cell")
@@ -45,12 +45,29 @@ def reference_of_record(rec: SceneRecord) -> Reference3D:
                         f"the array reference_{exc.args[0]}") from None
 
 
-def reference_label(rec: SceneRecord) -> str:
-    """A short name of a reference record: its radius, realisations and boundary."""
+def reference_label(rec: SceneRecord, *, short: bool = False) -> str:
+    """A name of a reference record: its radius, realisations and boundary; ``short``: its radius,
+    and its boundary when the shell is not clamped (a column head)."""
     p = rec.summary["params"]
-    n = len(rec.arrays.get("reference_seeds", ()))
     boundary = p.get("boundary", "clamped")
+    if short:
+        return f"R = {float(p['radius']):g}" + ("" if boundary == "clamped" else f", {boundary}")
+    n = len(rec.arrays.get("reference_seeds", ()))
     return f"R = {float(p['radius']):g}, {n} realisations, {boundary} shell"
+
+
+def mismatch(records: dict, reference: SceneRecord) -> str | None:
+    """Why ``reference`` cannot stand in for the remote reference of the cell scenes among
+    ``records`` (a scene of another law or fibre length), or None when it can."""
+    params = reference.summary["params"]
+    for scene in REREFERENCED_SCENES:
+        for rec in records_of(records, scene):
+            for key in _MATCHED:
+                ours, theirs = rec.summary["params"].get(key), params.get(key)
+                if ours != theirs:
+                    return (f"{scene} seed {rec.seed} has {key} = {ours!r}, the reference "
+                            f"{reference_label(reference)} {key} = {theirs!r}")
+    return None
 
 
 def macro_of_record(rec: SceneRecord, geometry: str = "isotropic") -> MacroCurve:
@@ -71,8 +88,11 @@ def with_reference(records: dict, reference: SceneRecord) -> dict:
     :data:`REREFERENCED_SCENES` are left out: their verdicts rest on references of another law.
 
     A :class:`DataError` if the records hold no macro box, or if the reference was computed for
-    another law or fibre length than a scene's."""
+    another law or fibre length than a scene's (:func:`mismatch`)."""
     ref = reference_of_record(reference)
+    why = mismatch(records, reference)
+    if why:
+        raise DataError(why)
     macros = [r for r in records_of(records, "macro-calibration") if r.seed == 0]
     if not macros:
         raise DataError("re-referencing needs the preset's macro-calibration record of seed 0 (the scenes' "
@@ -83,14 +103,7 @@ def with_reference(records: dict, reference: SceneRecord) -> dict:
                         f"box: {calibration.message}")
     out: dict = {"reference-curve": [reference]}
     for scene in REREFERENCED_SCENES:
-        recs = []
-        for rec in records_of(records, scene):
-            for key in _MATCHED:
-                ours, theirs = rec.summary["params"].get(key), ref.params.get(key)
-                if ours != theirs:
-                    raise DataError(f"{scene} seed {rec.seed} has {key} = {ours!r}, the reference "
-                                    f"{reference_label(reference)} {key} = {theirs!r}")
-            recs.append(_reinferred(rec, ref, calibration))
+        recs = [_reinferred(rec, ref, calibration) for rec in records_of(records, scene)]
         if recs:
             out[scene] = recs
     return out

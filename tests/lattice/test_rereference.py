@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from lattice.scenes import read_record, read_records
+from lattice.verdicts.evaluate import presets_in, verdicts_from_records
 from lattice.verdicts.pages import reference_records, reference_section
 from lattice.verdicts.rereference import (judge_with_reference, read_reference_record, rereferenced_ids,
                                           with_reference)
@@ -110,7 +111,8 @@ def test_the_page_section_compares_the_stored_references():
     its law, by radius; the paper preset has no macro box among the records, so no table."""
     refs = [float(r.summary["params"]["radius"]) for _, r in reference_records(RECORDS)]
     assert refs == sorted(refs) and {12.0, 16.0, 20.5, 25.5} <= set(refs)
-    lines = reference_section(RECORDS)
+    judged = {preset: verdicts_from_records(RECORDS, [preset]) for preset in presets_in(RECORDS)}
+    lines = reference_section(RECORDS, judged)
     text = "\n".join(lines)
     assert "### Preset `default`" in text and "### Preset `paper`" not in text
     head = next(line for line in lines if line.startswith("| claim |"))

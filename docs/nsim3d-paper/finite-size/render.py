@@ -11,7 +11,8 @@ import pathlib
 import matplotlib
 import numpy as np
 
-from lattice.verdicts.rereference import read_reference_record, reference_of_record
+from lattice.verdicts.pages import reference_records
+from lattice.verdicts.rereference import reference_of_record
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -27,11 +28,8 @@ FORCES = (1.0, 10.0, 21.5, 46.4, 100.0, 1e3, 1e4, 1e5)
 
 def load_references():
     """(radius, boundary) -> (Reference3D, record), every stored reference of exp(50 x) - 1, L_f = 10."""
-    paths = sorted(records.glob("references/*/reference-curve/*/seed-*.json"))
-    paths += [records / "reference-curve" / "default" / "seed-0.json", records / "reference-curve" / "paper" / "seed-0.json"]
     out = {}
-    for p in paths:
-        rec = read_reference_record(p)
+    for _, rec in reference_records(records):
         params = rec.summary["params"]
         if params.get("fiber_length") != 10 or params.get("law") != "exp(50*x) - 1":
             continue
