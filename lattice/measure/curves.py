@@ -157,7 +157,7 @@ def _check_forces(forces) -> np.ndarray:
 #: Newton iterations per attempt along a force-displacement curve (the direct step and each
 #: sub-step). Snap-through steps at the strongest forces converge directly only after well over a
 #: hundred iterations, and a direct step is far cheaper than the retries a smaller cap forces
-#: (docs/nsim3d.md, "The reference curve's cost, force by force"). Steps that make no progress
+#: (docs/notes/nsim3d-runs.md, "The reference curve's cost, force by force"). Steps that make no progress
 #: end earlier by the minimiser's own tests (stall, trust region shrunk to nothing).
 CURVE_MAX_ITER = 400
 
@@ -315,7 +315,7 @@ def force_displacement_curve(energy: SpringEnergy, x: np.ndarray, fixed: np.ndar
     displacement is flagged in ``path_dependent``. ``max_iter``: Newton iterations per attempt
     (and per sub-step; see :data:`CURVE_MAX_ITER`). ``precondition="factorization"`` factorises
     the Hessian at rest once and preconditions every Newton step's CG with it (it does not pay at
-    the default forces: docs/lattice.md); ``"amg"`` (default) hands one AMG
+    the default forces: docs/notes/lattice-runs.md); ``"amg"`` (default) hands one AMG
     hierarchy from force to force, refreshed or rebuilt only when CG slows. ``boundary_field``
     ``(N, 3)``: the fixed rows move with the force, held at ``x + F U`` (an unbounded exterior,
     :mod:`lattice.measure.exterior`; see :class:`CurveTracer`); default: held at ``x``.

@@ -203,7 +203,7 @@ def reference_realisation(law: Law | str, radius: float, fiber_length: int | Non
     continuation (:func:`lattice.measure.force_displacement_curve`); k0 by linear response.
 
     A step that needs a retry is not cross-checked from rest: the curve keeps the quasi-static
-    minimum either way, k_nl on the other path differs by <= 1.5e-3 (R = 16, docs/lattice.md)
+    minimum either way, k_nl on the other path differs by <= 1.5e-3 (R = 16, docs/notes/lattice-runs.md)
     against a spread of ~0.15 between realisations, and at R = 25.5 that ramp costs more than
     the step itself (docs/notes/nsim3d-runs.md, "The reference curve's cost, force by force").
 
